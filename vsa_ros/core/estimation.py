@@ -47,7 +47,7 @@ __all__ = [
 
 FloatArray = npt.NDArray[np.float64]
 
-# Loss functions accepted by estimate_stiffness(loss=...). 'linear' is plain least squares (eq. 18).
+# Losses accepted by estimate_stiffness(loss=...); 'linear' is plain least squares (eq. 18).
 ROBUST_LOSSES = ('linear', 'huber', 'soft_l1', 'cauchy')
 
 # Median of a Rayleigh distribution with unit scale, sqrt(2 ln 2): the norm of a 2-D residual with
@@ -159,10 +159,7 @@ class StiffnessEstimate:
 
     @property
     def stiffness_vector(self) -> FloatArray:
-        """
-        Return (k11, k12, k22) [N/m], the unknowns of eq. 18.
-
-        """
+        """Return (k11, k12, k22) [N/m], the unknowns of eq. 18."""
         k = self.matrix
         return np.array([k[0, 0], k[0, 1], k[1, 1]])
 
@@ -582,17 +579,11 @@ class OnlineStiffnessEstimator:
 
     @property
     def n_samples(self) -> int:
-        """
-        Return the number of stored samples.
-
-        """
+        """Return the number of stored samples."""
         return len(self._positions)
 
     def reset(self) -> None:
-        """
-        Forget all samples.
-
-        """
+        """Forget all samples."""
         self._positions.clear()
         self._forces.clear()
         self._stamps.clear()
