@@ -1,6 +1,4 @@
-"""
-Tests of the qbmove v6 codec: the byte examples of qbmove-protocol.md §9, round trips, units.
-"""
+"""Tests of the qbmove v6 codec: the byte examples of qbmove-protocol.md §9, round trips, units."""
 
 import math
 import struct

@@ -1,6 +1,4 @@
-"""
-Tests of the streaming FrameParser: resynchronisation, drop counters, hypothesis fuzzing.
-"""
+"""Tests of the streaming FrameParser: resynchronisation, drop counters, hypothesis fuzzing."""
 
 import random
 
@@ -83,9 +81,7 @@ def test_corruption_statistics_on_a_long_stream():
     # Every corrupted frame is lost, except a flip in the ID byte, which the checksum does not
     # cover (§1.1): such a frame passes with a wrong ID, which is why hosts check the ID (§1.2).
     rng = random.Random(1)
-    good = [qp.encode_frame(rng.randrange(1, 8), 0x84, bytes(rng.randrange(256)
-                                                               for _ in range(6)))
-            for _ in range(2000)]
+    good = [qp.encode_frame(rng.randrange(1, 8), 0x84, rng.randbytes(6)) for _ in range(2000)]
     stream = bytearray()
     corrupted = id_corrupted = 0
     for frame in good:

@@ -1,4 +1,4 @@
-"""
+r"""
 Codec for the qbrobotics qbmove v6 ("legacy") serial protocol.
 
 Pure module (standard library and numpy only, no serial port): it turns requests into bytes and
@@ -13,7 +13,7 @@ Framing (§1)
     resynchronising, with drop counters in ``FrameParser.stats``), ``parse_frame(data)``.
 Constants
     ``Command`` (IntEnum of command codes, §2), ``ParamType``, ``Param`` (§4.2), ``ACK_OK``,
-    ``ACK_ERROR``, ``BROADCAST_ID``, ``INFO_REQUEST_UNFRAMED`` (``b'?\\r\\n'``), ``BAUD_DIVIDER``,
+    ``ACK_ERROR``, ``BROADCAST_ID``, ``INFO_REQUEST_UNFRAMED`` (``b'?\r\n'``), ``BAUD_DIVIDER``,
     ``PARAM_SPECS`` (index -> (ParamType, count)), ``MAX_REQUEST_LEN`` (128, §1.6).
 Encoders (one per request, all return ``bytes``)
     ``encode_ping``, ``encode_activate``, ``encode_get_activate``, ``encode_set_inputs``,
@@ -85,15 +85,11 @@ class ProtocolError(ValueError):
 
 
 class ChecksumError(ProtocolError):
-    """
-    A frame whose XOR checksum (§1.1) does not match.
-    """
+    """A frame whose XOR checksum (§1.1) does not match."""
 
 
 class DeviceTimeoutError(ProtocolError, TimeoutError):
-    """
-    No (complete) reply arrived in time; raised by transports, defined here so all layers share it.
-    """
+    """No complete reply arrived in time (raised by transports; shared by all layers)."""
 
 
 # ------------------------------------------------------------------------------ constants
@@ -111,9 +107,7 @@ BAUD_DIVIDER = {2_000_000: 3, 460_800: 13}
 
 
 class Command(enum.IntEnum):
-    """
-    Command codes of the v6 protocol (§2; qbAPI ``commands.h``).
-    """
+    """Command codes of the v6 protocol (§2; qbAPI ``commands.h``)."""
 
     PING = 0
     SET_ZEROS = 1
@@ -154,9 +148,7 @@ class Command(enum.IntEnum):
 
 
 class ParamType(enum.IntEnum):
-    """
-    Data type codes of the parameter list slots (§4.1).
-    """
+    """Data type codes of the parameter list slots (§4.1)."""
 
     FLAG = 0
     INT8 = 1
@@ -171,9 +163,7 @@ class ParamType(enum.IntEnum):
 
 
 class Param(enum.IntEnum):
-    """
-    Parameter indices of a v6 qbmove (§4.2; 14 and 15 are v7 only).
-    """
+    """Parameter indices of a v6 qbmove (§4.2; 14 and 15 are v7 only)."""
 
     ID = 1
     POS_PID = 2
@@ -296,9 +286,7 @@ class Frame:
     payload: bytes
 
     def to_bytes(self) -> bytes:
-        """
-        Return the frame as it goes on the wire.
-        """
+        """Return the frame as it goes on the wire."""
         return encode_frame(self.device_id, self.command, self.payload)
 
 
@@ -357,9 +345,7 @@ class ParserStats:
     bytes_in: int = 0
 
     def dropped(self) -> int:
-        """
-        Return the number of rejected candidate frames (checksum, length, truncation).
-        """
+        """Return the number of rejected candidate frames (checksum, length, truncation)."""
         return self.bad_checksum + self.bad_length + self.truncated
 
 
@@ -394,15 +380,11 @@ class FrameParser:
 
     @property
     def pending(self) -> int:
-        """
-        Bytes held while waiting for the rest of a frame.
-        """
+        """Bytes held while waiting for the rest of a frame."""
         return len(self._buffer)
 
     def reset(self) -> None:
-        """
-        Discard buffered bytes (an incomplete frame counts as ``truncated``).
-        """
+        """Discard buffered bytes (an incomplete frame counts as ``truncated``)."""
         if self._buffer:
             if self._buffer.startswith(HEADER):
                 self.stats.truncated += 1
@@ -531,9 +513,7 @@ def _encode_2h(device_id: int, command: int, a: int, b: int, names: tuple[str, s
 
 
 def encode_ping(device_id: int) -> bytes:
-    """
-    Return CMD_PING, ``:: ID 02 00 00``.
-    """
+    """Return CMD_PING, ``:: ID 02 00 00``."""
     return encode_command(device_id, Command.PING)
 
 
@@ -558,9 +538,7 @@ def _encode_activate(device_id: int, on: bool) -> bytes:
 
 
 def encode_get_activate(device_id: int) -> bytes:
-    """
-    Return CMD_GET_ACTIVATE.
-    """
+    """Return CMD_GET_ACTIVATE."""
     return encode_command(device_id, Command.GET_ACTIVATE)
 
 
@@ -612,44 +590,32 @@ def encode_set_pos_stiff(device_id: int, position: int, stiffness: int) -> bytes
 
 
 def encode_get_measurements(device_id: int) -> bytes:
-    """
-    Return CMD_GET_MEASUREMENTS.
-    """
+    """Return CMD_GET_MEASUREMENTS."""
     return encode_command(device_id, Command.GET_MEASUREMENTS)
 
 
 def encode_get_currents(device_id: int) -> bytes:
-    """
-    Return CMD_GET_CURRENTS.
-    """
+    """Return CMD_GET_CURRENTS."""
     return encode_command(device_id, Command.GET_CURRENTS)
 
 
 def encode_get_curr_and_meas(device_id: int) -> bytes:
-    """
-    Return CMD_GET_CURR_AND_MEAS (buggy on NMMI v6 firmware, §8.1).
-    """
+    """Return CMD_GET_CURR_AND_MEAS (buggy on NMMI v6 firmware, §8.1)."""
     return encode_command(device_id, Command.GET_CURR_AND_MEAS)
 
 
 def encode_get_inputs(device_id: int) -> bytes:
-    """
-    Return CMD_GET_INPUTS.
-    """
+    """Return CMD_GET_INPUTS."""
     return encode_command(device_id, Command.GET_INPUTS)
 
 
 def encode_get_velocities(device_id: int) -> bytes:
-    """
-    Return CMD_GET_VELOCITIES (never computed on v6, §8.2).
-    """
+    """Return CMD_GET_VELOCITIES (never computed on v6, §8.2)."""
     return encode_command(device_id, Command.GET_VELOCITIES)
 
 
 def encode_get_counters(device_id: int) -> bytes:
-    """
-    Return CMD_GET_COUNTERS (QBADV debug counters).
-    """
+    """Return CMD_GET_COUNTERS (QBADV debug counters)."""
     return encode_command(device_id, Command.GET_COUNTERS)
 
 
@@ -672,9 +638,7 @@ def encode_get_info(device_id: int, info_type: int = 0) -> bytes:
 
 
 def encode_get_param_list(device_id: int) -> bytes:
-    """
-    Return CMD_GET_PARAM_LIST with index 0 (read the whole list, §4.1).
-    """
+    """Return CMD_GET_PARAM_LIST with index 0 (read the whole list, §4.1)."""
     return encode_frame(device_id, Command.GET_PARAM_LIST, b'\x00\x00')
 
 
@@ -762,44 +726,32 @@ def encode_set_param(device_id: int, index: int,
 
 
 def encode_store_params(device_id: int) -> bytes:
-    """
-    Return CMD_STORE_PARAMS (legacy ACK, from the old ID after an ID change).
-    """
+    """Return CMD_STORE_PARAMS (legacy ACK, from the old ID after an ID change)."""
     return encode_command(device_id, Command.STORE_PARAMS)
 
 
 def encode_store_default_params(device_id: int) -> bytes:
-    """
-    Return CMD_STORE_DEFAULT_PARAMS (legacy ACK).
-    """
+    """Return CMD_STORE_DEFAULT_PARAMS (legacy ACK)."""
     return encode_command(device_id, Command.STORE_DEFAULT_PARAMS)
 
 
 def encode_restore_params(device_id: int) -> bytes:
-    """
-    Return CMD_RESTORE_PARAMS (legacy ACK).
-    """
+    """Return CMD_RESTORE_PARAMS (legacy ACK)."""
     return encode_command(device_id, Command.RESTORE_PARAMS)
 
 
 def encode_init_mem(device_id: int) -> bytes:
-    """
-    Return CMD_INIT_MEM (legacy ACK; factory defaults).
-    """
+    """Return CMD_INIT_MEM (legacy ACK; factory defaults)."""
     return encode_command(device_id, Command.INIT_MEM)
 
 
 def encode_calibrate(device_id: int) -> bytes:
-    """
-    Return CMD_CALIBRATE (legacy ACK, then the board is deaf while calibrating, §8.7).
-    """
+    """Return CMD_CALIBRATE (legacy ACK, then the board is deaf while calibrating, §8.7)."""
     return encode_command(device_id, Command.CALIBRATE)
 
 
 def encode_bootloader(device_id: int) -> bytes:
-    """
-    Return CMD_BOOTLOADER (legacy ACK).
-    """
+    """Return CMD_BOOTLOADER (legacy ACK)."""
     return encode_command(device_id, Command.BOOTLOADER)
 
 
@@ -860,9 +812,7 @@ def encode_set_baudrate(device_id: int, baudrate: int) -> bytes:
 # ------------------------------------------------------------------------------ decoders
 
 class Measurements(NamedTuple):
-    """
-    Positions of one board in wire ticks (int16): motor 1, motor 2, output shaft.
-    """
+    """Positions of one board in wire ticks (int16): motor 1, motor 2, output shaft."""
 
     motor1: int
     motor2: int
@@ -870,9 +820,7 @@ class Measurements(NamedTuple):
 
 
 class MotorPair(NamedTuple):
-    """
-    Two per-motor values in wire units (currents in mA, or references in ticks).
-    """
+    """Two per-motor values in wire units (currents in mA, or references in ticks)."""
 
     motor1: int
     motor2: int
@@ -957,17 +905,13 @@ def decode_get_activate(frame: Frame) -> bool:
 
 
 def decode_measurements(frame: Frame) -> Measurements:
-    """
-    Return the three positions (wire ticks) of a CMD_GET_MEASUREMENTS reply (LEN 8).
-    """
+    """Return the three positions (wire ticks) of a CMD_GET_MEASUREMENTS reply (LEN 8)."""
     _expect(frame, Command.GET_MEASUREMENTS, 6)
     return Measurements._make(_U_3H.unpack(frame.payload))
 
 
 def decode_currents(frame: Frame) -> MotorPair:
-    """
-    Return the two motor currents (mA) of a CMD_GET_CURRENTS reply.
-    """
+    """Return the two motor currents (mA) of a CMD_GET_CURRENTS reply."""
     _expect(frame, Command.GET_CURRENTS, 4)
     return MotorPair._make(_U_2H.unpack(frame.payload))
 
@@ -983,9 +927,7 @@ def decode_inputs(frame: Frame) -> MotorPair:
 
 
 def decode_curr_and_meas(frame: Frame) -> CurrentsAndMeasurements:
-    """
-    Decode CMD_GET_CURR_AND_MEAS with the intended layout (c1, c2, p1, p2, p3), §2.
-    """
+    """Decode CMD_GET_CURR_AND_MEAS with the intended layout (c1, c2, p1, p2, p3), §2."""
     _expect(frame, Command.GET_CURR_AND_MEAS, 10)
     return CurrentsAndMeasurements._make(_U_5H.unpack(frame.payload))
 
@@ -1026,7 +968,7 @@ class ParamEntry:
     ----------
     index : int
         1-based parameter index.
-    type : ParamType
+    data_type : ParamType
         Slot data type.
     values : tuple
         The values, in wire units (ticks, mA, raw floats).
@@ -1038,7 +980,7 @@ class ParamEntry:
     """
 
     index: int
-    type: ParamType
+    data_type: ParamType
     values: tuple
     label: str
     menu: int | None = None
@@ -1071,9 +1013,7 @@ class ParamList:
     length_byte: int
 
     def values(self, index: int) -> tuple:
-        """
-        Return the values of parameter ``index``.
-        """
+        """Return the values of parameter ``index``."""
         try:
             return self.entries[index].values
         except KeyError:
@@ -1081,23 +1021,17 @@ class ParamList:
 
     @property
     def resolutions(self) -> tuple[int, int, int]:
-        """
-        Per-sensor resolution shifts (param 7).
-        """
+        """Per-sensor resolution shifts (param 7)."""
         return tuple(int(v) for v in self.values(Param.RESOLUTION))  # type: ignore[return-value]
 
     @property
     def position_limits(self) -> tuple[int, int, int, int]:
-        """
-        [inf1, sup1, inf2, sup2] in wire ticks (param 11).
-        """
+        """[inf1, sup1, inf2, sup2] in wire ticks (param 11)."""
         return tuple(int(v) for v in self.values(Param.POS_LIMITS))  # type: ignore[return-value]
 
     @property
     def control_mode(self) -> int:
-        """
-        Control mode (param 6): 0 position ... 5 deflection+current (§3.6).
-        """
+        """Control mode (param 6): 0 position ... 5 deflection+current (§3.6)."""
         return int(self.values(Param.CONTROL_MODE)[0])
 
 
@@ -1342,18 +1276,14 @@ def rad_to_ticks(angle: float | npt.ArrayLike, resolution: int | npt.ArrayLike =
 
 
 def ma_to_amp(milliamps: int | npt.ArrayLike) -> float | npt.NDArray[np.float64]:
-    """
-    Convert motor current from mA (wire) to A (§3.3).
-    """
+    """Convert motor current from mA (wire) to A (§3.3)."""
     if np.ndim(milliamps) == 0:
         return float(milliamps) * 0.001
     return np.asarray(milliamps, dtype=np.float64) * 0.001
 
 
 def amp_to_ma(amps: float | npt.ArrayLike) -> int | npt.NDArray[np.int64]:
-    """
-    Convert current from A to the nearest mA (int16 range checked).
-    """
+    """Convert current from A to the nearest mA (int16 range checked)."""
     if np.ndim(amps) == 0:
         value = float(amps) * 1000.0
         if not math.isfinite(value) or not -32768 <= round(value) <= 32767:
