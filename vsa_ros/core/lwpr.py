@@ -1,0 +1,1335 @@
+"""
+Locally Weighted Projection Regression (LWPR), reference-exact and vectorised.
+
+A numpy port of the algorithm of Vijayakumar, D'Souza and Schaal (2005) as the reference C
+library (Klanke and Vijayakumar, version 1.2.6) computes it; see lwpr-reference.md §2.  Where
+the library, its MATLAB version, its documentation and the paper disagree, this module follows
+the C library (§2.11); every such place says so in a comment or docstring.
+
+Design
+------
+Each output has an independent sub-model whose receptive fields (RFs) are stored *stacked*, one
+column per RF, in a single field-major float64 array of shape (n_fields, capacity).  A field of
+shape (a, b) occupies a*b consecutive rows, so every field of a block of RFs is a contiguous
+(a, b, k) view.  ``update`` gathers the columns of the RFs whose activation exceeds 0.001 (the
+reference's hard-coded update gate) with one ``take``, updates them all at once and scatters them
+back with one assignment; ``predict`` evaluates all activations at once.  The only Python loops
+are over the input dimension, the PLS projections and the outputs, never over RFs.
+
+The arithmetic of every per-RF quantity is written in the association order of the C code, so
+that for two inputs the model state follows the reference to the last bit or close to it (the
+golden traces in test/data/lwpr_golden/ are reproduced to ~1e-15).  For three or more inputs the
+C dot product sums in a different order (lwpr_math.c), so results agree to rounding only.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+import tempfile
+import zipfile
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+__all__ = ['LWPR', 'FORMAT_NAME', 'FORMAT_VERSION']
+
+FloatArray = npt.NDArray[np.float64]
+
+#: Identifies files written by :meth:`LWPR.save` (stored inside the .npz).
+FORMAT_NAME = 'vsa_ros.lwpr'
+#: Version of the file layout; :meth:`LWPR.load` refuses any other version.
+FORMAT_VERSION = 1
+
+# Hard-coded constants of the reference (lwpr-reference.md §2.10).
+_W_UPDATE = 0.001          # activation needed to update an RF
+_INIT_SMALL = 1e-10        # initial sum_w and n_data of a projection
+_GROW = 16                 # the reference grows its RF pointer arrays by 16
+
+_KERNELS = {'gaussian': 'Gaussian', 'bisquare': 'BiSquare'}
+
+_DEFAULTS: dict[str, Any] = {
+    'norm_in': 1.0,
+    'norm_out': 1.0,
+    'kernel': 'Gaussian',
+    'diag_only': True,
+    'update_D': True,
+    'meta': False,
+    'meta_rate': 250.0,
+    'penalty': 1e-6,
+    'init_alpha': 50.0,
+    'init_D': 25.0,
+    'w_gen': 0.1,
+    'w_prune': 1.0,
+    'init_lambda': 0.999,
+    'final_lambda': 0.99999,
+    'tau_lambda': 0.9999,
+    'init_S2': 1e-10,
+    'add_threshold': 0.5,
+}
+
+_SCALAR_PARAMS = ('meta_rate', 'penalty', 'w_gen', 'w_prune', 'init_lambda', 'final_lambda',
+                  'tau_lambda', 'init_S2', 'add_threshold')
+_BOOL_PARAMS = ('diag_only', 'update_D', 'meta')
+
+
+def _layout(n_in: int) -> tuple[dict[str, tuple[int, int, tuple[int, ...]]], int]:
+    """
+    Return the row layout of the stacked RF state for ``n_in`` inputs.
+
+    Returns a dict name -> (first row, end row, field shape) and the number of rows.  Projection
+    fields are sized for the maximum number of PLS directions, R_max = n_in (§2.2).
+    """
+    n = n_in
+    r = n_in
+    shapes: list[tuple[str, tuple[int, ...]]] = [
+        ('c', (n,)), ('mean_x', (n,)), ('var_x', (n,)),
+        ('D', (n, n)), ('M', (n, n)), ('alpha', (n, n)), ('b', (n, n)), ('h', (n, n)),
+        ('U', (r, n)), ('P', (r, n)), ('SXresYres', (r, n)), ('SSXres', (r, n)),
+        ('beta', (r,)), ('SSs2', (r,)), ('SSYres', (r,)), ('H', (r,)), ('r', (r,)),
+        ('sum_w', (r,)), ('sum_e_cv2', (r,)), ('n_data', (r,)), ('lambda', (r,)), ('s', (r,)),
+        ('beta_p', (r,)),
+        ('beta0', ()), ('sum_e2', ()), ('SSp', ()), ('w', ()), ('n_reg', ()),
+        ('trustworthy', ()), ('n_eff', ()),
+    ]
+    out: dict[str, tuple[int, int, tuple[int, ...]]] = {}
+    row = 0
+    for name, shape in shapes:
+        size = int(np.prod(shape)) if shape else 1
+        out[name] = (row, row + size, shape)
+        row += size
+    return out, row
+
+
+# Fields stored in files; 'beta_p' and 'n_eff' are caches derived from the others.
+_SAVED_FIELDS = ('c', 'mean_x', 'var_x', 'D', 'M', 'alpha', 'b', 'h', 'U', 'P', 'SXresYres',
+                 'SSXres', 'beta', 'SSs2', 'SSYres', 'H', 'r', 'sum_w', 'sum_e_cv2', 'n_data',
+                 'lambda', 's', 'beta0', 'sum_e2', 'SSp', 'w', 'n_reg', 'trustworthy')
+
+
+def _cholesky_upper(a: FloatArray) -> FloatArray | None:
+    """
+    Return upper-triangular M with a = M^T M, or None if ``a`` is not positive definite.
+
+    Same recurrences as the reference's ``lwpr_math_cholesky`` (row by row), so a diagonal
+    matrix gives exactly its element-wise square root.
+    """
+    n = a.shape[0]
+    m = np.zeros_like(a)
+    for k in range(n):
+        for i in range(k):
+            s = 0.0
+            for j in range(i):
+                s += m[j, i] * m[j, k]
+            m[i, k] = (a[i, k] - s) / m[i, i]
+        s = 0.0
+        for j in range(k):
+            s += m[j, k] * m[j, k]
+        diag = a[k, k] - s
+        if not diag > 0.0:
+            return None
+        m[k, k] = math.sqrt(diag)
+    return m
+
+
+class LWPR:
+    """
+    Incremental locally weighted projection regression, as the reference C library computes it.
+
+    Parameters
+    ----------
+    n_in : int
+        Input dimension N (>= 1).
+    n_out : int
+        Output dimension (>= 1); every output has its own, independent set of RFs (§2.9).
+    **params
+        Parameters with the reference's names and defaults (lwpr-reference.md §2.1):
+
+        norm_in : float or array, shape (n_in,), default 1.0
+            Inputs are divided element-wise by this before learning (no centering).
+        norm_out : float or array, shape (n_out,), default 1.0
+            Outputs are divided by this; predictions and confidences are scaled back.
+        kernel : {'Gaussian', 'BiSquare'}, default 'Gaussian'
+            BiSquare is w = (1 - q/4)^2 for q < 4, as the C code computes it (the Doxygen
+            comment in lwpr.h says (1 - q/2)^2; §2.11.5).
+        diag_only : bool, default True
+            Learn only the diagonal of the distance metric.
+        update_D : bool, default True
+            Learn the distance metric.
+        meta : bool, default False
+            IDBD meta-learning of the learning rates.
+        meta_rate : float, default 250
+        penalty : float, default 1e-6
+            Weight of the D regulariser (divided internally by n_in).
+        init_alpha : float or array, shape (n_in, n_in), default 50
+            Initial learning rates of M; a scalar fills every element (lwpr_set_init_alpha).
+        init_D : float, array (n_in,) or array (n_in, n_in), default 25
+            Initial distance metric: a scalar s means s*I, a vector its diagonal, a matrix must
+            be symmetric positive definite.  With diag_only, give a diagonal matrix: the
+            off-diagonal elements would enter the distance but are never learned (§2.9).
+        w_gen : float, default 0.1
+            Create an RF when no activation exceeds this.
+        w_prune : float, default 1.0
+            Prune when the second-highest activation exceeds this.  The code default 1.0 is
+            used, not the 0.9 of lwpr_doc.tex (§2.11.2); with it pruning never fires.
+        init_lambda, final_lambda, tau_lambda : float, defaults 0.999, 0.99999, 0.9999
+            Forgetting-factor schedule.
+        init_S2 : float, default 1e-10
+        add_threshold : float, default 0.5
+            Ratio test for adding a PLS direction.
+
+    Notes
+    -----
+    Differences between the sources follow the C library (§2.11): the RF with the *smaller*
+    trace of D (the wider one) is pruned; a template RF passes on its number of projections;
+    the gate of a projection's derivative uses lambda of the first projection; while the last
+    projection is young the error statistic E comes from the one before; only a positive step
+    of M is limited; ``update`` returns the post-update fit of the trustworthy RFs only.
+
+    """
+
+    def __init__(self, n_in: int, n_out: int = 1, **params: Any) -> None:
+        if isinstance(n_in, bool) or not isinstance(n_in, (int, np.integer)) or n_in < 1:
+            raise ValueError(f'n_in must be a positive integer, got {n_in!r}')
+        if isinstance(n_out, bool) or not isinstance(n_out, (int, np.integer)) or n_out < 1:
+            raise ValueError(f'n_out must be a positive integer, got {n_out!r}')
+        unknown = set(params) - set(_DEFAULTS)
+        if unknown:
+            raise TypeError(f'unknown LWPR parameter(s): {", ".join(sorted(unknown))}')
+        self._n_in = int(n_in)
+        self._n_out = int(n_out)
+        merged = dict(_DEFAULTS)
+        merged.update(params)
+        self._set_params(merged)
+        self._layout, self._n_rows = _layout(self._n_in)
+        # Model-level statistics of the raw input (informational only, §2.11.10).
+        self.n_data = 0
+        self.mean_x = np.zeros(self._n_in)
+        self.var_x = np.zeros(self._n_in)
+        self._state = [np.zeros((self._n_rows, _GROW)) for _ in range(self._n_out)]
+        self._k = [0] * self._n_out
+        self._n_pruned = [0] * self._n_out
+        self._slope_cache: list[tuple[int, FloatArray, FloatArray] | None] = [None] * n_out
+        self._version = 0
+        self._build_index()
+
+    # ------------------------------------------------------------------ parameters
+
+    def _set_params(self, p: dict[str, Any]) -> None:
+        n, m = self._n_in, self._n_out
+        for name in _SCALAR_PARAMS:
+            v = p[name]
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+                raise TypeError(f'{name} must be a real number, got {type(v).__name__}')
+            v = float(v)
+            if not math.isfinite(v):
+                raise ValueError(f'{name} must be finite, got {v}')
+            p[name] = v
+        for name in _BOOL_PARAMS:
+            v = p[name]
+            if not isinstance(v, (bool, np.bool_, int, np.integer)) or int(v) not in (0, 1):
+                raise TypeError(f'{name} must be a bool, got {v!r}')
+            p[name] = bool(v)
+        for name in ('meta_rate', 'init_S2'):
+            if p[name] <= 0.0:
+                raise ValueError(f'{name} must be > 0, got {p[name]}')
+        if p['penalty'] < 0.0:
+            raise ValueError(f'penalty must be >= 0, got {p["penalty"]}')
+        if not 0.0 <= p['w_gen'] < 1.0:
+            raise ValueError(f'w_gen must be in [0, 1), got {p["w_gen"]}')
+        if p['w_prune'] <= 0.0:
+            raise ValueError(f'w_prune must be > 0, got {p["w_prune"]}')
+        for name in ('init_lambda', 'final_lambda', 'tau_lambda'):
+            if not 0.0 < p[name] <= 1.0:
+                raise ValueError(f'{name} must be in (0, 1], got {p[name]}')
+        if p['add_threshold'] <= 0.0:
+            raise ValueError(f'add_threshold must be > 0, got {p["add_threshold"]}')
+        kernel = p['kernel']
+        if not isinstance(kernel, str) or kernel.lower() not in _KERNELS:
+            raise ValueError(f"kernel must be 'Gaussian' or 'BiSquare', got {kernel!r}")
+        p['kernel'] = _KERNELS[kernel.lower()]
+
+        p['norm_in'] = self._positive_vector(p['norm_in'], n, 'norm_in')
+        p['norm_out'] = self._positive_vector(p['norm_out'], m, 'norm_out')
+
+        alpha = np.array(p['init_alpha'], dtype=float)
+        if alpha.ndim == 0:
+            alpha = np.full((n, n), float(alpha))
+        if alpha.shape != (n, n):
+            raise ValueError(f'init_alpha must be a scalar or of shape ({n}, {n}), '
+                             f'got shape {alpha.shape}')
+        if not np.all(np.isfinite(alpha)) or np.any(alpha <= 0.0):
+            raise ValueError('init_alpha must be finite and > 0 in every element')
+        p['init_alpha'] = alpha
+
+        d = np.array(p['init_D'], dtype=float)
+        if not np.all(np.isfinite(d)):
+            raise ValueError('init_D must be finite')
+        if d.ndim == 0:
+            if d <= 0.0:
+                raise ValueError(f'init_D must be > 0, got {float(d)}')
+            d_mat = float(d) * np.eye(n)
+            m_mat = math.sqrt(float(d)) * np.eye(n)     # lwpr_set_init_D_spherical
+        elif d.ndim == 1:
+            if d.shape != (n,) or np.any(d <= 0.0):
+                raise ValueError(f'init_D as a vector must have shape ({n},) and be > 0')
+            d_mat = np.diag(d)
+            m_mat = np.diag(np.sqrt(d))                 # lwpr_set_init_D_diagonal
+        else:
+            if d.shape != (n, n):
+                raise ValueError(f'init_D must be of shape ({n}, {n}), got {d.shape}')
+            if not np.array_equal(d, d.T):
+                raise ValueError('init_D must be symmetric')
+            chol = _cholesky_upper(d)                   # lwpr_set_init_D
+            if chol is None:
+                raise ValueError('init_D must be positive definite')
+            d_mat, m_mat = d.copy(), chol
+        p['init_D'] = d_mat
+        p['init_M'] = m_mat
+        self._p = p
+        self._diag_q = bool(p['diag_only']) and bool(np.all(d_mat == np.diag(np.diag(d_mat))))
+
+    @staticmethod
+    def _positive_vector(v: Any, size: int, name: str) -> FloatArray:
+        a = np.array(v, dtype=float)
+        if a.ndim == 0:
+            a = np.full(size, float(a))
+        if a.shape != (size,):
+            raise ValueError(f'{name} must be a scalar or of shape ({size},), got {a.shape}')
+        if not np.all(np.isfinite(a)) or np.any(a <= 0.0):
+            raise ValueError(f'{name} must be finite and > 0')
+        return a
+
+    @property
+    def n_in(self) -> int:
+        """Input dimension."""
+        return self._n_in
+
+    @property
+    def n_out(self) -> int:
+        """Output dimension."""
+        return self._n_out
+
+    @property
+    def params(self) -> dict[str, Any]:
+        """Copy of the parameters (reference names; arrays where the reference has them)."""
+        out = {}
+        for k, v in self._p.items():
+            out[k] = v.copy() if isinstance(v, np.ndarray) else v
+        return out
+
+    def __getattr__(self, name: str) -> Any:
+        # Parameters read as attributes (model.w_gen, model.init_D, ...); read-only, because a
+        # change must go through the validation of the constructor.
+        p = self.__dict__.get('_p')
+        if p is not None and name in p:
+            v = p[name]
+            return v.copy() if isinstance(v, np.ndarray) else v
+        raise AttributeError(name)
+
+    @property
+    def num_rfs(self) -> list[int]:
+        """Number of receptive fields, one count per output."""
+        return list(self._k)
+
+    @property
+    def n_pruned(self) -> list[int]:
+        """Number of pruned receptive fields, one count per output."""
+        return list(self._n_pruned)
+
+    # ------------------------------------------------------------------ state helpers
+
+    def _build_index(self) -> None:
+        """Precompute the constants the hot paths use (avoids per-call work)."""
+        lay = self._layout
+        n = self._n_in
+        self._sl = {k: slice(a, b) for k, (a, b, _) in lay.items()}
+        self._row = {k: a for k, (a, b, _) in lay.items()}
+        a_d = lay['D'][0]
+        a_m = lay['M'][0]
+        a_al = lay['alpha'][0]
+        a_b = lay['b'][0]
+        a_h = lay['h'][0]
+        step = n + 1
+        # Rows of the diagonal elements of the N x N fields.
+        self._sl_Dd = slice(a_d, a_d + n * n, step)
+        self._sl_Md = slice(a_m, a_m + n * n, step)
+        self._sl_ad = slice(a_al, a_al + n * n, step)
+        self._sl_bd = slice(a_b, a_b + n * n, step)
+        self._sl_hd = slice(a_h, a_h + n * n, step)
+        self._triu = np.triu(np.ones((n, n), dtype=bool))[:, :, None]
+        self._triu_f = self._triu.astype(float)
+        self._xn = np.empty((n, 1))
+        p = self._p
+        self._two_n = 2.0 * n
+        self._pen2 = p['penalty'] / n + p['penalty'] / n   # C doubles the penalty (§2.5)
+        self._lam_c = p['final_lambda'] * (1.0 - p['tau_lambda'])
+        self._gauss = p['kernel'] == 'Gaussian'
+        self._r_index = np.arange(n)[:, None]
+        # Template of a fresh RF column (everything the C code sets to a non-zero value).
+        self._fresh = self._fresh_column()
+
+    def _fresh_column(self) -> FloatArray:
+        """Column of a new RF without template (lwpr_aux_init_rf with RFT == NULL)."""
+        p = self._p
+        n = self._n_in
+        col = np.zeros(self._n_rows)
+        lay = self._layout
+        n_reg = 2 if n > 1 else 1
+        col[self._sl['D']] = p['init_D'].ravel()
+        col[self._sl['M']] = p['init_M'].ravel()
+        col[self._sl['alpha']] = p['init_alpha'].ravel()
+        self._init_projection_rows(col, n_reg)
+        col[lay['n_reg'][0]] = n_reg
+        return col
+
+    def _init_projection_rows(self, col: FloatArray, n_reg: int) -> None:
+        """Set the projection statistics and IDBD log-rates of a new RF column (§2.2)."""
+        n = self._n_in
+        p = self._p
+        u = col[self._sl['U']].reshape(n, n)
+        pp = col[self._sl['P']].reshape(n, n)
+        for i in range(n_reg):
+            u[i, i] = 1.0
+            pp[i, i] = 1.0
+        col[self._row['SSs2']:self._row['SSs2'] + n_reg] = p['init_S2']
+        col[self._row['sum_w']:self._row['sum_w'] + n_reg] = _INIT_SMALL
+        col[self._row['n_data']:self._row['n_data'] + n_reg] = _INIT_SMALL
+        col[self._row['lambda']:self._row['lambda'] + n_reg] = p['init_lambda']
+        alpha = col[self._sl['alpha']].reshape(n, n)
+        b = col[self._sl['b']].reshape(n, n)
+        b[...] = np.where(self._triu[:, :, 0], np.log(alpha + 1e-10), 0.0)
+        # n_eff: the single projection of a new RF is young, so n_reg - 1 are used (§2.8).
+        col[self._row['n_eff']] = n_reg - 1
+
+    def _field(self, block: FloatArray, name: str) -> FloatArray:
+        a, b, shape = self._layout[name]
+        v = block[a:b]
+        if len(shape) == 2:
+            return v.reshape(shape[0], shape[1], block.shape[1])
+        if len(shape) == 0:
+            return v[0]
+        return v
+
+    def _grow(self, d: int) -> None:
+        st = self._state[d]
+        new = np.zeros((self._n_rows, st.shape[1] + _GROW))
+        new[:, :st.shape[1]] = st
+        self._state[d] = new
+
+    # ------------------------------------------------------------------ input checks
+
+    def _check_x(self, x: Any) -> FloatArray:
+        a = np.asarray(x, dtype=float)
+        if a.shape != (self._n_in,):
+            if a.size == self._n_in and a.ndim <= 2 and (a.ndim == 0 or 1 in a.shape):
+                a = a.reshape(self._n_in)
+            else:
+                raise ValueError(f'x must have shape ({self._n_in},), got {a.shape}')
+        if not np.isfinite(a).all():
+            raise ValueError('x must be finite (no NaN or infinity)')
+        return a
+
+    def _check_y(self, y: Any) -> FloatArray:
+        a = np.asarray(y, dtype=float)
+        if a.shape != (self._n_out,):
+            if a.size == self._n_out and a.ndim <= 2 and (a.ndim == 0 or 1 in a.shape):
+                a = a.reshape(self._n_out)
+            else:
+                raise ValueError(f'y must have shape ({self._n_out},), got {a.shape}')
+        if not np.isfinite(a).all():
+            raise ValueError('y must be finite (no NaN or infinity)')
+        return a
+
+    @staticmethod
+    def _check_cutoff(cutoff: Any) -> float:
+        c = float(cutoff)
+        if not math.isfinite(c) or c < 0.0:
+            raise ValueError(f'cutoff must be finite and >= 0, got {cutoff!r}')
+        return c
+
+    # ------------------------------------------------------------------ activations
+
+    def _activations(self, st: FloatArray, k: int, xn: FloatArray) -> tuple[FloatArray,
+                                                                            FloatArray]:
+        """
+        Return (w, q) of the first k RFs of a sub-model at the normalised input xn (N, 1).
+
+        q = dx^T D dx with dx = xn - c, summed as in lwpr_aux_update_one_T.
+        """
+        dx = xn - st[self._sl['c'], :k]
+        if self._diag_q:
+            q = (st[self._sl_Dd, :k] * dx * dx).sum(0)
+        else:
+            n = self._n_in
+            dmat = st[self._sl['D'], :k].reshape(n, n, k)
+            dxd = (dmat * dx[:, None, :]).sum(0)        # column j of D dotted with dx
+            q = (dx * dxd).sum(0)
+        return q, dx
+
+    def _kernel(self, q: FloatArray) -> FloatArray:
+        if self._gauss:
+            return np.exp(-0.5 * q)
+        t = 1.0 - 0.25 * q
+        np.maximum(t, 0.0, out=t)
+        return t * t
+
+    # ------------------------------------------------------------------ update
+
+    def update(self, x: npt.ArrayLike, y: npt.ArrayLike) -> FloatArray:
+        """
+        Learn one sample and return the model's fit at x after learning it.
+
+        Parameters
+        ----------
+        x : array_like, shape (n_in,)
+            Input (raw units; divided by norm_in internally).
+        y : array_like, shape (n_out,)
+            Target (a scalar is accepted when n_out == 1).
+
+        Returns
+        -------
+        ndarray, shape (n_out,)
+            As the reference's ``lwpr_update``: the weighted fit of the trustworthy RFs *after*
+            they absorbed the sample (not a held-out prediction; §2.3), 0 where none is
+            trustworthy.
+
+        Raises
+        ------
+        ValueError
+            If x or y has the wrong shape or is not finite; the model is then unchanged.
+
+        """
+        x = self._check_x(x)
+        y = self._check_y(y)
+        # Model statistics of the raw input (lwpr_aux_update_model_stats).
+        nd = float(self.n_data)
+        self.n_data += 1
+        inv_n1 = 1.0 / float(self.n_data)
+        self.mean_x = (self.mean_x * nd + x) * inv_n1
+        aux = x - self.mean_x
+        self.var_x = (self.var_x * nd + aux * aux) * inv_n1
+        xn = self._xn
+        xn[:, 0] = x / self._p['norm_in']
+        yn = y / self._p['norm_out']
+        out = np.empty(self._n_out)
+        for d in range(self._n_out):
+            out[d] = self._update_one(d, xn, float(yn[d])) * self._p['norm_out'][d]
+        self._version += 1
+        return out
+
+    def _update_one(self, d: int, xn: FloatArray, yn: float) -> float:
+        st = self._state[d]
+        k = self._k[d]
+        yp = 0.0
+        w_max = 0.0
+        i_max = -1
+        if k > 0:
+            q, dx_all = self._activations(st, k, xn)
+            if self._gauss:
+                w = np.exp(-0.5 * q)
+            else:
+                t = 1.0 - 0.25 * q
+                np.maximum(t, 0.0, out=t)
+                w = t * t
+            i_max = int(w.argmax())
+            w_max = float(w[i_max])
+            act = w > _W_UPDATE
+            st[self._row['w'], :k] = 0.0
+            idx = np.flatnonzero(act)
+            if idx.size:
+                wa = w[idx]
+                if self._gauss:
+                    dwdq = -0.5 * wa
+                    ddwdqdq = 0.25 * wa
+                else:
+                    ta = t[idx]
+                    dwdq = -0.5 * ta
+                    ddwdqdq = np.full(idx.size, 0.125)
+                nreg = st[self._row['n_reg'], idx]
+                r0 = nreg[0]
+                if (nreg == r0).all():
+                    groups = [(int(r0), idx, wa, dwdq, ddwdqdq)]
+                else:
+                    groups = []
+                    for rr in np.unique(nreg):
+                        sel = nreg == rr
+                        groups.append((int(rr), idx[sel], wa[sel], dwdq[sel], ddwdqdq[sel]))
+                num = 0.0
+                den = 0.0
+                for n_reg, gidx, gw, gdw, gddw in groups:
+                    block = st.take(gidx, axis=1)
+                    ypk = self._update_block(block, n_reg, xn, yn, gw, gdw, gddw)
+                    st[:, gidx] = block
+                    trust = block[self._row['trustworthy']] > 0.0
+                    if trust.any():
+                        wt = gw[trust]
+                        num += float((wt * ypk[trust]).sum())
+                        den += float(wt.sum())
+                if den > 0.0:
+                    yp = num / den
+        self._add_prune(d, xn, yn, w_max, i_max, w if k > 0 else None)
+        return yp
+
+    def _update_block(self, g: FloatArray, R: int, xn: FloatArray, yn: float, w: FloatArray,
+                      dwdq: FloatArray, ddwdqdq: FloatArray) -> FloatArray:
+        """
+        Update the RFs of a gathered block g (n_rows, k) that all have R projections.
+
+        Implements update_means, update_regression, update_distance_metric,
+        check_add_projection and the n_data/lambda step of lwpr_aux_update_one_T (§2.3-2.6).
+        Returns the per-RF fits yp_k, shape (k,).
+        """
+        n = self._n_in
+        kk = g.shape[1]
+        row = self._row
+        sl = self._sl
+        p = self._p
+        two_n = self._two_n
+        g[row['w']] = w
+
+        lam = g[row['lambda']:row['lambda'] + R]
+        sum_w = g[row['sum_w']:row['sum_w'] + R]
+        n_data = g[row['n_data']:row['n_data'] + R]
+        nd0 = n_data[0].copy()            # values before this step's +1
+        ndR = n_data[R - 1].copy()
+        lam0 = lam[0].copy()
+
+        # --- update_means (§2.4)
+        swl = sum_w[0] * lam0
+        inv = 1.0 / (swl + w)
+        mean_x = g[sl['mean_x']]
+        mean_x[...] = (swl * mean_x + w * xn) * inv
+        xmz = xn - mean_x
+        var_x = g[sl['var_x']]
+        var_x[...] = (swl * var_x + w * xmz * xmz) * inv
+        b0 = row['beta0']
+        g[b0] = (swl * g[b0] + w * yn) * inv
+        ymz = yn - g[b0]
+
+        # --- update_regression (§2.4), step (1): project with the current U, P
+        U = g[sl['U']].reshape(n, n, kk)[:R]
+        P = g[sl['P']].reshape(n, n, kk)[:R]
+        s = g[row['s']:row['s'] + R]
+        xres = np.empty((R, n, kk))
+        z = xmz
+        for r in range(R):
+            xres[r] = z
+            s[r] = (U[r] * z).sum(0)
+            if r < R - 1:
+                z = z - P[r] * s[r]
+        beta = g[row['beta']:row['beta'] + R]
+        yres = np.cumsum(beta * s, axis=0)
+        sum_w[...] = sum_w * lam + w
+        e_cv = ymz - yres
+        ytarget = np.empty((R, kk))
+        ytarget[0] = ymz
+        ytarget[1:] = e_cv[:R - 1]
+        lam_slow = 0.9 + 0.1 * lam
+        sxy = g[sl['SXresYres']].reshape(n, n, kk)[:R]
+        sxy[...] = sxy * lam_slow[:, None, :] + (w * ytarget)[:, None, :] * xres
+        unorm = (sxy * sxy).sum(1)
+        ok_u = unorm > 1e-24
+        if ok_u.all():
+            U[...] = sxy * (1.0 / np.sqrt(unorm))[:, None, :]
+        else:
+            safe = np.where(ok_u, unorm, 1.0)
+            U[...] = np.where(ok_u[:, None, :], sxy * (1.0 / np.sqrt(safe))[:, None, :], U)
+        wsj = w * s
+        SSs2 = g[row['SSs2']:row['SSs2'] + R]
+        SSs2[...] = lam * SSs2 + s * wsj
+        SSY = g[row['SSYres']:row['SSYres'] + R]
+        SSY[...] = lam * SSY + ytarget * wsj
+        SSX = g[sl['SSXres']].reshape(n, n, kk)[:R]
+        SSX[...] = lam[:, None, :] * SSX + wsj[:, None, :] * xres
+        inv_s = 1.0 / SSs2
+        beta[...] = SSY * inv_s
+        P[...] = SSX * inv_s[:, None, :]
+        ssp = row['SSp']
+        g[ssp] = lam[R - 1] * g[ssp] + (wsj * wsj * inv_s).sum(0)
+
+        # step (3): re-project with the new U, P
+        z = xmz
+        for r in range(R):
+            s[r] = (U[r] * z).sum(0)
+            if r < R - 1:
+                z = z - P[r] * s[r]
+        young = ndR <= two_n
+        cs = np.cumsum(beta * s, axis=0)
+        if R == 1:
+            # The C code reads e_cv[-1] here (§2.11.7); the value is gated out, use ymz.
+            ypred = np.where(young, 0.0, cs[0])
+            ecv_r = np.where(young, ymz, e_cv[0])
+        else:
+            ypred = np.where(young, cs[R - 2], cs[R - 1])
+            ecv_r = np.where(young, e_cv[R - 2], e_cv[R - 1])
+        e = ymz - ypred
+        gate = nd0 * (1.0 - lam0) > 0.1
+        se2 = row['sum_e2']
+        secv = g[row['sum_e_cv2']:row['sum_e_cv2'] + R]
+        if gate.all():
+            g[se2] = g[se2] * lam[R - 1] + w * e * e
+            secv[...] = secv * lam + w * e_cv * e_cv
+        elif gate.any():
+            g[se2] = np.where(gate, g[se2] * lam[R - 1] + w * e * e, g[se2])
+            secv[...] = np.where(gate, secv * lam + w * e_cv * e_cv, secv)
+        ypk = ypred + g[b0]
+        tr = row['trustworthy']
+        g[tr] = np.where(nd0 > two_n, 1.0, g[tr])
+
+        # --- update_distance_metric (§2.5)
+        if p['update_D']:
+            dok = nd0 * (1.0 - lam0) > 0.1      # derivOk[0]
+            if dok.all():
+                self._update_dm(g, R, xn, w, dwdq, ddwdqdq, ecv_r, e)
+            elif dok.any():
+                sub = g[:, dok]
+                self._update_dm(sub, R, xn, w[dok], dwdq[dok], ddwdqdq[dok], ecv_r[dok],
+                                e[dok])
+                g[:, dok] = sub
+
+        # --- check_add_projection (§2.6)
+        added = None
+        if R < n:
+            mse_r = secv[R - 1] / sum_w[R - 1] + 1e-10
+            mse_r1 = secv[R - 2] / sum_w[R - 2] + 1e-10
+            added = ((mse_r < p['add_threshold'] * mse_r1) & (ndR > 0.99 * nd0)
+                     & (ndR * (1.0 - lam[R - 1]) > 0.5))
+            if added.any():
+                g[row['SSs2'] + R, added] = p['init_S2']
+                g[sl['U'].start + R * n + R, added] = 1.0
+                g[sl['P'].start + R * n + R, added] = 1.0
+                g[row['sum_w'] + R, added] = _INIT_SMALL
+                g[row['lambda'] + R, added] = p['init_lambda']
+                g[row['n_reg'], added] = R + 1
+                g[ssp, added] = 0.0
+            else:
+                added = None
+
+        # --- n_data and lambda (§2.3), for every projection incl. one just added
+        n_data[...] = n_data * lam + 1.0
+        lam[...] = p['tau_lambda'] * lam + self._lam_c
+        if added is not None:
+            # A new projection starts with n_data = 0 (lwpr_mem_realloc_rf zeroes it).
+            g[row['n_data'] + R, added] = 1.0
+            g[row['lambda'] + R, added] = p['tau_lambda'] * p['init_lambda'] + self._lam_c
+
+        # --- prediction caches: projections used by predict (R' of §2.8) and their betas
+        young_now = n_data[R - 1] <= two_n
+        n_eff = R - young_now.astype(float)
+        if added is not None:
+            n_eff = np.where(added, float(R), n_eff)
+        g[row['n_eff']] = n_eff
+        bp = g[row['beta_p']:row['beta_p'] + n]
+        bp[...] = 0.0
+        bp[:R] = beta
+        bp[R - 1] = np.where(n_eff >= R, beta[R - 1], 0.0)
+        return ypk
+
+    def _update_dm(self, g: FloatArray, R: int, xn: FloatArray, w: FloatArray,
+                   dwdq: FloatArray, ddwdqdq: FloatArray, e_cv: FloatArray,
+                   e: FloatArray) -> None:
+        """
+        Distance-metric learning of a block whose RFs all pass derivOk[0] (§2.5).
+
+        Follows lwpr_aux_update_distance_metric and lwpr_aux_dist_derivatives; derivOk of
+        every projection uses lambda of the first (C; MATLAB uses lambda_r, §2.11.4).
+        """
+        n = self._n_in
+        kk = g.shape[1]
+        row = self._row
+        sl = self._sl
+        p = self._p
+        meta = p['meta']
+        s = g[row['s']:row['s'] + R]
+        SSs2 = g[row['SSs2']:row['SSs2'] + R]
+        n_data = g[row['n_data']:row['n_data'] + R]
+        lam = g[row['lambda']:row['lambda'] + R]
+        H = g[row['H']:row['H'] + R]
+        rr = g[row['r']:row['r'] + R]
+        secv = g[row['sum_e_cv2']:row['sum_e_cv2'] + R]
+
+        ok = n_data * (1.0 - lam[0]) > 0.1
+        all_ok = bool(ok.all())
+        e2 = e * e
+        ecv2 = e_cv * e_cv
+        ss = s * s / SSs2
+        if not all_ok:
+            ss = ss * ok
+        h = ss.sum(0) * w
+        W = g[row['sum_w']]
+        if R == 1:
+            E = secv[0]
+        else:
+            E = np.where(n_data[R - 1] > self._two_n, secv[R - 1], secv[R - 2])
+        T = g[row['sum_e2']] / (E + 1e-10)
+        T = T * T
+        T = T * T
+        np.minimum(T, 1.0, out=T)
+        Ps = s / SSs2
+        if not all_ok:
+            Ps = Ps * ok
+        Pse = e * Ps
+        terms = 2.0 * Pse * H + 2.0 * Ps * Ps * rr
+        dj1 = -E / W + ecv2
+        for r in range(R):
+            dj1 = dj1 - terms[r]
+        dj1 = dj1 / W
+        wW = w / W
+        pen2 = self._pen2
+        c = g[sl['c']]
+        dx = xn - c
+
+        if meta:
+            sPse = (s * Pse).sum(0)
+            ddj1 = 2.0 * (e2 * h / w - ecv2 / W) + E / (W * W)
+            t4 = 4.0 * (Pse / W + Ps * sPse) * H
+            for r in range(R):
+                ddj1 = ddj1 + t4[r]
+            ddj1 = ddj1 / W
+
+        if p['diag_only']:
+            Md = g[self._sl_Md]
+            Dd = g[self._sl_Dd]
+            ad = g[self._sl_ad]
+            aux = 2.0 * Md
+            dqdM = dx * dx * aux
+            dwdM = dqdM * dwdq
+            dJdM = wW * (pen2 * Dd * aux) + dwdM * dj1
+            maxM = np.abs(Md).max(0)
+            if meta:
+                bd = g[self._sl_bd]
+                hd = g[self._sl_hd]
+                ddwdMdM = ddwdqdq * dqdM * dqdM + 2.0 * dwdq * dx * dx
+                ddJ2 = pen2 * (2.0 * Dd + aux * aux)
+                ddJdMdM = wW * ddJ2 + ddwdMdM * dj1 + dwdM * dwdM * ddj1
+                self._idbd(bd, ad, hd, dJdM, ddJdMdM, T)
+            delta = ad * T * dJdM
+            lim = delta > 0.1 * maxM
+            if lim.any():
+                ad[...] = np.where(lim, ad * 0.5, ad)
+                Md[...] = np.where(lim, Md, Md - delta)
+            else:
+                Md -= delta
+            Dd[...] = Md * Md
+        else:
+            M = g[sl['M']].reshape(n, n, kk)
+            D = g[sl['D']].reshape(n, n, kk)
+            A = g[sl['alpha']].reshape(n, n, kk)
+            mdx = (M * dx[None, :, :]).sum(1)                  # (M dx)_n
+            md = (M[:, :, None, :] * D[None, :, :, :]).sum(1)  # (M D)_nm
+            dqdM = mdx[:, None, :] * (2.0 * dx)[None, :, :]
+            dwdM = dqdM * dwdq
+            dJdM = (wW * ((2.0 * pen2) * md) + dwdM * dj1) * self._triu_f
+            maxM = np.abs(M).max(axis=(0, 1))
+            if meta:
+                Bm = g[sl['b']].reshape(n, n, kk)
+                Hm = g[sl['h']].reshape(n, n, kk)
+                ddwdMdM = ddwdqdq * dqdM * dqdM + (2.0 * dwdq * dx * dx)[None, :, :]
+                msq = M * M
+                aux1 = np.empty((n, n, kk))
+                for m in range(n):
+                    coef = np.ones((1, n, 1))
+                    coef[0, m, 0] = 2.0
+                    aux1[:, m] = (msq * coef).sum(1)
+                ddiag = D[np.arange(n), np.arange(n)]          # (n, k): D_mm
+                ddJ2 = (2.0 * pen2) * (ddiag[None, :, :] + aux1)
+                ddJdMdM = wW * ddJ2 + ddwdMdM * dj1 + dwdM * dwdM * ddj1
+                b_new, a_new, h_new = Bm.copy(), A.copy(), Hm.copy()
+                self._idbd(b_new, a_new, h_new, dJdM, ddJdMdM, T)
+                tri = self._triu
+                Bm[...] = np.where(tri, b_new, Bm)
+                A[...] = np.where(tri, a_new, A)
+                Hm[...] = np.where(tri, h_new, Hm)
+            delta = A * T * dJdM
+            lim = delta > 0.1 * maxM
+            if lim.any():
+                A[...] = np.where(lim, A * 0.5, A)
+                M[...] = np.where(lim, M, M - delta)
+            else:
+                M -= delta
+            D[...] = (M[:, :, None, :] * M[:, None, :, :]).sum(0)
+
+        # Memory terms of the LOO gradient, for the projections that pass derivOk.
+        Hn = lam * H + (w / (1.0 - h)) * s * e_cv * T
+        rn = lam * rr + (w * w * ecv2 / (1.0 - h)) * s * s * T
+        if all_ok:
+            H[...] = Hn
+            rr[...] = rn
+        else:
+            H[...] = np.where(ok, Hn, H)
+            rr[...] = np.where(ok, rn, rr)
+
+    def _idbd(self, b: FloatArray, alpha: FloatArray, hm: FloatArray, dJdM: FloatArray,
+              ddJdMdM: FloatArray, T: FloatArray) -> None:
+        """Incremental delta-bar-delta (Sutton 1992) with the reference's clips (§2.5)."""
+        aux = self._p['meta_rate'] * T * dJdM * hm
+        np.clip(aux, -0.1, 0.1, out=aux)
+        bn = b - aux
+        np.clip(bn, -10.0, 10.0, out=bn)
+        b[...] = bn
+        an = np.exp(bn)
+        alpha[...] = an
+        aux = 1.0 - an * ddJdMdM * T
+        np.maximum(aux, 0.0, out=aux)
+        hm[...] = hm * aux - an * T * dJdM
+
+    def _add_prune(self, d: int, xn: FloatArray, yn: float, w_max: float, i_max: int,
+                   w: FloatArray | None) -> None:
+        """Add an RF or prune one (lwpr_aux_update_one_add_prune, §2.7)."""
+        p = self._p
+        st = self._state[d]
+        k = self._k[d]
+        if w_max <= p['w_gen']:
+            if k == st.shape[1]:
+                self._grow(d)
+                st = self._state[d]
+            col = st[:, k]
+            row = self._row
+            if w_max > 0.1 * p['w_gen'] and st[row['trustworthy'], i_max] > 0.0:
+                # Template: D, M, alpha, beta0 and the number of projections (C; MATLAB
+                # resets it to 2, §2.11.3).
+                col[...] = 0.0
+                for name in ('D', 'M', 'alpha'):
+                    col[self._sl[name]] = st[self._sl[name], i_max]
+                col[row['beta0']] = st[row['beta0'], i_max]
+                n_reg = int(st[row['n_reg'], i_max])
+                col[row['n_reg']] = n_reg
+                self._init_projection_rows(col, n_reg)
+            else:
+                col[...] = self._fresh
+                col[row['beta0']] = yn
+            col[self._sl['c']] = xn[:, 0]
+            self._k[d] = k + 1
+            return
+        if w is None or k < 2 or p['w_prune'] >= 1.0:
+            # Both kernels have w <= 1, so w_sec > w_prune >= 1 cannot happen.
+            return
+        w2 = w.copy()
+        w2[i_max] = -1.0
+        i_sec = int(w2.argmax())
+        if not w2[i_sec] > p['w_prune']:
+            return
+        tr_max = st[self._sl_Dd, i_max].sum()
+        tr_sec = st[self._sl_Dd, i_sec].sum()
+        # C prunes the RF with the smaller trace of D, i.e. the wider one; MATLAB the
+        # narrower (§2.11.1).  The last RF moves into the freed column.
+        prune = i_max if tr_max < tr_sec else i_sec
+        if prune < k - 1:
+            st[:, prune] = st[:, k - 1]
+        st[:, k - 1] = 0.0
+        self._k[d] = k - 1
+        self._n_pruned[d] += 1
+
+    # ------------------------------------------------------------------ prediction
+
+    def _predict_one(self, d: int, xn: FloatArray, cutoff: float, conf: bool,
+                     jac: bool) -> tuple[float, float, FloatArray | None]:
+        """Prediction of output d at xn (N, 1); optionally confidence and dy/dxn (§2.8)."""
+        k = self._k[d]
+        st = self._state[d]
+        n = self._n_in
+        if k == 0:
+            return 0.0, 1e20, (np.zeros(n) if jac else None)
+        q, dx = self._activations(st, k, xn)
+        w = self._kernel(q)
+        sel = (w > cutoff) & (st[self._row['trustworthy'], :k] > 0.0)
+        idx = np.flatnonzero(sel)
+        if idx.size == 0:
+            return 0.0, 1e20, (np.zeros(n) if jac else None)
+        g = st.take(idx, axis=1)
+        ws = w[idx]
+        kk = idx.size
+        row = self._row
+        z = xn - g[self._sl['mean_x']]
+        U = g[self._sl['U']].reshape(n, n, kk)
+        P = g[self._sl['P']].reshape(n, n, kk)
+        bp = g[row['beta_p']:row['beta_p'] + n]
+        n_eff = g[row['n_eff']]
+        r_max = int(n_eff.max())
+        yk = g[row['beta0']].copy()
+        s_list = []
+        for r in range(r_max):
+            sr = (U[r] * z).sum(0)
+            s_list.append(sr)
+            yk += sr * bp[r]
+            if r < r_max - 1:
+                z = z - P[r] * sr
+        sw = ws.sum()
+        y = float((ws * yk).sum()) / sw
+        cf = 0.0
+        if conf:
+            SSs2 = g[row['SSs2']:row['SSs2'] + n]
+            sig = np.zeros(kk)
+            for r in range(r_max):
+                use = r < n_eff
+                sig += np.where(use, s_list[r] * s_list[r] / np.where(use, SSs2[r], 1.0), 0.0)
+            last = (n_eff - 1).astype(int)[None, :]
+            secv = np.take_along_axis(g[row['sum_e_cv2']:row['sum_e_cv2'] + n], last, 0)[0]
+            sumw = np.take_along_axis(g[row['sum_w']:row['sum_w'] + n], last, 0)[0]
+            sigma2 = secv / (sumw - g[row['SSp']]) * (1.0 + ws * sig)
+            swy = float((ws * yk).sum())
+            val = float((ws * sigma2).sum()) + float((ws * yk * yk).sum()) - swy * y
+            cf = math.sqrt(abs(val)) / sw
+        jv = None
+        if jac:
+            slope = self._slopes(g, kk)
+            dxs = dx[:, idx]
+            if self._diag_q:
+                ddx = g[self._sl_Dd] * dxs
+            else:
+                dmat = g[self._sl['D']].reshape(n, n, kk)
+                ddx = (dmat * dxs[:, None, :]).sum(0)
+            if self._gauss:
+                dwdq = -0.5 * ws
+            else:
+                dwdq = -0.5 * (1.0 - 0.25 * q[idx])
+            dwdx = 2.0 * dwdq * ddx                    # (n, kk)
+            sum_dwdx = dwdx.sum(1)
+            acc = (yk * dwdx).sum(1) + (ws * slope).sum(1)
+            jv = -y / sw * sum_dwdx + acc / sw
+        return y, cf, jv
+
+    def _slopes(self, g: FloatArray, kk: int) -> FloatArray:
+        """
+        Return the slopes sum_r beta_r ds_r/dx of a block, shape (n, kk).
+
+        ds_r/dx = a_r with a_r = u_r - sum_{j<r} (u_r . p_j) a_j, which is the recursion of
+        lwpr_aux_compute_projection_d written on row vectors.
+        """
+        n = self._n_in
+        U = g[self._sl['U']].reshape(n, n, kk)
+        P = g[self._sl['P']].reshape(n, n, kk)
+        bp = g[self._row['beta_p']:self._row['beta_p'] + n]
+        a_list: list[FloatArray] = []
+        slope = np.zeros((n, kk))
+        for r in range(n):
+            a = U[r].copy()
+            for j in range(r):
+                a -= (U[r] * P[j]).sum(0) * a_list[j]
+            a_list.append(a)
+            slope += bp[r] * a
+        return slope
+
+    def _xn_from(self, x: Any) -> FloatArray:
+        x = self._check_x(x)
+        return (x / self._p['norm_in'])[:, None]
+
+    def predict(self, x: npt.ArrayLike, cutoff: float = 0.001) -> FloatArray:
+        """
+        Predict the outputs at x.
+
+        Parameters
+        ----------
+        x : array_like, shape (n_in,)
+            Query input.
+        cutoff : float, default 0.001
+            RFs with activation <= cutoff are ignored (the C examples use 0.001, the old
+            Python binding 0).
+
+        Returns
+        -------
+        ndarray, shape (n_out,)
+            Weighted mean of the trustworthy RFs' local linear predictions, 0 where none
+            contributes.
+
+        """
+        xn = self._xn_from(x)
+        c = self._check_cutoff(cutoff)
+        out = np.empty(self._n_out)
+        for d in range(self._n_out):
+            out[d] = self._predict_one(d, xn, c, False, False)[0]
+        return out * self._p['norm_out']
+
+    def predict_conf(self, x: npt.ArrayLike,
+                     cutoff: float = 0.001) -> tuple[FloatArray, FloatArray]:
+        """
+        Predict the outputs at x and their confidence (§2.8).
+
+        Returns
+        -------
+        y : ndarray, shape (n_out,)
+        conf : ndarray, shape (n_out,)
+            A predictive standard deviation including the noise (not a 95 % bound); 1e20 where
+            no RF contributes.
+
+        """
+        xn = self._xn_from(x)
+        c = self._check_cutoff(cutoff)
+        y = np.empty(self._n_out)
+        conf = np.empty(self._n_out)
+        for d in range(self._n_out):
+            y[d], conf[d], _ = self._predict_one(d, xn, c, True, False)
+        no = self._p['norm_out']
+        return y * no, conf * no
+
+    def predict_J(self, x: npt.ArrayLike,
+                  cutoff: float = 0.001) -> tuple[FloatArray, FloatArray]:
+        """
+        Predict the outputs at x and the Jacobian dy/dx of the prediction (§2.8).
+
+        Returns
+        -------
+        y : ndarray, shape (n_out,)
+        J : ndarray, shape (n_out, n_in)
+            Derivative of the prediction with respect to the raw input (includes the
+            norm_out / norm_in scaling).
+
+        """
+        xn = self._xn_from(x)
+        c = self._check_cutoff(cutoff)
+        y = np.empty(self._n_out)
+        jac = np.empty((self._n_out, self._n_in))
+        for d in range(self._n_out):
+            y[d], _, jv = self._predict_one(d, xn, c, False, True)
+            jac[d] = jv
+        no = self._p['norm_out']
+        return y * no, jac * no[:, None] / self._p['norm_in'][None, :]
+
+    def predict_batch(self, X: npt.ArrayLike, cutoff: float = 0.001) -> FloatArray:
+        """
+        Predict many inputs at once.
+
+        Parameters
+        ----------
+        X : array_like, shape (n_queries, n_in)
+        cutoff : float, default 0.001
+
+        Returns
+        -------
+        ndarray, shape (n_queries, n_out)
+            Same values as calling :meth:`predict` on every row (to rounding: the local
+            models are evaluated through their slopes and the distances are expanded).
+
+        """
+        a = np.asarray(X, dtype=float)
+        if a.ndim == 1 and self._n_in == 1:
+            a = a[:, None]
+        if a.ndim != 2 or a.shape[1] != self._n_in:
+            raise ValueError(f'X must have shape (n_queries, {self._n_in}), got {a.shape}')
+        if not np.isfinite(a).all():
+            raise ValueError('X must be finite (no NaN or infinity)')
+        c = self._check_cutoff(cutoff)
+        xn = a / self._p['norm_in']
+        out = np.zeros((a.shape[0], self._n_out))
+        chunk = 8192
+        for d in range(self._n_out):
+            cache = self._batch_cache(d)
+            if cache is None:
+                continue
+            for start in range(0, a.shape[0], chunk):
+                out[start:start + chunk, d] = self._batch_chunk(cache, xn[start:start + chunk],
+                                                                c)
+        return out * self._p['norm_out']
+
+    def _batch_cache(self, d: int) -> tuple[FloatArray, ...] | None:
+        """Per-sub-model arrays for batch prediction, recomputed after each update."""
+        cached = self._slope_cache[d]
+        if cached is not None and cached[0] == self._version:
+            return cached[1] if cached[1] is None else cached[1:]
+        st = self._state[d]
+        k = self._k[d]
+        trust = np.flatnonzero(st[self._row['trustworthy'], :k] > 0.0)
+        if trust.size == 0:
+            self._slope_cache[d] = (self._version, None)  # type: ignore[assignment]
+            return None
+        n = self._n_in
+        g = st.take(trust, axis=1)
+        kk = trust.size
+        c = g[self._sl['c']]                                   # (n, kk)
+        D = g[self._sl['D']].reshape(n, n, kk)
+        slope = self._slopes(g, kk)
+        mean_x = g[self._sl['mean_x']]
+        offset = g[self._row['beta0']] - (slope * mean_x).sum(0)
+        # q = x^T D x - 2 x^T D c + c^T D c, as a matrix product over queries.
+        dq = D.reshape(n * n, kk)                               # row i*n+j: D_ij
+        dc = (D * c[None, :, :]).sum(1)                         # (D c)_i
+        cdc = (c * dc).sum(0)
+        res = (dq.T.copy(), (-2.0 * dc).T.copy(), cdc, slope.T.copy(), offset)
+        self._slope_cache[d] = (self._version,) + res  # type: ignore[assignment]
+        return res
+
+    def _batch_chunk(self, cache: tuple[FloatArray, ...], xn: FloatArray,
+                     cutoff: float) -> FloatArray:
+        dq, m2dc, cdc, slope, offset = cache
+        n = self._n_in
+        b = xn.shape[0]
+        xx = (xn[:, :, None] * xn[:, None, :]).reshape(b, n * n)
+        q = xx @ dq.T + xn @ m2dc.T
+        q += cdc
+        np.maximum(q, 0.0, out=q)
+        if self._gauss:
+            q *= -0.5
+            w = np.exp(q, out=q)
+        else:
+            t = 1.0 - 0.25 * q
+            np.maximum(t, 0.0, out=t)
+            w = np.multiply(t, t, out=t)
+        w[w <= cutoff] = 0.0
+        yk = xn @ slope.T
+        yk += offset
+        sw = w.sum(1)
+        num = (w * yk).sum(1)
+        out = np.zeros(b)
+        np.divide(num, sw, out=out, where=sw > 0.0)
+        return out
+
+    # ------------------------------------------------------------------ persistence
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """
+        Write the model to ``path`` in the package's versioned .npz format, atomically.
+
+        The file is written to a temporary file in the same directory, flushed to disk and
+        renamed over ``path``, so a crash leaves either the old or the new file.
+        """
+        arrays: dict[str, np.ndarray] = {
+            'format': np.array(FORMAT_NAME),
+            'version': np.array(FORMAT_VERSION, dtype=np.int64),
+            'n_in': np.array(self._n_in, dtype=np.int64),
+            'n_out': np.array(self._n_out, dtype=np.int64),
+            'n_data': np.array(self.n_data, dtype=np.int64),
+            'mean_x': self.mean_x.copy(),
+            'var_x': self.var_x.copy(),
+            'num_rfs': np.array(self._k, dtype=np.int64),
+            'n_pruned': np.array(self._n_pruned, dtype=np.int64),
+        }
+        scal = {}
+        for k, v in self._p.items():
+            if isinstance(v, np.ndarray):
+                arrays['param_' + k] = v.copy()
+            else:
+                scal[k] = v
+        arrays['params_json'] = np.array(json.dumps(scal, sort_keys=True))
+        for d in range(self._n_out):
+            st = self._state[d][:, :self._k[d]]
+            for name in _SAVED_FIELDS:
+                a, b, _ = self._layout[name]
+                arrays[f'rf{d}_{name}'] = st[a:b].copy()
+        buf = io.BytesIO()
+        np.savez(buf, **arrays)
+        data = buf.getvalue()
+        path = os.fspath(path)
+        directory = os.path.dirname(os.path.abspath(path))
+        fd, tmp = tempfile.mkstemp(prefix='.lwpr-', suffix='.tmp', dir=directory)
+        try:
+            with os.fdopen(fd, 'wb') as f:
+                f.write(data)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+            raise
+        try:
+            dfd = os.open(directory, os.O_RDONLY)
+        except OSError:
+            return
+        try:
+            os.fsync(dfd)
+        except OSError:
+            pass
+        finally:
+            os.close(dfd)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> LWPR:
+        """
+        Read a model written by :meth:`save`.
+
+        Raises
+        ------
+        ValueError
+            If the file is truncated, corrupt, not an LWPR file of this package or of another
+            format version.  Nothing is modified: a new model is returned only on success.
+        FileNotFoundError
+            If ``path`` does not exist.
+
+        """
+        path = os.fspath(path)
+        with open(path, 'rb') as f:
+            raw = f.read()
+        try:
+            with np.load(io.BytesIO(raw), allow_pickle=False) as z:
+                data = {k: z[k] for k in z.files}
+        except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError) as exc:
+            raise ValueError(f'{path}: not a readable LWPR model file ({exc})') from None
+        try:
+            fmt = str(data['format'])
+            version = int(data['version'])
+        except (KeyError, TypeError, ValueError):
+            raise ValueError(f'{path}: not an LWPR model file of {FORMAT_NAME}') from None
+        if fmt != FORMAT_NAME:
+            raise ValueError(f'{path}: not an LWPR model file ({fmt!r})')
+        if version != FORMAT_VERSION:
+            raise ValueError(f'{path}: unsupported LWPR file version {version} '
+                             f'(this code reads version {FORMAT_VERSION})')
+        try:
+            return cls._from_arrays(data)
+        except (KeyError, TypeError, ValueError, json.JSONDecodeError) as exc:
+            raise ValueError(f'{path}: corrupt LWPR model file ({exc})') from None
+
+    @classmethod
+    def _from_arrays(cls, data: dict[str, np.ndarray]) -> LWPR:
+        n_in = int(data['n_in'])
+        n_out = int(data['n_out'])
+        scal = json.loads(str(data['params_json']))
+        if not isinstance(scal, dict):
+            raise ValueError('params_json is not a dict')
+        params: dict[str, Any] = dict(scal)
+        for name in ('norm_in', 'norm_out', 'init_alpha', 'init_D'):
+            params[name] = np.array(data['param_' + name], dtype=float)
+        model = cls(n_in, n_out, **params)
+        init_m = np.array(data['param_init_M'], dtype=float)
+        if init_m.shape != (n_in, n_in) or not np.all(np.isfinite(init_m)):
+            raise ValueError('param_init_M has the wrong shape')
+        model._p['init_M'] = init_m
+        model._fresh = model._fresh_column()
+        model.n_data = int(data['n_data'])
+        model.mean_x = np.array(data['mean_x'], dtype=float).reshape(n_in)
+        model.var_x = np.array(data['var_x'], dtype=float).reshape(n_in)
+        num = np.array(data['num_rfs'], dtype=np.int64).reshape(n_out)
+        pruned = np.array(data['n_pruned'], dtype=np.int64).reshape(n_out)
+        for d in range(n_out):
+            k = int(num[d])
+            if k < 0:
+                raise ValueError('negative RF count')
+            cap = max(_GROW, -(-k // _GROW) * _GROW)
+            st = np.zeros((model._n_rows, cap))
+            for name in _SAVED_FIELDS:
+                a, b, _ = model._layout[name]
+                arr = np.asarray(data[f'rf{d}_{name}'])
+                if arr.shape != (b - a, k) or arr.dtype != np.float64:
+                    raise ValueError(f'rf{d}_{name} has shape {arr.shape}, '
+                                     f'expected {(b - a, k)}')
+                if not np.all(np.isfinite(arr)):
+                    raise ValueError(f'rf{d}_{name} is not finite')
+                st[a:b, :k] = arr
+            n_reg = st[model._row['n_reg'], :k]
+            if np.any((n_reg < 1) | (n_reg > n_in) | (n_reg != np.round(n_reg))):
+                raise ValueError('invalid number of projections')
+            model._state[d] = st
+            model._k[d] = k
+            model._n_pruned[d] = int(pruned[d])
+            model._refresh_caches(d)
+        return model
+
+    def _refresh_caches(self, d: int) -> None:
+        """Recompute the derived fields beta_p and n_eff of every RF of output d."""
+        st = self._state[d]
+        k = self._k[d]
+        n = self._n_in
+        row = self._row
+        n_reg = st[row['n_reg'], :k].astype(int)
+        cols = np.arange(k)
+        nd_last = st[row['n_data'] + n_reg - 1, cols] if k else np.zeros(0)
+        n_eff = n_reg - (nd_last <= self._two_n)
+        st[row['n_eff'], :k] = n_eff
+        bp = st[row['beta']:row['beta'] + n, :k] * (self._r_index < n_eff[None, :])
+        st[row['beta_p']:row['beta_p'] + n, :k] = bp
