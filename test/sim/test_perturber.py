@@ -8,9 +8,9 @@ import pytest
 from vsa_ros.sim.perturber import (
     ContactModel,
     ForceTorqueSensor,
+    minimum_jerk,
     Perturber,
     RandomPerturbation,
-    minimum_jerk,
 )
 
 CENTRE = np.array([0.05, 0.30])

@@ -1,5 +1,5 @@
 """
-Message <-> numpy conversions for the vsa_ros nodes (style.md: nodes keep conversion in one module).
+Message <-> numpy conversions of the vsa_ros nodes (style.md: conversion lives in one module).
 
 Every function here only converts units and containers; the maths lives in vsa_ros.core.
 Sections are owned by the node that needs them; keep to your own section when adding functions.
@@ -14,8 +14,9 @@ from geometry_msgs.msg import PoseStamped, WrenchStamped
 import numpy as np
 import numpy.typing as npt
 from std_msgs.msg import ColorRGBA
-from vsa_interfaces.msg import CartesianStiffness
 from visualization_msgs.msg import Marker
+
+from vsa_interfaces.msg import CartesianStiffness
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -219,7 +220,7 @@ def ellipse_marker(stamp: Time, frame_id: str, namespace: str, marker_id: int,
     Return a flat CYLINDER marker drawing a stiffness ellipse.
 
     The cylinder's diameters are 2 * semi_axes * scale, i.e. ``scale`` metres of drawing per N/m
-    of stiffness (a 300 N/m principal stiffness at scale 2e-4 m per N/m is a 6 cm semi-axis);
+    of stiffness (a 300 N/m principal stiffness at scale 5e-4 m per N/m is a 15 cm semi-axis);
     non-positive semi-axes (not a spring) are drawn with a tiny diameter.
 
     Parameters

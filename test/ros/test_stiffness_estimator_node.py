@@ -1,0 +1,215 @@
+"""In-process tests of the stiffness_estimator node: synthetic wrench and pose in, K_c out."""
+
+import contextlib
+import math
+import threading
+import time
+
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+import numpy as np
+import pytest
+from rclpy.exceptions import InvalidParameterValueException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import Marker
+
+from vsa_interfaces.msg import CartesianStiffness
+from vsa_ros.nodes.conversions import (
+    make_cartesian_stiffness,
+    make_pose,
+    make_wrench,
+    seconds_to_stamp,
+)
+from vsa_ros.nodes.stiffness_estimator_node import StiffnessEstimatorNode
+
+K_TRUE = np.array([[300.0, 40.0], [40.0, 120.0]])
+EQUILIBRIUM = np.array([0.10, 0.30])
+BIAS = np.array([0.2, -0.1])
+K_COMMANDED = np.array([[310.0, 0.0], [0.0, 110.0]])
+
+
+@contextlib.contextmanager
+def spinning(executor):
+    """Spin the executor in a thread; shut it down and join the thread afterwards."""
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        executor.shutdown(timeout_sec=2.0)
+        thread.join(timeout=5.0)
+        assert not thread.is_alive()
+
+
+def wait_for(predicate, timeout=10.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.01)
+    return predicate()
+
+
+class Harness:
+    """Publishers of wrench, pose and commanded stiffness; recorders of the node's outputs."""
+
+    def __init__(self, context, executor, **overrides):
+        params = {'min_samples': 20, 'publish_rate': 20.0, 'pairing_tolerance': 0.0005,
+                  'stale_timeout': 5.0}
+        params.update(overrides)
+        self.node = StiffnessEstimatorNode(
+            context=context,
+            parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+        self.io = Node('estimator_test_io', context=context)
+        self.wrench_pub = self.io.create_publisher(WrenchStamped, 'wrench', 1000)
+        self.pose_pub = self.io.create_publisher(PoseStamped, 'pose', 1000)
+        self.commanded_pub = self.io.create_publisher(CartesianStiffness,
+                                                      'commanded_stiffness', 10)
+        self.estimates = []
+        self.markers = []
+        self.io.create_subscription(CartesianStiffness, 'estimated_stiffness',
+                                    self.estimates.append, 100)
+        self.io.create_subscription(Marker, 'stiffness_ellipses', self.markers.append, 100)
+        self.reset_client = self.io.create_client(Trigger, 'stiffness_estimator/reset')
+        executor.add_node(self.node)
+        executor.add_node(self.io)
+        assert wait_for(lambda: self.wrench_pub.get_subscription_count() == 1
+                        and self.pose_pub.get_subscription_count() == 1
+                        and self.commanded_pub.get_subscription_count() == 1, 5.0)
+
+    def now(self):
+        return self.node.get_clock().now().nanoseconds * 1e-9
+
+    def publish(self, stamp, position, force):
+        ros_stamp = seconds_to_stamp(stamp)
+        self.pose_pub.publish(make_pose(ros_stamp, 'base', position))
+        self.wrench_pub.publish(make_wrench(ros_stamp, 'base', force))
+
+    def publish_in_turn(self, stamp, position=None, force=None):
+        """Publish pose then wrench, each only after the node has taken the previous one."""
+        ros_stamp = seconds_to_stamp(stamp)
+        for topic, value in (('pose', position), ('wrench', force)):
+            if value is None:
+                continue
+            count = self.node.received[topic]
+            if topic == 'pose':
+                self.pose_pub.publish(make_pose(ros_stamp, 'base', value))
+            else:
+                self.wrench_pub.publish(make_wrench(ros_stamp, 'base', value))
+            assert wait_for(lambda: self.node.received[topic] == count + 1, 5.0)
+
+    def publish_synthetic(self, n, seed=0, start=None, noise=0.02):
+        rng = np.random.default_rng(seed)
+        start = self.now() if start is None else start
+        for i in range(n):
+            dx = rng.uniform(-0.015, 0.015, size=2)
+            force = K_TRUE @ dx + BIAS + rng.normal(0.0, noise, size=2)
+            self.publish(start + 0.002 * i, EQUILIBRIUM + dx, force)
+            if i % 10 == 9:
+                time.sleep(0.01)  # about the sensor's own rate, 1 kHz
+        return start + 0.002 * (n - 1)
+
+
+def major_axis_angle(k):
+    """Major-axis angle of a symmetric 2x2 matrix, closed form 0.5 atan2(2 k12, k11 - k22)."""
+    return 0.5 * math.atan2(2.0 * k[0, 1], k[0, 0] - k[1, 1])
+
+
+def test_estimate_from_synthetic_wrench_and_pose(ros_context, ros_executor):
+    harness = Harness(ros_context, ros_executor)
+    with spinning(ros_executor):
+        harness.commanded_pub.publish(make_cartesian_stiffness(
+            seconds_to_stamp(harness.now()), 'base', K_COMMANDED, 'commanded'))
+        time.sleep(0.1)
+        harness.publish_synthetic(300)
+        assert wait_for(lambda: any(m.n_samples == 300 for m in harness.estimates))
+        assert wait_for(lambda: {m.ns for m in harness.markers} >= {'estimated', 'commanded'})
+    final = [m for m in harness.estimates if m.n_samples == 300][-1]
+    assert final.source == 'estimated'
+    # 300 samples, 1.5 cm excitation, 0.02 N noise: standard errors about 0.5 N/m, so 2 % is
+    # a loose bound that still catches a wrong sign, a missing bias or a mispairing.
+    estimate = np.array([[final.k11, final.k12], [final.k12, final.k22]])
+    np.testing.assert_allclose(estimate, K_TRUE, atol=0.02 * 300.0)
+    assert 0.0 < final.std_k11 < 2.0 and 0.0 < final.std_k22 < 2.0
+    assert final.residual_rms == pytest.approx(0.02, rel=0.3)
+    assert final.r_squared > 0.999
+    assert 1.0 <= final.condition_number < 2.0
+    expected_error = math.degrees(abs(major_axis_angle(K_TRUE) - major_axis_angle(K_COMMANDED)))
+    assert final.orientation_error_deg == pytest.approx(expected_error, abs=0.3)
+    assert harness.node.dropped == {'nan': 0, 'stale': 0, 'out_of_order': 0, 'unpaired': 0}
+    marker = [m for m in harness.markers if m.ns == 'estimated'][-1]
+    assert marker.type == Marker.CYLINDER
+    # Diameter = 2 * largest principal stiffness * marker_scale (5e-4 m per N/m by default).
+    largest = np.linalg.eigvalsh(K_TRUE)[-1]
+    assert marker.scale.x == pytest.approx(2.0 * largest * 5e-4, rel=0.03)
+    assert marker.pose.position.x == pytest.approx(EQUILIBRIUM[0], abs=0.002)
+
+
+def test_nan_stale_out_of_order_and_unpaired_are_dropped_and_counted(ros_context, ros_executor):
+    harness = Harness(ros_context, ros_executor)
+    with spinning(ros_executor):
+        t0 = harness.now()
+        send = harness.publish_in_turn
+        send(t0, EQUILIBRIUM, [1.0, 2.0])                       # good pair
+        send(t0 + 0.01, EQUILIBRIUM, [math.nan, 2.0])           # NaN wrench
+        send(t0 + 0.02, [math.inf, 0.3], [1.0, 2.0])            # inf pose
+        send(t0 - 30.0, EQUILIBRIUM, [1.0, 2.0])                # stale (both)
+        send(t0 + 0.03, EQUILIBRIUM, [1.0, 2.0])                # good pair
+        send(t0 + 0.025, EQUILIBRIUM, [1.0, 2.0])               # out of order (both)
+        send(t0 + 0.04, force=[1.0, 2.0])                       # wrench without pose
+        send(t0 + 0.05, EQUILIBRIUM, [1.0, 2.0])                # good pair
+    # The pose at 0.01 (its wrench was NaN), the wrench at 0.02 (its pose was inf) and the
+    # lone wrench at 0.04 expire unpaired when later messages arrive.
+    assert harness.node.dropped == {'nan': 2, 'stale': 2, 'out_of_order': 2, 'unpaired': 3}
+    assert harness.node.n_paired == 3
+    assert harness.node._estimator.n_samples == 3
+
+
+def test_reset_forgets_samples(ros_context, ros_executor):
+    harness = Harness(ros_context, ros_executor)
+    with spinning(ros_executor):
+        last = harness.publish_synthetic(60, seed=2)
+        assert wait_for(lambda: harness.node._estimator.n_samples == 60)
+        assert wait_for(lambda: len(harness.estimates) > 0)
+        assert harness.reset_client.wait_for_service(timeout_sec=5.0)
+        future = harness.reset_client.call_async(Trigger.Request())
+        assert wait_for(future.done)
+        response = future.result()
+        assert response.success and '60' in response.message
+        assert harness.node._estimator.n_samples == 0
+        count = len(harness.estimates)
+        time.sleep(0.3)
+        # Below min_samples after the reset: nothing new is published.
+        assert len(harness.estimates) == count
+        # Old stamps are accepted again after a reset (a replayed run starts over).
+        harness.publish_synthetic(30, seed=3, start=last - 0.5)
+        assert wait_for(lambda: any(m.n_samples == 30 for m in harness.estimates))
+    assert harness.node.dropped['out_of_order'] == 0
+
+
+def test_parameters_are_validated(ros_context):
+    with pytest.raises(ValueError, match='window'):
+        StiffnessEstimatorNode(context=ros_context,
+                               parameter_overrides=[Parameter('window', value=2),
+                                                    Parameter('min_samples', value=3)])
+    with pytest.raises(ValueError, match='loss'):
+        StiffnessEstimatorNode(context=ros_context,
+                               parameter_overrides=[Parameter('loss', value='bogus')])
+    with pytest.raises(ValueError, match='equilibrium'):
+        StiffnessEstimatorNode(context=ros_context,
+                               parameter_overrides=[Parameter('equilibrium', value=[0.1])])
+    with pytest.raises(InvalidParameterValueException):
+        StiffnessEstimatorNode(context=ros_context,
+                               parameter_overrides=[Parameter('publish_rate', value=-1.0)])
+    node = StiffnessEstimatorNode(
+        context=ros_context,
+        parameter_overrides=[Parameter('equilibrium', value=[0.1, 0.3]),
+                             Parameter('loss', value='huber')])
+    try:
+        np.testing.assert_array_equal(node._estimator.equilibrium, [0.1, 0.3])
+        assert node.get_parameter('loss').value == 'huber'
+        descriptor = node.describe_parameter('pairing_tolerance')
+        assert descriptor.read_only and descriptor.description
+    finally:
+        node.destroy_node()

@@ -1,0 +1,341 @@
+"""
+stiffness_estimator: Cartesian stiffness of the end effector from F/T and pose (method.md 16-21).
+
+Subscribes
+    ``wrench`` (geometry_msgs/WrenchStamped): force applied *to* the end effector in the arm's
+    base frame [N] (set ``reaction_wrench`` when the sensor reports the end effector's reaction);
+    ``pose`` (geometry_msgs/PoseStamped): end-effector position [m];
+    ``commanded_stiffness`` (vsa_interfaces/CartesianStiffness): the reference for the
+    orientation error and the commanded ellipse.
+Publishes
+    ``estimated_stiffness`` (vsa_interfaces/CartesianStiffness, source "estimated") with standard
+    errors, residual RMS, R^2, condition number, sample count and the orientation error to the
+    commanded matrix [deg] (NaN until one is received);
+    ``stiffness_ellipses`` (visualization_msgs/Marker): flat CYLINDER markers, namespace
+    "estimated" (id 0) and "commanded" (id 1), diameters 2 * principal stiffness *
+    ``marker_scale`` [m per N/m], centred on the mean end-effector position.
+Services
+    ``~/reset`` (std_srvs/Trigger): forget all samples and counters.
+
+Wrench and pose messages are paired by header stamp (nearest within ``pairing_tolerance``).
+Messages are dropped, counted in ``dropped`` and reported in a throttled warning when they contain
+NaN or inf (``nan``), when their stamp is further than ``stale_timeout`` from the node clock
+(``stale``; stamps in the future count too), when their stamp is older than the previous
+message's on the same topic or than the last paired sample (``out_of_order``), or when no partner
+arrives in time (``unpaired``).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+import math
+from typing import Any
+
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+import numpy as np
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+)
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import Marker
+
+from vsa_interfaces.msg import CartesianStiffness
+from vsa_ros.core.estimation import ellipse, OnlineStiffnessEstimator, orientation_error
+from vsa_ros.nodes.conversions import (
+    ellipse_marker,
+    make_cartesian_stiffness,
+    pose_position_xy,
+    stamp_to_seconds,
+    stiffness_matrix,
+    wrench_force_xy,
+)
+
+DROP_REASONS = ('nan', 'stale', 'out_of_order', 'unpaired')
+_BUFFER = 200  # unpaired messages kept per topic while waiting for a partner
+_ESTIMATED_COLOR = (0.1, 0.4, 1.0, 0.6)
+_COMMANDED_COLOR = (1.0, 0.5, 0.0, 0.4)
+
+
+def _float_range(low: float, high: float) -> list[FloatingPointRange]:
+    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+
+
+class StiffnessEstimatorNode(Node):
+    """
+    Estimate K_c online from paired wrench and pose messages.
+
+    Parameters
+    ----------
+    **kwargs
+        Passed to rclpy's Node (``context=``, ``parameter_overrides=``, ...).
+
+    Raises
+    ------
+    ValueError
+        On an invalid parameter value, naming the parameter.
+
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('stiffness_estimator', **kwargs)
+        p = self._declare_parameters()
+        try:
+            self._estimator = OnlineStiffnessEstimator(
+                window=p['window'] or None,
+                forgetting=p['forgetting'],
+                max_age=p['max_age'] or None,
+                equilibrium=p['equilibrium'] if p['equilibrium'] else None,
+                loss=p['loss'],
+                fit_bias=p['fit_bias'])
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f'invalid estimator parameter (window, forgetting, max_age, '
+                             f'equilibrium, loss, fit_bias): {exc}') from exc
+        self._params = p
+        self._force_sign = -1.0 if p['reaction_wrench'] else 1.0
+        self._commanded: np.ndarray | None = None
+        self.dropped = dict.fromkeys(DROP_REASONS, 0)
+        self.n_paired = 0
+        self.received = {'wrench': 0, 'pose': 0}
+        self.last_estimate = None
+        self._reset_streams()
+
+        # Deep queues: a burst (a bag replay, a stalled executor) must not silently lose samples.
+        qos = p['queue_depth']
+        self.create_subscription(WrenchStamped, 'wrench', self._on_wrench, qos)
+        self.create_subscription(PoseStamped, 'pose', self._on_pose, qos)
+        self.create_subscription(CartesianStiffness, 'commanded_stiffness',
+                                 self._on_commanded, 10)
+        self._estimate_pub = self.create_publisher(CartesianStiffness, 'estimated_stiffness', 10)
+        self._marker_pub = self.create_publisher(Marker, 'stiffness_ellipses', 10)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self.create_timer(1.0 / p['publish_rate'], self._on_timer)
+
+    # -- parameters -------------------------------------------------------------------------
+
+    def _declare_parameters(self) -> dict[str, Any]:
+        double, integer = ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_INTEGER
+        specs: list[tuple[str, Any, str, dict[str, Any]]] = [
+            ('frame_id', 'base_link', 'frame of the published stiffness and markers', {}),
+            ('pairing_tolerance', 0.002,
+             'largest stamp difference of a paired wrench and pose [s]',
+             {'floating_point_range': _float_range(0.0, 1.0)}),
+            ('stale_timeout', 1.0, 'drop messages whose stamp is further than this from now [s]',
+             {'floating_point_range': _float_range(1e-3, 3600.0)}),
+            ('window', 1000, 'newest samples kept for the estimate; 0 for no count limit',
+             {'integer_range': [IntegerRange(from_value=0, to_value=100000, step=1)]}),
+            ('forgetting', 1.0, 'exponential forgetting per sample, (0, 1]; 1 for none',
+             {'floating_point_range': _float_range(0.0, 1.0)}),
+            ('max_age', 0.0, 'drop samples older than this [s]; 0 for no age limit',
+             {'floating_point_range': _float_range(0.0, 3600.0)}),
+            ('min_samples', 50, 'samples needed before an estimate is published',
+             {'integer_range': [IntegerRange(from_value=3, to_value=100000, step=1)]}),
+            ('loss', 'linear', "least-squares loss: 'linear' (eq. 18), 'huber', 'soft_l1', "
+             "'cauchy'", {}),
+            ('fit_bias', True, 'fit a constant force offset (F/T bias and unknown equilibrium)',
+             {}),
+            ('equilibrium', Parameter.Type.DOUBLE_ARRAY,
+             'known equilibrium (x, y) [m]; unset or empty for unknown (fitted with the bias)',
+             {'type': ParameterType.PARAMETER_DOUBLE_ARRAY}),
+            ('reaction_wrench', False,
+             "the wrench is the end effector's reaction on the sensor: negate it", {}),
+            ('queue_depth', 1000, 'subscription queue depth of wrench and pose',
+             {'integer_range': [IntegerRange(from_value=1, to_value=100000, step=1)]}),
+            ('publish_rate', 5.0, 'estimate and publish rate [Hz]',
+             {'floating_point_range': _float_range(0.01, 1000.0)}),
+            ('marker_scale', 5.0e-4, 'ellipse drawing scale [m per N/m]',
+             {'floating_point_range': _float_range(1e-9, 1.0)}),
+            ('marker_thickness', 0.002, 'ellipse marker height [m]',
+             {'floating_point_range': _float_range(1e-6, 1.0)}),
+        ]
+        values: dict[str, Any] = {}
+        for name, default, description, extra in specs:
+            descriptor = ParameterDescriptor(description=description, read_only=True, **extra)
+            if isinstance(default, float):
+                descriptor.type = double
+            elif isinstance(default, bool):
+                descriptor.type = ParameterType.PARAMETER_BOOL
+            elif isinstance(default, int):
+                descriptor.type = integer
+            elif isinstance(default, str):
+                descriptor.type = ParameterType.PARAMETER_STRING
+            values[name] = self.declare_parameter(name, default, descriptor).value
+        if values['forgetting'] <= 0.0:
+            raise ValueError(f'forgetting must be in (0, 1], got {values["forgetting"]}')
+        equilibrium = list(values['equilibrium'] or [])
+        values['equilibrium'] = equilibrium
+        if equilibrium and (len(equilibrium) != 2
+                            or not all(math.isfinite(v) for v in equilibrium)):
+            raise ValueError(
+                f'equilibrium must be empty or a finite (x, y) [m], got {equilibrium}')
+        if values['window'] and values['min_samples'] > values['window']:
+            raise ValueError(f'min_samples ({values["min_samples"]}) must be <= window '
+                             f'({values["window"]})')
+        return values
+
+    # -- message handling -------------------------------------------------------------------
+
+    def _reset_streams(self) -> None:
+        self._wrenches: deque[tuple[float, np.ndarray]] = deque()
+        self._poses: deque[tuple[float, np.ndarray]] = deque()
+        self._last_stamp = {'wrench': -math.inf, 'pose': -math.inf}
+        self._last_paired = -math.inf
+
+    def _drop(self, reason: str, topic: str, detail: str) -> None:
+        self.dropped[reason] += 1
+        self.get_logger().warning(
+            f'dropped {topic} message ({reason}): {detail}; dropped so far {self.dropped}',
+            throttle_duration_sec=2.0)
+
+    def _admit(self, topic: str, stamp: float, value: np.ndarray) -> bool:
+        if not np.all(np.isfinite(value)):
+            self._drop('nan', topic, 'NaN or inf value')
+            return False
+        now = self.get_clock().now().nanoseconds * 1e-9
+        if abs(now - stamp) > self._params['stale_timeout']:
+            self._drop('stale', topic, f'stamp {stamp:.3f} s is {now - stamp:.3f} s from now')
+            return False
+        if stamp < self._last_stamp[topic] or stamp < self._last_paired:
+            self._drop('out_of_order', topic,
+                       f'stamp {stamp:.6f} s older than {self._last_stamp[topic]:.6f} s')
+            return False
+        self._last_stamp[topic] = stamp
+        return True
+
+    def _on_wrench(self, msg: WrenchStamped) -> None:
+        self.received['wrench'] += 1
+        stamp = stamp_to_seconds(msg.header.stamp)
+        force = self._force_sign * wrench_force_xy(msg)
+        if self._admit('wrench', stamp, force):
+            self._pair('wrench', stamp, force, self._wrenches, self._poses)
+
+    def _on_pose(self, msg: PoseStamped) -> None:
+        self.received['pose'] += 1
+        stamp = stamp_to_seconds(msg.header.stamp)
+        position = pose_position_xy(msg)
+        if self._admit('pose', stamp, position):
+            self._pair('pose', stamp, position, self._poses, self._wrenches)
+
+    def _pair(self, topic: str, stamp: float, value: np.ndarray,
+              own: deque[tuple[float, np.ndarray]],
+              other: deque[tuple[float, np.ndarray]]) -> None:
+        tolerance = self._params['pairing_tolerance']
+        # Partners older than this message by more than the tolerance can no longer pair
+        # (both streams are in order): expire them.
+        while other and other[0][0] < stamp - tolerance:
+            other.popleft()
+            self._drop('unpaired', 'wrench' if topic == 'pose' else 'pose',
+                       'no partner within pairing_tolerance')
+        best = None
+        for index, (other_stamp, _) in enumerate(other):
+            if abs(other_stamp - stamp) <= tolerance and (
+                    best is None or abs(other_stamp - stamp) < abs(other[best][0] - stamp)):
+                best = index
+        if best is None:
+            own.append((stamp, value))
+            while len(own) > _BUFFER:
+                own.popleft()
+                self._drop('unpaired', topic, 'partner buffer full')
+            return
+        other_stamp, other_value = other[best]
+        for _ in range(best):
+            other.popleft()
+            self._drop('unpaired', 'wrench' if topic == 'pose' else 'pose',
+                       'a later message paired instead')
+        other.popleft()
+        force, position = (value, other_value) if topic == 'wrench' else (other_value, value)
+        sample_stamp = max(stamp, other_stamp)
+        try:
+            self._estimator.add(position, force, stamp=sample_stamp)
+        except ValueError as exc:
+            self._drop('out_of_order', topic, str(exc))
+            return
+        self._last_paired = sample_stamp
+        self.n_paired += 1
+
+    def _on_commanded(self, msg: CartesianStiffness) -> None:
+        matrix = stiffness_matrix(msg)
+        if not np.all(np.isfinite(matrix)):
+            self._drop('nan', 'commanded_stiffness', 'NaN or inf value')
+            return
+        self._commanded = matrix
+
+    # -- estimate ---------------------------------------------------------------------------
+
+    def _on_timer(self) -> None:
+        now = self.get_clock().now()
+        stamp = now.to_msg()
+        frame = self._params['frame_id']
+        if self._estimator.n_samples >= self._params['min_samples']:
+            try:
+                estimate = self._estimator.estimate(now=now.nanoseconds * 1e-9)
+            except ValueError as exc:
+                self.get_logger().warning(f'no estimate: {exc}', throttle_duration_sec=5.0)
+                estimate = None
+            if estimate is not None:
+                self.last_estimate = estimate
+                error = math.nan
+                if self._commanded is not None:
+                    error = orientation_error(self._commanded, estimate.matrix)
+                self._estimate_pub.publish(make_cartesian_stiffness(
+                    stamp, frame, estimate.matrix, 'estimated',
+                    std_errors=estimate.std_errors, residual_rms=estimate.residual_rms,
+                    r_squared=estimate.r_squared, condition_number=estimate.condition_number,
+                    n_samples=estimate.n_samples, orientation_error_deg=error))
+                self._publish_marker(stamp, 'estimated', 0, estimate.reference_position,
+                                     estimate.matrix, _ESTIMATED_COLOR)
+        if self._commanded is not None:
+            centre = (self.last_estimate.reference_position if self.last_estimate is not None
+                      else np.zeros(2))
+            self._publish_marker(stamp, 'commanded', 1, centre, self._commanded,
+                                 _COMMANDED_COLOR)
+
+    def _publish_marker(self, stamp: Any, namespace: str, marker_id: int, centre: np.ndarray,
+                        matrix: np.ndarray, color: tuple[float, float, float, float]) -> None:
+        try:
+            semi_axes, angle = ellipse(matrix)
+        except ValueError as exc:
+            self.get_logger().warning(f'no {namespace} ellipse: {exc}',
+                                      throttle_duration_sec=5.0)
+            return
+        self._marker_pub.publish(ellipse_marker(
+            stamp, self._params['frame_id'], namespace, marker_id, centre, semi_axes, angle,
+            self._params['marker_scale'], self._params['marker_thickness'], color))
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response
+                  ) -> Trigger.Response:
+        discarded = self._estimator.n_samples
+        self._estimator.reset()
+        self._reset_streams()
+        self.dropped = dict.fromkeys(DROP_REASONS, 0)
+        self.n_paired = 0
+        self.received = {'wrench': 0, 'pose': 0}
+        self.last_estimate = None
+        response.success = True
+        response.message = f'discarded {discarded} samples'
+        return response
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the stiffness_estimator node until shutdown."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = StiffnessEstimatorNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
