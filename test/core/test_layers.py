@@ -1,4 +1,4 @@
-"""The layer rule of architecture.md: core imports nothing of ROS, serial, bags or the other layers."""
+"""The layer rule of architecture.md: core imports nothing of ROS, serial, bags or other layers."""
 
 import ast
 from pathlib import Path

@@ -1,0 +1,147 @@
+"""The stiffness_shaper node in-process: the service, applying references, refusals."""
+
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from vsa_interfaces.msg import CartesianStiffness, JointReferences
+from vsa_interfaces.srv import ShapeStiffness
+
+from vsa_ros.core.kinematics import PlanarArm
+from vsa_ros.nodes.stiffness_shaper_node import LATCHED_QOS, StiffnessShaperNode
+
+ARM = PlanarArm([0.1] * 4)
+
+
+@pytest.fixture
+def shaper(ros_context, ros_executor):
+    """Yield (client node, service client, received messages) around a spinning shaper node."""
+    node = StiffnessShaperNode(context=ros_context)
+    client_node = Node('shaper_test_client', context=ros_context)
+    ros_executor.add_node(node)
+    ros_executor.add_node(client_node)
+    received = {'references': [], 'stiffness': []}
+    client_node.create_subscription(JointReferences, 'joint_references',
+                                    received['references'].append, 10)
+    client_node.create_subscription(CartesianStiffness, 'commanded_stiffness',
+                                    received['stiffness'].append, LATCHED_QOS)
+    client = client_node.create_client(ShapeStiffness, '/stiffness_shaper/shape_stiffness')
+    spinner = threading.Thread(target=ros_executor.spin, daemon=True)
+    spinner.start()
+    assert client.wait_for_service(timeout_sec=10.0)
+    yield client, received
+    ros_executor.shutdown(timeout_sec=2.0)
+    spinner.join(timeout=5.0)
+
+
+def call(client, **fields):
+    request = ShapeStiffness.Request(**fields)
+    future = client.call_async(request)
+    deadline = time.monotonic() + 30.0
+    while not future.done():
+        assert time.monotonic() < deadline, 'shape_stiffness did not answer within 30 s'
+        time.sleep(0.005)
+    return future.result()
+
+
+def wait_for(condition, timeout=5.0):
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)
+    return True
+
+
+def test_article_table2_case_is_solved_and_applied(shaper):
+    client, received = shaper
+    # Table 2, case T2-1 of method.md, from its q0.
+    response = call(client, target_x=0.0241, target_y=0.3564, target_kx=60.0, target_ky=350.0,
+                    initial_positions=[1.1472, 1.1272, -0.2472, 0.7154], apply=True)
+    assert response.success, response.message
+    q = np.array(response.joint_positions)
+    k = np.array(response.joint_stiffnesses)
+    # Check the answer independently through the kinematics (eq. 7-10).
+    np.testing.assert_allclose(ARM.fk(q), [0.0241, 0.3564], atol=1e-6)
+    stiffness = ARM.cartesian_stiffness(q, k)
+    assert math.hypot(stiffness[0, 0] - 60.0, stiffness[1, 1] - 350.0) <= 1.7e-4
+    assert response.k11 == pytest.approx(stiffness[0, 0], abs=1e-6)
+    assert response.k22 == pytest.approx(stiffness[1, 1], abs=1e-6)
+    assert np.all((k >= 0.5 - 1e-9) & (k <= 13.0 + 1e-9))
+    assert response.applied
+    assert wait_for(lambda: received['references'] and received['stiffness'])
+    references = received['references'][-1]
+    assert list(references.name) == ['qbmove1', 'qbmove2', 'qbmove3', 'qbmove4']
+    np.testing.assert_allclose(references.position, q)
+    np.testing.assert_allclose(references.stiffness, k)
+    commanded = received['stiffness'][-1]
+    assert commanded.source == 'commanded'
+    assert commanded.k12 == pytest.approx(stiffness[0, 1], abs=1e-6)
+
+
+def test_full_matrix_option_shapes_the_coupling(shaper):
+    client, _ = shaper
+    # The article's commanded experiment matrix, decoupled, at a point where it is reachable.
+    response = call(client, target_x=0.1, target_y=0.25, target_kx=77.0, target_ky=308.0,
+                    full_matrix=True, target_kxy=0.0)
+    assert response.success, response.message
+    stiffness = ARM.cartesian_stiffness(response.joint_positions, response.joint_stiffnesses)
+    np.testing.assert_allclose(stiffness, [[77.0, 0.0], [0.0, 308.0]], atol=1e-3)
+    assert response.k12 == pytest.approx(0.0, abs=1e-3)
+
+
+def test_without_apply_nothing_is_published(shaper):
+    client, received = shaper
+    response = call(client, target_x=0.1125, target_y=0.3198, target_kx=150.0,
+                    target_ky=500.0)
+    assert response.success, response.message
+    assert not response.applied
+    time.sleep(0.3)
+    assert received['references'] == []
+
+
+@pytest.mark.parametrize('fields, words', [
+    ({'target_x': math.nan, 'target_y': 0.2, 'target_kx': 100.0, 'target_ky': 100.0}, 'target'),
+    ({'target_x': 0.1, 'target_y': 0.2, 'target_kx': -5.0, 'target_ky': 100.0}, 'stiffness'),
+    ({'target_x': 0.1, 'target_y': 0.2, 'target_kx': 100.0, 'target_ky': 100.0,
+      'initial_positions': [0.1, 0.2]}, 'initial_positions'),
+])
+def test_malformed_requests_are_refused_with_a_message(shaper, fields, words):
+    client, received = shaper
+    response = call(client, apply=True, **fields)
+    assert not response.success
+    assert words in response.message
+    assert not response.applied
+    time.sleep(0.2)
+    assert received['references'] == []
+
+
+def test_position_outside_workspace_is_reported_unreachable(shaper):
+    client, received = shaper
+    response = call(client, target_x=0.5, target_y=0.1, target_kx=100.0, target_ky=100.0,
+                    apply=True)
+    assert not response.success
+    assert 'workspace' in response.message
+    assert response.n_starts == 0
+    time.sleep(0.2)
+    assert received['references'] == []
+
+
+def test_unreachable_stiffness_returns_best_solution(shaper):
+    client, _ = shaper
+    # 13 N*m/rad on every joint at full reach cannot give 1e6 N/m along the arm's normal.
+    response = call(client, target_x=0.0, target_y=0.35, target_kx=1e6, target_ky=1e6,
+                    n_starts=3)
+    assert not response.success
+    assert 'stiffness' in response.message
+    np.testing.assert_allclose(ARM.fk(response.joint_positions), [0.0, 0.35], atol=1e-6)
+
+
+def test_bad_parameters_refuse_to_start(ros_context):
+    with pytest.raises(ValueError, match='joint_names'):
+        StiffnessShaperNode(context=ros_context, parameter_overrides=[
+            Parameter('joint_names', value=['a', 'b'])])

@@ -1,0 +1,221 @@
+"""
+The `stiffness_shaper` node: serves Cartesian stiffness shaping for a planar arm of VSA joints.
+
+Service `~/shape_stiffness` (vsa_interfaces/srv/ShapeStiffness) runs
+`vsa_ros.core.shaping.shape_stiffness`; with `apply` the solution goes out on `joint_references`
+(vsa_interfaces/msg/JointReferences) for the controller. Every answered request also publishes the
+achieved Cartesian stiffness of the solution on `commanded_stiffness`
+(vsa_interfaces/msg/CartesianStiffness) and an RViz ellipse on `commanded_stiffness_marker`.
+
+A request never crashes the node: malformed targets (NaN, non-positive stiffness, wrong number of
+initial positions) and unreachable ones are answered with success=false and a message.
+
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+
+import numpy as np
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from visualization_msgs.msg import Marker
+from vsa_interfaces.msg import CartesianStiffness, JointReferences
+from vsa_interfaces.srv import ShapeStiffness
+
+from vsa_ros.core.estimation import ellipse
+from vsa_ros.core.kinematics import PlanarArm
+from vsa_ros.core.shaping import shape_stiffness
+from vsa_ros.nodes.conversions import ellipse_marker, make_cartesian_stiffness
+
+#: Latched topics: a late subscriber (RViz, the estimator) still gets the last command.
+LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def _descriptor(description: str, *, read_only: bool = True, float_range=None,
+                integer_range=None) -> ParameterDescriptor:
+    descriptor = ParameterDescriptor(description=description, read_only=read_only)
+    if float_range is not None:
+        descriptor.floating_point_range = [FloatingPointRange(
+            from_value=float(float_range[0]), to_value=float(float_range[1]), step=0.0)]
+    if integer_range is not None:
+        descriptor.integer_range = [IntegerRange(
+            from_value=int(integer_range[0]), to_value=int(integer_range[1]), step=1)]
+    return descriptor
+
+
+class StiffnessShaperNode(Node):
+    """Serve `~/shape_stiffness` for a planar arm described by the node's parameters."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('stiffness_shaper', **kwargs)
+        self.declare_parameter('link_lengths', [0.1, 0.1, 0.1, 0.1], _descriptor(
+            'Link lengths from the base to the end effector [m].'))
+        self.declare_parameter('joint_names', ['qbmove1', 'qbmove2', 'qbmove3', 'qbmove4'],
+                               _descriptor('Joint names, base first, as the controller knows '
+                                           'them; one per link.'))
+        self.declare_parameter('joint_position_limits', [-math.pi, math.pi], _descriptor(
+            'Joint position limits [rad]: (low, high) for all joints, or 2 values per joint.'))
+        self.declare_parameter('joint_stiffness_limits', [0.5, 13.0], _descriptor(
+            'Joint stiffness limits [N*m/rad]: (low, high) for all joints, or 2 per joint.'))
+        self.declare_parameter('initial_stiffness', 5.0, _descriptor(
+            'Joint stiffness the first solve starts from [N*m/rad].', float_range=(0.01, 1e4)))
+        self.declare_parameter('initial_positions', [0.5, 0.5, 0.5, 0.5], _descriptor(
+            'Joint positions the first solve starts from when a request gives none [rad].'))
+        self.declare_parameter('n_starts', 10, _descriptor(
+            'Local solves per request when the request asks for the default (n_starts = 0); 1 '
+            'is a single local solve from the start configuration.', read_only=False,
+            integer_range=(1, 1000)))
+        self.declare_parameter('position_tolerance', 1e-6, _descriptor(
+            'Position error accepted as success [m].', read_only=False,
+            float_range=(1e-12, 0.01)))
+        self.declare_parameter('objective_tolerance', 1e-6, _descriptor(
+            'Eq. 13 norm accepted as success [N/m].', read_only=False, float_range=(1e-12, 1e3)))
+        self.declare_parameter('frame_id', 'base_link', _descriptor(
+            'Frame of the arm base, for the published stiffness and marker.'))
+        self.declare_parameter('marker_scale', 0.0005, _descriptor(
+            'Ellipse marker size per unit of stiffness [m per N/m].', read_only=False,
+            float_range=(1e-9, 1.0)))
+
+        self._arm = self._arm_from_parameters()
+        self._joint_names = list(self.get_parameter('joint_names').value)
+        if len(self._joint_names) != self._arm.n_joints:
+            raise ValueError(f'joint_names has {len(self._joint_names)} names for '
+                             f'{self._arm.n_joints} links')
+        self._frame_id = str(self.get_parameter('frame_id').value)
+        initial = np.asarray(self.get_parameter('initial_positions').value, dtype=float)
+        if initial.shape != (self._arm.n_joints,) or not np.all(np.isfinite(initial)):
+            raise ValueError(f'initial_positions must be {self._arm.n_joints} finite values '
+                             f'[rad], got {initial.tolist()}')
+        stiffness0 = float(self.get_parameter('initial_stiffness').value)
+        # The warm start: the last solution, so consecutive targets move the arm continuously.
+        self._lock = threading.Lock()
+        self._q_last = np.clip(initial, self._arm.joint_limits[:, 0], self._arm.joint_limits[:, 1])
+        self._k_last = np.full(self._arm.n_joints, stiffness0)
+
+        self._references_pub = self.create_publisher(JointReferences, 'joint_references', 10)
+        self._stiffness_pub = self.create_publisher(
+            CartesianStiffness, 'commanded_stiffness', LATCHED_QOS)
+        self._marker_pub = self.create_publisher(Marker, 'commanded_stiffness_marker',
+                                                 LATCHED_QOS)
+        self._service = self.create_service(ShapeStiffness, '~/shape_stiffness', self._on_shape)
+        self.get_logger().info(
+            f'stiffness_shaper ready: {self._arm.n_joints} links '
+            f'{self._arm.link_lengths.tolist()} m, joints {self._joint_names}')
+
+    def _arm_from_parameters(self) -> PlanarArm:
+        links = np.asarray(self.get_parameter('link_lengths').value, dtype=float)
+        n_joints = links.size
+
+        def limits(name: str) -> np.ndarray:
+            values = np.asarray(self.get_parameter(name).value, dtype=float)
+            if values.size == 2:
+                return np.tile(values, (n_joints, 1))
+            if values.size == 2 * n_joints:
+                return values.reshape(n_joints, 2)
+            raise ValueError(f'{name} needs 2 values or 2 per joint ({2 * n_joints}), '
+                             f'got {values.size}')
+
+        return PlanarArm(links, limits('joint_position_limits'), limits('joint_stiffness_limits'))
+
+    def _on_shape(self, request: ShapeStiffness.Request,
+                  response: ShapeStiffness.Response) -> ShapeStiffness.Response:
+        response.joint_names = self._joint_names
+        try:
+            return self._shape(request, response)
+        except ValueError as error:  # malformed request: answer, change nothing
+            response.success = False
+            response.message = f'refused: {error}'
+        except Exception as error:  # noqa: B902 - a request must never take the node down
+            self.get_logger().error(f'shape_stiffness failed: {error!r}')
+            response.success = False
+            response.message = f'internal error: {error!r}'
+        return response
+
+    def _shape(self, request: ShapeStiffness.Request,
+               response: ShapeStiffness.Response) -> ShapeStiffness.Response:
+        target_position = (request.target_x, request.target_y)
+        if request.full_matrix:
+            target_stiffness = [[request.target_kx, request.target_kxy],
+                                [request.target_kxy, request.target_ky]]
+        else:
+            target_stiffness = (request.target_kx, request.target_ky)
+        n_starts = int(request.n_starts) or int(self.get_parameter('n_starts').value)
+        if n_starts < 0:
+            raise ValueError(f'n_starts must be >= 0, got {request.n_starts}')
+        with self._lock:
+            if len(request.initial_positions):
+                q0 = np.asarray(request.initial_positions, dtype=float)
+                if q0.shape != (self._arm.n_joints,):
+                    raise ValueError(f'initial_positions needs {self._arm.n_joints} values, '
+                                     f'got {q0.size}')
+            else:
+                q0 = self._q_last
+            k0 = self._k_last
+        result = shape_stiffness(
+            self._arm, target_position, target_stiffness,
+            weights=(request.weight_x, request.weight_y), q0=q0, k0=k0, n_starts=n_starts,
+            position_tol=float(self.get_parameter('position_tolerance').value),
+            objective_tol=float(self.get_parameter('objective_tolerance').value))
+
+        response.success = bool(result.success)
+        response.message = result.message
+        response.joint_positions = result.q.tolist()
+        response.joint_stiffnesses = result.k.tolist()
+        response.achieved_x, response.achieved_y = (float(v) for v in result.position)
+        response.k11 = float(result.stiffness[0, 0])
+        response.k12 = float(result.stiffness[0, 1])
+        response.k22 = float(result.stiffness[1, 1])
+        response.objective = float(result.norm)
+        response.position_error = float(result.position_error)
+        response.solve_time = float(result.solve_time)
+        response.n_starts = int(result.n_starts)
+        if result.n_starts == 0:  # rejected before solving: nothing to warm start from
+            return response
+        with self._lock:
+            self._q_last, self._k_last = result.q.copy(), result.k.copy()
+        stamp = self.get_clock().now().to_msg()
+        if request.apply:
+            if result.success:
+                references = JointReferences()
+                references.header.stamp = stamp
+                references.header.frame_id = self._frame_id
+                references.name = self._joint_names
+                references.position = result.q.tolist()
+                references.stiffness = result.k.tolist()
+                self._references_pub.publish(references)
+                response.applied = True
+            else:
+                response.message += '; not applied (no successful solution)'
+        if result.success and np.all(np.isfinite(result.stiffness)):
+            self._stiffness_pub.publish(make_cartesian_stiffness(
+                stamp, self._frame_id, result.stiffness, 'commanded'))
+            semi_axes, angle = ellipse(result.stiffness)
+            self._marker_pub.publish(ellipse_marker(
+                stamp, self._frame_id, 'commanded', 0, result.position, semi_axes, angle,
+                scale=float(self.get_parameter('marker_scale').value), thickness=0.002,
+                color=(0.1, 0.4, 1.0, 0.6)))
+        return response
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = StiffnessShaperNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
