@@ -1,0 +1,516 @@
+"""
+Online observer of a qbmove's joint stiffness from measured quantities only.
+
+Inputs are what the driver measures (qbmove-protocol.md §3.1, §3.3): the two motor encoders q1, q2,
+the shaft encoder x [rad] and the two motor currents i1, i2 [A]. Nothing comes from a simulator's
+ground truth.
+
+Principle
+---------
+Motor i holds spring i. At quasi-static conditions its current is the spring torque seen at the
+motor divided by the spring-side torque constant (motor torque constant times gear ratio), plus
+gearbox friction and a sensor offset:
+
+    i_i = c_i sinh(a_i delta_i) + f_i s_i + b_i + noise,     delta_i = x - q_i,
+
+where c_i = +-k_i / kt_i [A] (the sign depends on the board's current sign convention and is
+learned), a_i [rad^-1] is the spring exponent, s_i in {-1, 0, +1} is the direction of motor i's last
+motion (a stalled geared servo keeps the friction of the way it came in; 0 before any motion),
+f_i [A] the Coulomb friction and b_i [A] an offset. The joint stiffness is then eq. (5) with the
+identified springs:
+
+    S = sum_i kt_i |c_i| a_i cosh(a_i delta_i)          [N*m/rad]
+
+Because a spring's torque curve depends only on its own deflection, the identification holds
+under external load too; no unloaded assumption is needed for it.
+
+Identification
+--------------
+Quasi-static samples (all three filtered velocities below ``max_velocity``, or the caller's own
+gate) go into per-spring tables of deflection bins (width ``bin_width``), one per motion
+direction. Each bin keeps the running mean of deflection and current over at most ``bin_memory``
+samples, and a new sample also fades the bins within ``forgetting_radius`` of it by
+(1 - 1 / bin_memory). Old data are thus forgotten only where new data arrive: a joint held at one
+stiffness does not erase what was learned elsewhere on the curve, and a worn spring is re-learnt
+wherever it is used again, even though wear shifts the deflections a given motor pattern
+produces (the training patterns revisit the whole curve). The model above is fitted to the bins by
+weighted least squares: linear in (c, f, b) for a fixed a, with a profiled over
+``exponent_range`` (grid, then bounded scalar refinement).
+
+Absolute scale
+--------------
+Currents and deflections only give the springs in amperes. The absolute scale comes from the
+spring-side torque constant ``torque_constant`` of motor 1 [N*m/A], which must be given (from the
+motor datasheet and gear ratio, or one calibration against a known load); the observer identifies
+the shape (a_i) and the asymmetry of the two springs. Motor 2's constant is
+``torque_constant * torque_constant_ratio``. With ``estimate_torque_ratio=True`` the ratio is
+identified from the torque balance tau_1 + tau_2 = 0 at unloaded quasi-static samples (the caller
+says which samples are unloaded): kt_1 c_1 sinh(a_1 d_1) + kt_2 c_2 sinh(a_2 d_2) = 0 gives
+kt_2 / kt_1 by least squares over the recent pairs (d_1, d_2), using the friction-free fitted curves.
+
+Limits
+------
+- Needs deflection excitation: each spring's populated bins must span ``min_deflection_span``
+  (the training patterns give about +-0.6 rad); until then the estimate is not ``identified`` and
+  the prior model (nominal springs) is used.
+- Quasi-static only: dynamic torques (inertia, shaft damping) are not modelled; the gate drops
+  moving samples.
+- Friction is Coulomb-like per motion direction; a stall anywhere inside the friction band other
+  than its edges shows up as current noise. The current filter of the firmware (§3.3) must have
+  settled, which the velocity gate and the training pattern holds provide.
+- Spring curves are assumed of the sinh form of eq. (5) (a_i and the scale free per spring).
+
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+import math
+
+import numpy as np
+import numpy.typing as npt
+from scipy.optimize import minimize_scalar
+
+from vsa_ros.core.qbmove_model import QbmoveModel, SpringParameters
+
+FloatArray = npt.NDArray[np.float64]
+
+_DIRECTIONS = 3  # table index = motion direction + 1
+_EMPTY = 1e-3  # a bin faded below this many samples' weight counts as empty
+
+
+def _finite(value: float, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise TypeError(f'{name} must be a real number, got {type(value).__name__}')
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f'{name} must be finite, got {value!r}')
+    return value
+
+
+def _positive(value: float, name: str) -> float:
+    value = _finite(value, name)
+    if value <= 0.0:
+        raise ValueError(f'{name} must be > 0, got {value!r}')
+    return value
+
+
+@dataclass(frozen=True)
+class StiffnessObserverConfig:
+    """
+    Settings of a :class:`StiffnessObserver`.
+
+    Parameters
+    ----------
+    torque_constant : float
+        Spring-side torque constant of motor 1, kt * gear ratio [N*m/A]. Required.
+    torque_constant_ratio : float
+        kt_2 / kt_1, the initial (or fixed) value.
+    estimate_torque_ratio : bool
+        Identify kt_2 / kt_1 from the unloaded torque balance.
+    prior : QbmoveModel
+        Model used before enough excitation (nominal springs by default).
+    deflection_range : float
+        Bins cover deflections in [-deflection_range, deflection_range] [rad].
+    bin_width : float
+        Width of a deflection bin [rad].
+    bin_memory : int
+        Samples a bin averages over before it starts forgetting.
+    exponent_range : tuple of float
+        (low, high) search range of the spring exponents a_i [rad^-1].
+    min_deflection_span : float
+        Span of populated deflection bins needed per spring to count as identified [rad].
+    min_bins : int
+        Populated bins needed per spring to count as identified.
+    max_velocity : float
+        Quasi-static gate on the filtered motor and shaft velocities [rad/s].
+    velocity_time_constant : float
+        Time constant of the velocity low-pass filter [s].
+    direction_threshold : float
+        Motion of a motor from its last turning point that sets its friction direction [rad].
+    forgetting_radius : float
+        Bins within this distance of a new sample's bin fade by (1 - 1 / bin_memory) [rad].
+    refit_every : int
+        Accepted samples between automatic refits (call fit() to refit at once).
+    balance_buffer : int
+        Number of recent unloaded (d_1, d_2) pairs kept for the torque-ratio estimate.
+
+    """
+
+    torque_constant: float
+    torque_constant_ratio: float = 1.0
+    estimate_torque_ratio: bool = False
+    prior: QbmoveModel = field(default_factory=QbmoveModel)
+    deflection_range: float = 1.0
+    bin_width: float = 0.01
+    bin_memory: int = 10
+    exponent_range: tuple[float, float] = (3.0, 12.0)
+    min_deflection_span: float = 0.15
+    min_bins: int = 8
+    max_velocity: float = 0.1
+    velocity_time_constant: float = 0.05
+    direction_threshold: float = 0.005
+    forgetting_radius: float = 0.1
+    refit_every: int = 200
+    balance_buffer: int = 2000
+
+    def __post_init__(self) -> None:
+        for name in ('torque_constant', 'torque_constant_ratio', 'deflection_range', 'bin_width',
+                     'min_deflection_span', 'max_velocity', 'velocity_time_constant',
+                     'direction_threshold', 'forgetting_radius'):
+            object.__setattr__(self, name, _positive(getattr(self, name), name))
+        for name in ('bin_memory', 'min_bins', 'refit_every', 'balance_buffer'):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f'{name} must be an int >= 1, got {value!r}')
+        low, high = (_positive(v, 'exponent_range') for v in self.exponent_range)
+        if not low < high:
+            raise ValueError(f'exponent_range must be (low, high) with low < high, got '
+                             f'{self.exponent_range!r}')
+        object.__setattr__(self, 'exponent_range', (low, high))
+        if not isinstance(self.prior, QbmoveModel):
+            raise TypeError(f'prior must be a QbmoveModel, got {type(self.prior).__name__}')
+        if self.bin_width * 4 > self.deflection_range:
+            raise ValueError('bin_width must be at most a quarter of deflection_range')
+
+
+@dataclass(frozen=True)
+class SpringFit:
+    """
+    The identified curve of one spring, i = c sinh(a delta) + f s + b.
+
+    Attributes
+    ----------
+    current_scale : float
+        c [A], signed.
+    exponent : float
+        a [rad^-1].
+    friction : float
+        f [A].
+    offset : float
+        b [A].
+    residual_rms : float
+        Weighted RMS of the current residual over the bins [A].
+    n_bins : int
+        Populated bins used.
+    deflection_span : tuple of float
+        (lowest, highest) populated bin deflection [rad].
+    identified : bool
+        Enough excitation (span and bins) for the fit to be trusted.
+
+    """
+
+    current_scale: float
+    exponent: float
+    friction: float
+    offset: float
+    residual_rms: float
+    n_bins: int
+    deflection_span: tuple[float, float]
+    identified: bool
+
+
+@dataclass(frozen=True)
+class JointStiffnessEstimate:
+    """
+    Observed stiffness of one joint.
+
+    Attributes
+    ----------
+    stiffness : float
+        Joint stiffness at the evaluated deflections, eq. (5) with the identified springs
+        [N*m/rad]; from the prior model when not identified.
+    spring_stiffness : tuple of float
+        Each spring's contribution [N*m/rad].
+    deflection : tuple of float
+        (x - q1, x - q2) where it was evaluated [rad].
+    model : QbmoveModel
+        The springs in SI (k_i = kt_i |c_i|, a_i), or the prior.
+    identified : bool
+        Both springs identified.
+    torque_constant_ratio : float
+        kt_2 / kt_1 in use.
+    fits : tuple of SpringFit or None
+        Per-spring fits (None before any fit).
+    n_samples : int
+        Quasi-static samples accepted so far.
+    message : str
+        Why the estimate is (not) identified.
+
+    """
+
+    stiffness: float
+    spring_stiffness: tuple[float, float]
+    deflection: tuple[float, float]
+    model: QbmoveModel
+    identified: bool
+    torque_constant_ratio: float
+    fits: tuple[SpringFit, SpringFit] | None
+    n_samples: int
+    message: str
+
+
+class StiffnessObserver:
+    """
+    Estimate one qbmove's joint stiffness online from encoders and motor currents.
+
+    Parameters
+    ----------
+    config : StiffnessObserverConfig
+        Settings; ``torque_constant`` is required.
+
+    """
+
+    def __init__(self, config: StiffnessObserverConfig) -> None:
+        if not isinstance(config, StiffnessObserverConfig):
+            raise TypeError(f'config must be a StiffnessObserverConfig, got '
+                            f'{type(config).__name__}')
+        self.config = config
+        self._n_bins = 2 * int(math.ceil(config.deflection_range / config.bin_width))
+        self._radius_bins = int(round(config.forgetting_radius / config.bin_width))
+        self.reset()
+
+    def reset(self) -> None:
+        """
+        Forget every sample and fit.
+
+        """
+        shape = (2, _DIRECTIONS, self._n_bins)
+        self._weight = np.zeros(shape)
+        self._mean_deflection = np.zeros(shape)
+        self._mean_current = np.zeros(shape)
+        self._last: tuple[float, FloatArray] | None = None
+        self._velocity = np.zeros(3)
+        self._anchor = np.full(2, np.nan)
+        self._direction = np.zeros(2, dtype=int)
+        self._pairs: deque[tuple[float, float]] = deque(maxlen=self.config.balance_buffer)
+        self._since_fit = 0
+        self._dirty = False
+        self._fits: tuple[SpringFit, SpringFit] | None = None
+        self._model: tuple[QbmoveModel, bool] | None = None
+        self._ratio = self.config.torque_constant_ratio
+        self._last_deflection = (0.0, 0.0)
+        self.n_samples_ = 0
+
+    # -- samples ---------------------------------------------------------------------------------
+
+    def update(self, t: float, q1: float, q2: float, x: float, current1: float, current2: float,
+               quasi_static: bool | None = None, unloaded: bool = True) -> bool:
+        """
+        Feed one measured sample; return whether it was used for identification.
+
+        Parameters
+        ----------
+        t : float
+            Measurement time [s], non-decreasing across calls.
+        q1, q2 : float
+            Motor encoder positions [rad].
+        x : float
+            Shaft encoder position [rad].
+        current1, current2 : float
+            Motor currents [A], signed as the board reports them.
+        quasi_static : bool or None
+            The caller's quasi-static gate; None uses the observer's velocity gate.
+        unloaded : bool
+            No external torque on the shaft (only used for the torque-ratio estimate).
+
+        """
+        t = _finite(t, 't')
+        position = np.array([_finite(q1, 'q1'), _finite(q2, 'q2'), _finite(x, 'x')])
+        currents = np.array([_finite(current1, 'current1'), _finite(current2, 'current2')])
+        cfg = self.config
+        if self._last is None:
+            self._anchor = position[:2].copy()
+        else:
+            t_last, last = self._last
+            if t < t_last:
+                raise ValueError(f't must be non-decreasing, got {t} after {t_last}')
+            dt = t - t_last
+            if dt > 0.0:
+                gain = dt / (cfg.velocity_time_constant + dt)
+                self._velocity += gain * ((position - last) / dt - self._velocity)
+        self._last = (t, position)
+        # Friction direction: hysteresis on motor motion (a turning point moves the anchor).
+        moved = position[:2] - self._anchor
+        far = np.abs(moved) >= cfg.direction_threshold
+        self._direction = np.where(far, np.sign(moved).astype(int), self._direction)
+        same = np.sign(moved).astype(int) == self._direction
+        self._anchor = np.where(far | same, position[:2], self._anchor)
+        deflection = position[2] - position[:2]
+        self._last_deflection = (float(deflection[0]), float(deflection[1]))
+        if quasi_static is None:
+            quasi_static = bool(np.all(np.abs(self._velocity) <= cfg.max_velocity))
+        if not quasi_static or np.any(np.abs(deflection) >= cfg.deflection_range):
+            return False
+        bins = np.floor((deflection + cfg.deflection_range) / cfg.bin_width).astype(int)
+        decay = 1.0 - 1.0 / cfg.bin_memory
+        for spring in range(2):
+            table = self._direction[spring] + 1
+            key = (spring, table, bins[spring])
+            # Local forgetting: a new sample also fades the nearby bins of its table, so when
+            # wear shifts the deflections the pattern produces, stale neighbours do not linger,
+            # while bins far away (other parts of the curve) keep what they learnt.
+            low = max(bins[spring] - self._radius_bins, 0)
+            high = min(bins[spring] + self._radius_bins + 1, self._n_bins)
+            own = self._weight[key]
+            self._weight[spring, table, low:high] *= decay
+            self._weight[key] = own
+            weight = min(self._weight[key] + 1.0, float(cfg.bin_memory))
+            self._weight[key] = weight
+            self._mean_deflection[key] += (deflection[spring] - self._mean_deflection[key]) / weight
+            self._mean_current[key] += (currents[spring] - self._mean_current[key]) / weight
+        if unloaded:
+            self._pairs.append((float(deflection[0]), float(deflection[1])))
+        self.n_samples_ += 1
+        self._dirty = True
+        self._since_fit += 1
+        if self._since_fit >= cfg.refit_every:
+            self.fit()
+        return True
+
+    # -- identification --------------------------------------------------------------------------
+
+    def _fit_spring(self, spring: int) -> SpringFit | None:
+        cfg = self.config
+        mask = self._weight[spring] > _EMPTY
+        if np.count_nonzero(mask) < 3:
+            return None
+        weight = self._weight[spring][mask]
+        deflection = self._mean_deflection[spring][mask]
+        current = self._mean_current[spring][mask]
+        direction = np.broadcast_to(np.arange(_DIRECTIONS)[:, None] - 1.0,
+                                    self._weight[spring].shape)[mask]
+        sqrt_w = np.sqrt(weight)
+
+        def solve(exponents: FloatArray) -> tuple[FloatArray, FloatArray]:
+            # Weighted LS of [sinh(a d), s, 1] for every exponent at once; a small ridge keeps
+            # (f, b) solvable when only one motion direction was seen.
+            basis = np.stack([np.sinh(exponents[:, None] * deflection[None, :]),
+                              np.broadcast_to(direction, (exponents.size, direction.size)),
+                              np.ones((exponents.size, direction.size))], axis=-1)
+            design = basis * sqrt_w[None, :, None]
+            target = current * sqrt_w
+            normal = np.einsum('abi,abj->aij', design, design)
+            ridge = 1e-9 * np.trace(normal, axis1=1, axis2=2)[:, None, None] + 1e-12
+            normal = normal + ridge * np.eye(3)[None]
+            rhs = np.einsum('abi,b->ai', design, target)
+            theta = np.linalg.solve(normal, rhs[..., None])[..., 0]
+            residual = target[None, :] - np.einsum('abi,ai->ab', design, theta)
+            return theta, np.sum(residual ** 2, axis=1)
+
+        low, high = cfg.exponent_range
+        grid = np.geomspace(low, high, 64)
+        _, costs = solve(grid)
+        best = int(np.argmin(costs))
+        bracket = (grid[max(best - 1, 0)], grid[min(best + 1, grid.size - 1)])
+        refined = minimize_scalar(lambda a: float(solve(np.array([a]))[1][0]), bounds=bracket,
+                                  method='bounded', options={'xatol': 1e-5})
+        exponent = float(refined.x) if refined.fun <= costs[best] else float(grid[best])
+        theta, cost = solve(np.array([exponent]))
+        populated = deflection
+        span = (float(np.min(populated)), float(np.max(populated)))
+        n_bins = int(np.count_nonzero(np.any(self._weight[spring] > _EMPTY, axis=0)))
+        identified = (span[1] - span[0] >= cfg.min_deflection_span and n_bins >= cfg.min_bins
+                      and abs(theta[0, 0]) > 0.0)
+        return SpringFit(current_scale=float(theta[0, 0]), exponent=exponent,
+                         friction=float(theta[0, 1]), offset=float(theta[0, 2]),
+                         residual_rms=float(math.sqrt(cost[0] / np.sum(weight))),
+                         n_bins=n_bins, deflection_span=span, identified=bool(identified))
+
+    def _fit_ratio(self, fits: tuple[SpringFit, SpringFit]) -> None:
+        if not self.config.estimate_torque_ratio or len(self._pairs) < self.config.min_bins:
+            return
+        pairs = np.asarray(self._pairs)
+        # Friction-free fitted currents; the balance kt1 c1(d1) + kt2 c2(d2) = 0 gives the ratio.
+        part1 = fits[0].current_scale * np.sinh(fits[0].exponent * pairs[:, 0])
+        part2 = fits[1].current_scale * np.sinh(fits[1].exponent * pairs[:, 1])
+        denominator = float(np.dot(part2, part2))
+        if denominator <= 0.0:
+            return
+        ratio = -float(np.dot(part1, part2)) / denominator
+        if ratio > 0.0 and math.isfinite(ratio):
+            self._ratio = ratio
+
+    def fit(self) -> tuple[SpringFit, SpringFit] | None:
+        """
+        Refit both springs to the tables now; return the fits (None until both have data).
+
+        """
+        self._since_fit = 0
+        self._dirty = False
+        self._model = None
+        fit1, fit2 = self._fit_spring(0), self._fit_spring(1)
+        if fit1 is None or fit2 is None:
+            self._fits = None
+            return None
+        self._fits = (fit1, fit2)
+        if fit1.identified and fit2.identified:
+            self._fit_ratio(self._fits)
+        return self._fits
+
+    # -- output ----------------------------------------------------------------------------------
+
+    def model(self) -> tuple[QbmoveModel, bool]:
+        """
+        Return the identified springs as a QbmoveModel (or the prior) and whether identified.
+
+        """
+        # Refits are periodic (refit_every) so a per-cycle estimate() stays cheap; the first
+        # fit happens as soon as there are data.
+        if self._dirty and self._fits is None:
+            self.fit()
+        if self._model is None:
+            self._model = self._build_model()
+        return self._model
+
+    def _build_model(self) -> tuple[QbmoveModel, bool]:
+        fits = self._fits
+        prior = self.config.prior
+        if fits is None or not (fits[0].identified and fits[1].identified):
+            return prior, False
+        kt = (self.config.torque_constant, self.config.torque_constant * self._ratio)
+        springs = [SpringParameters(k=kt[i] * abs(fits[i].current_scale), a=fits[i].exponent)
+                   for i in range(2)]
+        return QbmoveModel(springs[0], springs[1], max_preset=prior.max_preset,
+                           max_deflection=prior.max_deflection,
+                           motor_limits=prior.motor_limits), True
+
+    def estimate(self, x: float | None = None, q1: float | None = None,
+                 q2: float | None = None) -> JointStiffnessEstimate:
+        """
+        Return the observed joint stiffness at the given (default: latest measured) positions.
+
+        Parameters
+        ----------
+        x, q1, q2 : float or None
+            Shaft and motor positions [rad]; all None for the latest sample.
+
+        """
+        given = [v is not None for v in (x, q1, q2)]
+        if any(given) and not all(given):
+            raise ValueError('x, q1 and q2 must be given together or not at all')
+        if all(given):
+            deflection = (_finite(x, 'x') - _finite(q1, 'q1'), x - _finite(q2, 'q2'))
+        else:
+            deflection = self._last_deflection
+        model, identified = self.model()
+        parts = (float(model.spring1.stiffness(deflection[0])),
+                 float(model.spring2.stiffness(deflection[1])))
+        fits = self._fits
+        if identified:
+            message = 'identified'
+        elif self.n_samples_ == 0:
+            message = 'no quasi-static samples yet; prior model'
+        elif fits is None:
+            message = ('not enough deflection excitation (under 3 deflection bins per spring); '
+                       'prior model')
+        else:
+            spans = [f.deflection_span[1] - f.deflection_span[0] for f in fits]
+            message = (f'not enough deflection excitation (spans {spans[0]:.3f}, {spans[1]:.3f} '
+                       f'rad, need {self.config.min_deflection_span}); prior model')
+        return JointStiffnessEstimate(
+            stiffness=parts[0] + parts[1], spring_stiffness=parts,
+            deflection=(float(deflection[0]), float(deflection[1])), model=model,
+            identified=identified, torque_constant_ratio=self._ratio, fits=fits,
+            n_samples=self.n_samples_, message=message)
