@@ -8,11 +8,13 @@ Sections are owned by the node that needs them; keep to your own section when ad
 from __future__ import annotations
 
 import math
+from typing import Sequence
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 import numpy as np
 import numpy.typing as npt
+from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker
 
@@ -265,4 +267,174 @@ def ellipse_marker(stamp: Time, frame_id: str, namespace: str, marker_id: int,
     msg.scale.z = float(thickness)
     msg.color = ColorRGBA(r=float(color[0]), g=float(color[1]), b=float(color[2]),
                           a=float(color[3]))
+    return msg
+
+
+# --------------------------------------------------------------------------------------------
+# qbmove_driver (sensor_msgs/JointState): joint states out, motor commands in
+# --------------------------------------------------------------------------------------------
+#
+# qbmove_driver naming (architecture.md): per board `<name>_motor1`, `<name>_motor2`,
+# `<name>_shaft`; positions in rad, motor effort = motor current in A.
+
+MOTOR_SUFFIXES = ('_motor1', '_motor2')
+SHAFT_SUFFIX = '_shaft'
+
+
+def driver_joint_names(board_names: Sequence[str]) -> list[str]:
+    """
+    Return the joint state names of the driver: motor 1, motor 2, shaft of every board.
+
+    Parameters
+    ----------
+    board_names : sequence of str
+        Board names in bus order.
+
+    """
+    return [name + suffix for name in board_names
+            for suffix in (*MOTOR_SUFFIXES, SHAFT_SUFFIX)]
+
+
+def joint_state_from_measurements(board_names: Sequence[str],
+                                  positions: npt.ArrayLike,
+                                  currents: npt.ArrayLike,
+                                  stamp=None,
+                                  msg: JointState | None = None) -> JointState:
+    """
+    Build the driver's JointState from one bus cycle.
+
+    The shaft has no current sensor and its torque is not measured, so its effort is NaN
+    ("not measured"); the official driver's mean of the two motor currents (qbmove-protocol.md
+    §3.3) is a current, not a torque, and would mislead a consumer reading effort as N*m.
+    Velocities are left empty: the v6 firmware never computes them (§8.2).
+
+    Parameters
+    ----------
+    board_names : sequence of str
+        Board names in bus order, n_boards of them.
+    positions : array_like, shape (n_boards, 3)
+        Motor 1, motor 2, shaft positions [rad]; NaN where a board did not answer.
+    currents : array_like, shape (n_boards, 2)
+        Motor currents [A]; NaN where not read.
+    stamp : builtin_interfaces.msg.Time, optional
+        Header stamp (time of the measurement).
+    msg : JointState, optional
+        A message to fill in place (reused to save allocations).
+
+    """
+    positions = np.asarray(positions, dtype=np.float64)
+    currents = np.asarray(currents, dtype=np.float64)
+    n = len(board_names)
+    if positions.shape != (n, 3):
+        raise ValueError(f'positions must have shape ({n}, 3), got {positions.shape}')
+    if currents.shape != (n, 2):
+        raise ValueError(f'currents must have shape ({n}, 2), got {currents.shape}')
+    if msg is None:
+        msg = JointState()
+        msg.name = driver_joint_names(board_names)
+    if stamp is not None:
+        msg.header.stamp = stamp
+    effort = np.concatenate([currents, np.full((n, 1), np.nan)], axis=1)
+    msg.position = positions.reshape(-1).tolist()
+    msg.velocity = []
+    msg.effort = effort.reshape(-1).tolist()
+    return msg
+
+
+def motor_command_index(board_names: Sequence[str]) -> dict[str, tuple[int, int]]:
+    """
+    Return the map ``<name>_motor1|2`` -> (board index, motor index 0|1) of motor commands.
+
+    Parameters
+    ----------
+    board_names : sequence of str
+        Board names in bus order.
+
+    """
+    return {name + suffix: (board, motor) for board, name in enumerate(board_names)
+            for motor, suffix in enumerate(MOTOR_SUFFIXES)}
+
+
+class CommandError(ValueError):
+    """A motor command message that must be refused as a whole."""
+
+
+def motor_commands_from_joint_state(msg: JointState, index: dict[str, tuple[int, int]],
+                                    n_boards: int
+                                    ) -> tuple[npt.NDArray[np.float64], list[str]]:
+    """
+    Return the motor references of a ``motor_commands`` JointState, and unknown names.
+
+    Parameters
+    ----------
+    msg : JointState
+        Names ``<name>_motor1``/``<name>_motor2`` and positions [rad], in any order and any
+        subset of the boards.
+    index : dict
+        From ``motor_command_index``.
+    n_boards : int
+        Boards on the bus.
+
+    Returns
+    -------
+    refs : ndarray, shape (n_boards, 2)
+        References [rad]; NaN for motors the message does not name.
+    unknown : list of str
+        Names that are not motors of this driver (ignored).
+
+    Raises
+    ------
+    CommandError
+        Names and positions differ in length, a name repeats, or a named motor's position is
+        NaN or infinite: the message changes nothing.
+
+    """
+    names = list(msg.name)
+    values = list(msg.position)
+    if len(names) != len(values):
+        raise CommandError(f'motor command has {len(names)} names but {len(values)} positions')
+    if len(set(names)) != len(names):
+        raise CommandError('motor command names a joint twice')
+    refs = np.full((n_boards, 2), np.nan)
+    unknown = []
+    for name, value in zip(names, values):
+        where = index.get(name)
+        if where is None:
+            unknown.append(name)
+            continue
+        if not math.isfinite(value):
+            raise CommandError(f'motor command for {name} is {value}, not a finite angle')
+        refs[where] = value
+    return refs, unknown
+
+
+def motor_commands_to_joint_state(board_names: Sequence[str], refs: npt.ArrayLike,
+                                  stamp=None) -> JointState:
+    """
+    Build a ``motor_commands`` JointState from references [rad], shape (n_boards, 2).
+
+    Rows or entries that are NaN are left out (those motors keep their reference).
+
+    Parameters
+    ----------
+    board_names : sequence of str
+        Board names in bus order.
+    refs : array_like, shape (n_boards, 2)
+        Motor 1 and motor 2 references [rad].
+    stamp : builtin_interfaces.msg.Time, optional
+        Header stamp.
+
+    """
+    refs = np.asarray(refs, dtype=np.float64)
+    n = len(board_names)
+    if refs.shape != (n, 2):
+        raise ValueError(f'refs must have shape ({n}, 2), got {refs.shape}')
+    msg = JointState()
+    if stamp is not None:
+        msg.header.stamp = stamp
+    for board, name in enumerate(board_names):
+        for motor, suffix in enumerate(MOTOR_SUFFIXES):
+            if np.isfinite(refs[board, motor]):
+                msg.name.append(name + suffix)
+                msg.position.append(float(refs[board, motor]))
     return msg
