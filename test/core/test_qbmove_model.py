@@ -1,7 +1,4 @@
-"""
-Tests of the antagonistic qbmove model (method.md eq. 4-5) and its inverse.
-
-"""
+"""Tests of the antagonistic qbmove model (method.md eq. 4-5) and its inverse."""
 
 import math
 

@@ -150,7 +150,6 @@ def test_shape_asymmetry_identified():
     assert model.spring2.k == pytest.approx(0.025, rel=0.06)
 
 
-@pytest.mark.slow
 def test_adapts_after_a_30_percent_spring_change():
     observer = StiffnessObserver(StiffnessObserverConfig(torque_constant=KT))
     before, _ = simulate_board(ASYMMETRIC, seed=3)
@@ -205,3 +204,69 @@ def test_input_validation():
         observer.update(0.5, 0.0, 0.0, 0.0, 0.0, 0.0)
     with pytest.raises(ValueError, match='together'):
         observer.estimate(x=0.0)
+
+
+def test_holding_one_point_keeps_the_rest_of_the_curve():
+    samples, _ = simulate_board(ASYMMETRIC, seed=7)
+    observer = StiffnessObserver(StiffnessObserverConfig(torque_constant=KT))
+    feed(observer, samples)
+    # Two minutes at one preset (local forgetting must not erase the other deflections).
+    (k1, a1), (k2, a2) = ASYMMETRIC
+    q1, q2 = 0.2, -0.3
+    x = float(_balance(k1, a1, k2, a2, np.array([q1]), np.array([q2]))[0])
+    currents = (-k1 * math.sinh(a1 * (x - q1)) / KT, -k2 * math.sinh(a2 * (x - q2)) / KT)
+    rng = np.random.default_rng(8)
+    start = samples[-1, 0] + 1.0
+    for n in range(int(120 * RATE)):
+        noise = rng.normal(0.0, 0.004, 2)
+        observer.update(start + n / RATE, q1, q2, x, currents[0] + noise[0],
+                        currents[1] + noise[1])
+    observer.fit()
+    errors, _, _ = _relative_errors(observer, ASYMMETRIC)
+    assert observer.estimate().identified
+    assert np.max(errors) < 0.05
+
+
+def _run_physics(board, observer, sequence, rate=100.0):
+    # The team's simulated board (vsa_ros/sim/qbmove_physics.py), read through quantised
+    # encoders and mA currents as the driver reports them; the observer sees nothing else.
+    from vsa_ros.sim.qbmove_physics import encoder_ticks, RAD_PER_INTERNAL_TICK
+    dt = 1.0 / rate
+    for n in range(int(round((sequence.end_time - sequence.times[0]) * rate))):
+        t = sequence.times[0] + n * dt
+        q1, q2 = sequence.reference_at(t)
+        board.set_motor_references(float(q1), float(q2))
+        board.step(dt)
+        measured = [encoder_ticks(v) * RAD_PER_INTERNAL_TICK
+                    for v in (*board.motor_positions, board.shaft_position)]
+        currents = np.round(board.motor_currents * 1000.0) / 1000.0
+        observer.update(t + dt, measured[0], measured[1], measured[2], currents[0], currents[1])
+
+
+def _physics_errors(observer, springs):
+    x, q1, q2, truth = _test_points(springs)
+    estimate = np.array([observer.estimate(x[i], q1[i], q2[i]).stiffness
+                         for i in range(len(x))])
+    return np.abs(estimate - truth) / truth
+
+
+def test_on_the_simulated_board_physics_with_wear():
+    from vsa_ros.sim.qbmove_physics import QbmovePhysics, QbmovePhysicsParams, SpringParams
+    params = QbmovePhysicsParams(springs=(SpringParams(1.15 * K, A), SpringParams(K, A)))
+    sequence = training_sequence(step_duration=0.3)
+    board = QbmovePhysics(params, motor_positions=(sequence.q1[0], sequence.q2[0]), seed=11)
+    board.motors_enabled = True
+    # The simulator draws current_per_torque amperes per N*m, so kt = 1 / current_per_torque.
+    observer = StiffnessObserver(StiffnessObserverConfig(
+        torque_constant=1.0 / params.current_per_torque))
+    _run_physics(board, observer, sequence)
+    errors = _physics_errors(observer, ASYMMETRIC)
+    assert np.max(errors) < 0.05, f'max relative error {np.max(errors):.3f}'
+    # Spring 2 loses 30 % of its torque scale; one more pass re-identifies it.
+    board.set_spring(1, k=0.7 * K)
+    worn = (ASYMMETRIC[0], (0.7 * K, A))
+    assert np.max(_physics_errors(observer, worn)) > 0.1
+    _run_physics(board, observer, training_sequence(step_duration=0.3,
+                                                    start_time=sequence.end_time))
+    errors = _physics_errors(observer, worn)
+    assert np.max(errors) < 0.05, f'max relative error {np.max(errors):.3f}'

@@ -1,7 +1,4 @@
-"""
-Tests of the article Fig. 3 training patterns (method.md, training data for the actuator).
-
-"""
+"""Tests of the article Fig. 3 training patterns (method.md, training data for the actuator)."""
 
 import math
 

@@ -18,11 +18,11 @@ Limits (defaults, all constructor parameters):
 
 - ``max_preset`` = 0.65 rad. With the nominal springs (a = 6.8465 rad^-1, k = 0.0223 N*m) the
   stiffness range is then [2 a k, 2 a k cosh(0.65 a)] = [0.305, 13.08] N*m/rad, which contains the
-  article's 0.5..13 N*m/rad (method.md). 0.65 rad is 3390 wire ticks at res = 1, above the firmware's
-  default calibrated max_stiffness (3000 wire ticks = 0.575 rad -> 7.8 N*m/rad, exported as
-  ``FIRMWARE_MAX_PRESET``) and below the Simulink cap of 4000 ticks (§3.4, §7). The firmware's
-  max_stiffness only bounds CMD_SET_POS_STIFF; motor references sent with SET_INPUTS are bounded only
-  by the position limits, so the larger preset is reachable.
+  article's 0.5..13 N*m/rad (method.md). 0.65 rad is 3390 wire ticks at res = 1, above the
+  firmware's default calibrated max_stiffness (3000 wire ticks = 0.575 rad -> 7.8 N*m/rad,
+  exported as ``FIRMWARE_MAX_PRESET``) and below the Simulink cap of 4000 ticks (§3.4, §7). The
+  firmware's max_stiffness only bounds CMD_SET_POS_STIFF; motor references sent with SET_INPUTS
+  are bounded only by the position limits, so the larger preset is reachable.
 - ``max_deflection`` = 0.8 rad per spring, where third-party simulators saturate the springs (§7).
 - ``motor_limits`` = +-2.876 rad, the firmware software limits (§3.2).
 
@@ -80,8 +80,8 @@ class SpringParameters:
     def __post_init__(self) -> None:
         for name in ('k', 'a'):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating,
-                                                                  np.integer)):
+            real = (int, float, np.floating, np.integer)
+            if isinstance(value, bool) or not isinstance(value, real):
                 raise TypeError(f'{name} must be a real number, got {type(value).__name__}')
             if not math.isfinite(float(value)) or float(value) <= 0.0:
                 raise ValueError(f'{name} must be finite and > 0, got {value!r}')
@@ -163,10 +163,7 @@ class InverseResult:
     message: str
 
     def __iter__(self) -> Iterator[FloatArray]:
-        """
-        Yield q1 then q2.
-
-        """
+        """Yield q1 then q2."""
         yield self.q1
         yield self.q2
 
@@ -280,10 +277,7 @@ class QbmoveModel:
 
     @property
     def symmetric(self) -> bool:
-        """
-        Whether both springs are equal (closed-form equilibrium and inverse).
-
-        """
+        """Whether both springs are equal (closed-form equilibrium and inverse)."""
         return self.spring1 == self.spring2
 
     # -- forward model ---------------------------------------------------------------------------

@@ -1,9 +1,9 @@
 """
 Online observer of a qbmove's joint stiffness from measured quantities only.
 
-Inputs are what the driver measures (qbmove-protocol.md §3.1, §3.3): the two motor encoders q1, q2,
-the shaft encoder x [rad] and the two motor currents i1, i2 [A]. Nothing comes from a simulator's
-ground truth.
+Inputs are what the driver measures (qbmove-protocol.md §3.1, §3.3): the two motor encoders
+q1, q2, the shaft encoder x [rad] and the two motor currents i1, i2 [A]. Nothing comes from a
+simulator's ground truth.
 
 Principle
 ---------
@@ -14,8 +14,8 @@ gearbox friction and a sensor offset:
     i_i = c_i sinh(a_i delta_i) + f_i s_i + b_i + noise,     delta_i = x - q_i,
 
 where c_i = +-k_i / kt_i [A] (the sign depends on the board's current sign convention and is
-learned), a_i [rad^-1] is the spring exponent, s_i in {-1, 0, +1} is the direction of motor i's last
-motion (a stalled geared servo keeps the friction of the way it came in; 0 before any motion),
+learned), a_i [rad^-1] is the spring exponent, s_i in {-1, 0, +1} is the direction of motor i's
+last motion (a stalled geared servo keeps the friction of the way it came in; 0 before any motion),
 f_i [A] the Coulomb friction and b_i [A] an offset. The joint stiffness is then eq. (5) with the
 identified springs:
 
@@ -46,7 +46,8 @@ the shape (a_i) and the asymmetry of the two springs. Motor 2's constant is
 ``torque_constant * torque_constant_ratio``. With ``estimate_torque_ratio=True`` the ratio is
 identified from the torque balance tau_1 + tau_2 = 0 at unloaded quasi-static samples (the caller
 says which samples are unloaded): kt_1 c_1 sinh(a_1 d_1) + kt_2 c_2 sinh(a_2 d_2) = 0 gives
-kt_2 / kt_1 by least squares over the recent pairs (d_1, d_2), using the friction-free fitted curves.
+kt_2 / kt_1 by least squares over the recent pairs (d_1, d_2), using the friction-free fitted
+curves.
 
 Limits
 ------
@@ -55,9 +56,12 @@ Limits
   the prior model (nominal springs) is used.
 - Quasi-static only: dynamic torques (inertia, shaft damping) are not modelled; the gate drops
   moving samples.
-- Friction is Coulomb-like per motion direction; a stall anywhere inside the friction band other
-  than its edges shows up as current noise. The current filter of the firmware (§3.3) must have
-  settled, which the velocity gate and the training pattern holds provide.
+- Friction is Coulomb-like per motion direction. Whether a stalled motor keeps it (a geared servo
+  stuck at an edge of its friction band) or drops it (the simulator draws friction current only
+  while the motor moves) only changes the fitted f; a stall inside the band shows up as noise.
+  Shaft stiction (qbmove-protocol.md §7) does not bias the per-spring curves, only the balance.
+- The firmware's current filter (§3.3) must have settled, which the velocity gate and the
+  training pattern holds provide.
 - Spring curves are assumed of the sinh form of eq. (5) (a_i and the scale free per spring).
 
 """
@@ -272,10 +276,7 @@ class StiffnessObserver:
         self.reset()
 
     def reset(self) -> None:
-        """
-        Forget every sample and fit.
-
-        """
+        """Forget every sample and fit."""
         shape = (2, _DIRECTIONS, self._n_bins)
         self._weight = np.zeros(shape)
         self._mean_deflection = np.zeros(shape)
@@ -358,7 +359,8 @@ class StiffnessObserver:
             self._weight[key] = own
             weight = min(self._weight[key] + 1.0, float(cfg.bin_memory))
             self._weight[key] = weight
-            self._mean_deflection[key] += (deflection[spring] - self._mean_deflection[key]) / weight
+            self._mean_deflection[key] += (deflection[spring]
+                                           - self._mean_deflection[key]) / weight
             self._mean_current[key] += (currents[spring] - self._mean_current[key]) / weight
         if unloaded:
             self._pairs.append((float(deflection[0]), float(deflection[1])))
@@ -433,10 +435,7 @@ class StiffnessObserver:
             self._ratio = ratio
 
     def fit(self) -> tuple[SpringFit, SpringFit] | None:
-        """
-        Refit both springs to the tables now; return the fits (None until both have data).
-
-        """
+        """Refit both springs to the tables now; return the fits (None until both have data)."""
         self._since_fit = 0
         self._dirty = False
         self._model = None
@@ -452,10 +451,7 @@ class StiffnessObserver:
     # -- output ----------------------------------------------------------------------------------
 
     def model(self) -> tuple[QbmoveModel, bool]:
-        """
-        Return the identified springs as a QbmoveModel (or the prior) and whether identified.
-
-        """
+        """Return the identified springs as a QbmoveModel (or the prior) and whether identified."""
         # Refits are periodic (refit_every) so a per-cycle estimate() stays cheap; the first
         # fit happens as soon as there are data.
         if self._dirty and self._fits is None:

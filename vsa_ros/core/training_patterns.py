@@ -148,18 +148,12 @@ class TrainingSequence:
 
     @property
     def end_time(self) -> float:
-        """
-        Time when the last step ends [s].
-
-        """
+        """Time when the last step ends [s]."""
         return float(self.times[-1] + self.step_duration) if len(self) else 0.0
 
     @property
     def sample_times(self) -> FloatArray:
-        """
-        Return the end of each step, where a quasi-static sample is best taken [s].
-
-        """
+        """Return the end of each step, where a quasi-static sample is best taken [s]."""
         return self.times + self.step_duration
 
     def _index(self, t: npt.ArrayLike) -> IntArray:
