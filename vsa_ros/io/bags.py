@@ -242,10 +242,7 @@ class BagWriter:
         self.counts[topic] += 1
 
     def close(self) -> Path:
-        """
-        Finish the bag and move it to its final path; return that path.
-
-        """
+        """Finish the bag and move it to its final path; return that path."""
         if not self.closed:
             self.closed = True
             self._writer.close()
@@ -253,10 +250,7 @@ class BagWriter:
         return self.path
 
     def abort(self) -> None:
-        """
-        Discard the bag (the temporary directory is removed, the final path never appears).
-
-        """
+        """Discard the bag (the temporary directory is removed, the final path never appears)."""
         if not self.closed:
             self.closed = True
             try:

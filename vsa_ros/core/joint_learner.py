@@ -1,0 +1,652 @@
+"""
+Per-joint learned inverse model of a qbmove: (shaft position, stiffness) -> (motor 1, motor 2).
+
+Steps 1 and 2 of method.md: the inverse model of each VSA is learned with LWPR (eq. 1-3) from
+measured states and keeps learning incrementally. This module holds the controller's logic so
+the ``lwpr_controller`` node and the ``vsa_relearn`` tool run exactly the same code.
+
+Model: static prior plus learned residual
+-----------------------------------------
+The motor references are
+
+    (q1, q2) = inverse_prior(x, S) + r(x, S)
+
+with ``inverse_prior`` the analytic inverse of the static model (eq. 4-5, ``QbmoveModel``; nominal
+symmetric springs unless configured) and ``r`` an LWPR model with inputs (x [rad], S [N*m/rad])
+and outputs the motor residuals (r1, r2) [rad]. Before any data LWPR predicts zero, so the
+controller starts as the static feed-forward controller; every quasi-static sample teaches LWPR
+the measured inverse map, since its target is the measured motors minus the prior at the
+measured (x, S). The prior takes the strongly non-linear part (the arccosh of eq. 5) so LWPR only
+has to learn what asymmetry, friction and wear change, which is small and smooth; this needs far
+fewer receptive fields than learning (q1, q2) from scratch, and the fit degrades gracefully to the
+static model where no data was seen.
+
+Default LWPR settings (``DEFAULT_LWPR_PARAMS``) for these units:
+
+- ``norm_in = (1.0, 2.0)``: positions in rad, stiffness in units of 2 N*m/rad, so one normalised
+  unit is 57 deg or 2 N*m/rad; the training patterns (method.md: mean -90..90 deg, difference
+  up to 70 deg, S 0.3..10 N*m/rad) span about 3 x 5 normalised units.
+- ``init_D = 4 I`` (normalised): a receptive field's standard width 1/sqrt(4) = 0.5 unit, i.e.
+  about 0.5 rad in position and 1 N*m/rad in stiffness; ``w_gen = 0.2`` adds a field where no
+  existing one is activated above 0.2. A few dozen fields cover the training range. Wider and
+  narrower fields (init_D 16, 50) and a learning rate of 100 tracked worse on synthetic data of a
+  15 % asymmetric actuator (test/core/test_joint_learner.py).
+- ``norm_out = (0.05, 0.05)`` rad: the expected size of the residuals (a 15 % stiffer spring
+  moves the motors by a few hundredths of a radian).
+- ``init_lambda = 0.995, final_lambda = 0.998``: a short memory (a few hundred updates per field)
+  so the model follows a spring that changes (Fig. 6) within a few passes of the training patterns.
+
+Quasi-static gate
+-----------------
+A sample teaches the model only when the joint is at rest: the shaft and motor speeds, each
+estimated as the change over at least ``velocity_window`` seconds (one encoder tick over a single
+1 ms sample would look like a fast motion), stay below their thresholds for ``min_duration``
+seconds. Transients break the static relation eq. 4-5 (inertia, damping, friction), so they must
+not teach the inverse model.
+
+Branch
+------
+eq. 5 is even in the preset, so (x, S) is reached both with q1 > q2 and with q1 < q2. The
+controller commands the q1 >= q2 branch (qbmove_model.py's sign convention), so samples on the
+other branch (q1 - q2 < ``-branch_tolerance``, e.g. from training patterns 2-5's negative
+difference) are not learned; they would average the two branches into nonsense.
+
+Clamping
+--------
+References are clamped into what the prior can reach (motor limits, stiffness range at the
+position, ``QbmoveModel.inverse``), then the commanded motors (prior plus residual) are clipped
+into the motor limits and a preset in [0, max_preset]. Any of these clamps is reported.
+
+Non-finite references raise ``ValueError``; non-finite measurements are not learned and reset the
+gate.
+
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+import math
+from typing import Any, Callable, Mapping
+
+import numpy as np
+import numpy.typing as npt
+
+from vsa_ros.core.lwpr import LWPR
+from vsa_ros.core.qbmove_model import QbmoveModel
+from vsa_ros.core.stiffness_observer import StiffnessObserver
+
+FloatArray = npt.NDArray[np.float64]
+
+# Sample times are often sums of a float period; a nanosecond of slack keeps 0.1 + 0.2 >= 0.3.
+_TIME_EPS = 1e-9
+
+#: LWPR settings of the residual model (see the module docstring for their reasoning).
+DEFAULT_LWPR_PARAMS: dict[str, Any] = {
+    'norm_in': np.array([1.0, 2.0]),
+    'norm_out': np.array([0.05, 0.05]),
+    'init_D': np.diag([4.0, 4.0]),
+    'init_alpha': np.full((2, 2), 20.0),
+    'w_gen': 0.2,
+    'diag_only': True,
+    'update_D': True,
+    'meta': False,
+    'init_lambda': 0.995,
+    'tau_lambda': 0.99,
+    'final_lambda': 0.998,
+    'penalty': 1e-4,
+}
+
+
+def _finite_real(value: Any, name: str) -> float:
+    if isinstance(value, bool):
+        raise TypeError(f'{name} must be a real number, got bool')
+    try:
+        number = float(value)
+    except (TypeError, ValueError) as error:
+        raise TypeError(f'{name} must be a real number, got {type(value).__name__}') from error
+    if not math.isfinite(number):
+        raise ValueError(f'{name} must be finite, got {number!r}')
+    return number
+
+
+def _positive(value: Any, name: str, allow_zero: bool = False) -> float:
+    number = _finite_real(value, name)
+    if number < 0.0 or (number == 0.0 and not allow_zero):
+        raise ValueError(f'{name} must be {">=" if allow_zero else ">"} 0, got {number!r}')
+    return number
+
+
+@dataclass(frozen=True)
+class GateConfig:
+    """
+    Thresholds of the quasi-static gate.
+
+    Parameters
+    ----------
+    max_shaft_speed : float
+        Largest shaft speed of a quasi-static sample [rad/s], > 0.
+    max_motor_speed : float
+        Largest speed of either motor [rad/s], > 0.
+    min_duration : float
+        Time the speeds must have stayed below their thresholds [s], >= 0.
+    velocity_window : float
+        Shortest time span a speed is estimated over [s], > 0.
+
+    """
+
+    max_shaft_speed: float = 0.05
+    max_motor_speed: float = 0.05
+    min_duration: float = 0.1
+    velocity_window: float = 0.1
+
+    def __post_init__(self) -> None:
+        for name in ('max_shaft_speed', 'max_motor_speed', 'velocity_window'):
+            object.__setattr__(self, name, _positive(getattr(self, name), name))
+        object.__setattr__(self, 'min_duration',
+                           _positive(self.min_duration, 'min_duration', allow_zero=True))
+
+
+class QuasiStaticGate:
+    """
+    Decide from successive timed samples whether a joint is at rest.
+
+    Parameters
+    ----------
+    config : GateConfig, optional
+        Thresholds; defaults if None.
+
+    """
+
+    def __init__(self, config: GateConfig | None = None) -> None:
+        self.config = GateConfig() if config is None else config
+        if not isinstance(self.config, GateConfig):
+            raise TypeError(f'config must be GateConfig, got {type(config).__name__}')
+        self._history: deque[tuple[float, FloatArray]] = deque()
+        self._quiet_since: float | None = None
+        #: Last estimated speeds (shaft, motor 1, motor 2) [rad/s], NaN before a full window.
+        self.speeds = np.full(3, np.nan)
+
+    def reset(self) -> None:
+        """Forget the history (after a gap, a time jump or a bad sample)."""
+        self._history.clear()
+        self._quiet_since = None
+        self.speeds = np.full(3, np.nan)
+
+    def update(self, t: float, shaft: float, motor1: float, motor2: float) -> bool:
+        """
+        Add a sample and return whether the joint is quasi-static at time t.
+
+        A non-finite value or a time that does not increase resets the gate and returns False.
+
+        Parameters
+        ----------
+        t : float
+            Sample time [s], increasing.
+        shaft, motor1, motor2 : float
+            Measured shaft and motor positions [rad].
+
+        """
+        values = np.array([shaft, motor1, motor2], dtype=np.float64)
+        t = float(t)
+        if not (math.isfinite(t) and np.all(np.isfinite(values))):
+            self.reset()
+            return False
+        if self._history and t <= self._history[-1][0]:
+            self.reset()
+        self._history.append((t, values))
+        window = self.config.velocity_window
+        # Keep the newest sample at least one window old as the reference of the difference.
+        while len(self._history) >= 2 and self._history[1][0] <= t - window + _TIME_EPS:
+            self._history.popleft()
+        t_ref, ref = self._history[0]
+        if t - t_ref < window - _TIME_EPS:
+            self._quiet_since = None
+            return False
+        self.speeds = np.abs(values - ref) / (t - t_ref)
+        quiet = (self.speeds[0] <= self.config.max_shaft_speed and
+                 max(self.speeds[1], self.speeds[2]) <= self.config.max_motor_speed)
+        if not quiet:
+            self._quiet_since = None
+            return False
+        if self._quiet_since is None:
+            # The speeds were already low over the window that ends now.
+            self._quiet_since = t
+        return t - self._quiet_since >= self.config.min_duration - _TIME_EPS
+
+
+@dataclass(frozen=True)
+class JointCommand:
+    """
+    Motor references for one joint reference, with what was achievable.
+
+    Attributes
+    ----------
+    motor1, motor2 : float
+        Commanded motor positions [rad].
+    position, stiffness : float
+        The reference after clamping [rad], [N*m/rad].
+    position_clamped, stiffness_clamped, motor_clamped : bool
+        Which clamp acted (``motor_clamped``: prior + residual left the motor or preset limits).
+    clamped : bool
+        Any of them.
+    prior1, prior2 : float
+        The static prior's motor positions [rad] (the residual is the difference).
+
+    """
+
+    motor1: float
+    motor2: float
+    position: float
+    stiffness: float
+    position_clamped: bool
+    stiffness_clamped: bool
+    motor_clamped: bool
+    clamped: bool
+    prior1: float
+    prior2: float
+
+
+@dataclass(frozen=True)
+class LearnResult:
+    """
+    Outcome of offering one measured sample to a joint's model.
+
+    Attributes
+    ----------
+    learned : bool
+        Whether the model was updated.
+    reason : str
+        ``'learned'``, ``'not quasi-static'``, ``'learning disabled'``, ``'non-finite
+        measurement'``, ``'opposite branch'``, ``'stiffness out of range'``.
+    error : float
+        RMS motor prediction error of the model on this sample before the update [rad]
+        (NaN if it was not evaluated).
+
+    """
+
+    learned: bool
+    reason: str
+    error: float = math.nan
+
+
+@dataclass
+class LearnerStats:
+    """Counters of a JointLearner (samples offered, gated, learned)."""
+
+    offered: int = 0
+    quasi_static: int = 0
+    learned: int = 0
+    rejected: dict[str, int] = field(default_factory=dict)
+
+
+class JointLearner:
+    """
+    One joint's inverse model: static prior plus LWPR residual, with gate and clamping.
+
+    Parameters
+    ----------
+    prior : QbmoveModel, optional
+        Static model whose analytic inverse is the prior; nominal symmetric springs if None.
+    model : LWPR, optional
+        A residual model (2 inputs, 2 outputs), e.g. loaded from a file; a new one with
+        ``lwpr_params`` if None.
+    gate : GateConfig, optional
+        Quasi-static gate thresholds.
+    lwpr_params : mapping, optional
+        LWPR settings overriding ``DEFAULT_LWPR_PARAMS`` for a new model.
+    stiffness_bounds : tuple of float
+        Observed stiffnesses outside (low, high) [N*m/rad] are not learned (observer outliers).
+    branch_tolerance : float
+        Samples with q1 - q2 below ``-branch_tolerance`` [rad] are not learned (see module doc).
+
+    """
+
+    def __init__(self, prior: QbmoveModel | None = None, model: LWPR | None = None,
+                 gate: GateConfig | None = None,
+                 lwpr_params: Mapping[str, Any] | None = None,
+                 stiffness_bounds: tuple[float, float] = (0.05, 50.0),
+                 branch_tolerance: float = 0.02) -> None:
+        self.prior = QbmoveModel() if prior is None else prior
+        if not isinstance(self.prior, QbmoveModel):
+            raise TypeError(f'prior must be QbmoveModel, got {type(prior).__name__}')
+        if model is None:
+            params = dict(DEFAULT_LWPR_PARAMS)
+            params.update(lwpr_params or {})
+            model = LWPR(2, 2, **params)
+        elif lwpr_params:
+            raise ValueError('lwpr_params only apply to a new model; got both model and '
+                             'lwpr_params')
+        self.model = model
+        self._check_model(model, 'model')
+        self.gate = QuasiStaticGate(gate)
+        low, high = (_finite_real(v, 'stiffness_bounds') for v in stiffness_bounds)
+        if not 0.0 <= low < high:
+            raise ValueError(f'stiffness_bounds must be (low, high) with 0 <= low < high, got '
+                             f'{stiffness_bounds!r}')
+        self.stiffness_bounds = (low, high)
+        self.branch_tolerance = _positive(branch_tolerance, 'branch_tolerance', allow_zero=True)
+        self.learning_enabled = True
+        self.stats = LearnerStats()
+
+    @staticmethod
+    def _check_model(model: Any, name: str) -> None:
+        n_in = getattr(model, 'n_in', 2)
+        n_out = getattr(model, 'n_out', 2)
+        if not isinstance(model, LWPR) or n_in != 2 or n_out != 2:
+            raise ValueError(f'{name} must be an LWPR with 2 inputs and 2 outputs')
+
+    @property
+    def num_rfs(self) -> int:
+        """Receptive fields of the residual model, summed over both outputs."""
+        return int(np.sum(self.model.num_rfs))
+
+    def replace_model(self, model: LWPR) -> None:
+        """
+        Swap in another residual model (e.g. one reloaded after offline relearning).
+
+        Parameters
+        ----------
+        model : LWPR
+            2 inputs, 2 outputs.
+
+        """
+        self._check_model(model, 'model')
+        self.model = model
+
+    # -- feed-forward ------------------------------------------------------------------------
+
+    def predict(self, position: float, stiffness: float) -> JointCommand:
+        """
+        Return motor references for a shaft position and joint stiffness reference.
+
+        Parameters
+        ----------
+        position : float
+            Shaft position reference [rad].
+        stiffness : float
+            Joint stiffness reference [N*m/rad].
+
+        Raises
+        ------
+        ValueError
+            If either reference is not finite.
+
+        """
+        position = _finite_real(position, 'position')
+        stiffness = _finite_real(stiffness, 'stiffness')
+        prior = self.prior.inverse(position, stiffness)
+        x = float(prior.position)
+        s = float(prior.stiffness)
+        residual = np.asarray(self.model.predict(np.array([x, s])), dtype=np.float64)
+        q1 = float(prior.q1) + float(residual[0])
+        q2 = float(prior.q2) + float(residual[1])
+        c1, c2 = self._clip_motors(q1, q2)
+        motor_clamped = abs(c1 - q1) > 1e-12 or abs(c2 - q2) > 1e-12
+        return JointCommand(
+            motor1=c1, motor2=c2, position=x, stiffness=s,
+            position_clamped=bool(prior.position_clamped),
+            stiffness_clamped=bool(prior.stiffness_clamped), motor_clamped=motor_clamped,
+            clamped=bool(prior.clamped) or motor_clamped,
+            prior1=float(prior.q1), prior2=float(prior.q2))
+
+    def _clip_motors(self, q1: float, q2: float) -> tuple[float, float]:
+        # Keep the preset (q1 - q2) / 2 in [0, max_preset] around the commanded mean, then the
+        # motor limits; the mean (eq. 4) is the position part, so it is preserved where possible.
+        low, high = self.prior.motor_limits
+        mean = 0.5 * (q1 + q2)
+        half = min(max(0.5 * (q1 - q2), 0.0), self.prior.max_preset)
+        mean = min(max(mean, low + half), high - half)
+        return mean + half, mean - half
+
+    # -- learning ----------------------------------------------------------------------------
+
+    def _target(self, shaft: float, stiffness: float, motor1: float,
+                motor2: float) -> tuple[FloatArray, FloatArray]:
+        prior = self.prior.inverse(shaft, stiffness)
+        x_in = np.array([float(prior.position), float(prior.stiffness)])
+        # The input is the (x, S) the prior saw after its clamp, as in predict(), so the residual
+        # is learned and used as the same function of the same input.
+        target = np.array([motor1 - float(prior.q1), motor2 - float(prior.q2)])
+        return x_in, target
+
+    def sample_error(self, shaft: float, stiffness: float, motor1: float,
+                     motor2: float) -> float:
+        """
+        Return the RMS motor prediction error of the model on one measured sample [rad].
+
+        Parameters
+        ----------
+        shaft, stiffness, motor1, motor2 : float
+            Measured shaft position [rad], observed stiffness [N*m/rad], motors [rad].
+
+        """
+        command = self.predict(shaft, stiffness)
+        return math.sqrt(0.5 * ((command.motor1 - motor1) ** 2 + (command.motor2 - motor2) ** 2))
+
+    def _reject(self, reason: str) -> LearnResult:
+        self.stats.rejected[reason] = self.stats.rejected.get(reason, 0) + 1
+        return LearnResult(False, reason)
+
+    def learn(self, shaft: float, stiffness: float, motor1: float,
+              motor2: float) -> LearnResult:
+        """
+        Teach the model one measured sample (no gate; see :meth:`observe`).
+
+        Parameters
+        ----------
+        shaft : float
+            Measured shaft position [rad].
+        stiffness : float
+            Observed joint stiffness [N*m/rad].
+        motor1, motor2 : float
+            Measured motor positions [rad].
+
+        """
+        values = (shaft, stiffness, motor1, motor2)
+        if not all(isinstance(v, (int, float, np.floating, np.integer)) and
+                   math.isfinite(float(v)) for v in values):
+            return self._reject('non-finite measurement')
+        shaft, stiffness, motor1, motor2 = (float(v) for v in values)
+        if not self.learning_enabled:
+            return self._reject('learning disabled')
+        if not self.stiffness_bounds[0] <= stiffness <= self.stiffness_bounds[1]:
+            return self._reject('stiffness out of range')
+        if motor1 - motor2 < -self.branch_tolerance:
+            return self._reject('opposite branch')
+        error = self.sample_error(shaft, stiffness, motor1, motor2)
+        x_in, target = self._target(shaft, stiffness, motor1, motor2)
+        self.model.update(x_in, target)
+        self.stats.learned += 1
+        return LearnResult(True, 'learned', error)
+
+    def observe(self, t: float, shaft: float, motor1: float, motor2: float,
+                stiffness: float, quasi_static: bool | None = None) -> LearnResult:
+        """
+        Offer one timed measurement: gate it, then learn it if the joint is quasi-static.
+
+        Parameters
+        ----------
+        t : float
+            Measurement time [s].
+        shaft, motor1, motor2 : float
+            Measured shaft and motor positions [rad].
+        stiffness : float
+            Observed joint stiffness [N*m/rad] (from the stiffness observer).
+        quasi_static : bool or None
+            This sample's gate decision if the caller already ran ``self.gate.update``; None
+            runs the gate here.
+
+        """
+        self.stats.offered += 1
+        if not all(math.isfinite(float(v)) for v in (t, shaft, motor1, motor2, stiffness)):
+            self.gate.reset()
+            return self._reject('non-finite measurement')
+        if quasi_static is None:
+            quasi_static = self.gate.update(t, shaft, motor1, motor2)
+        if not quasi_static:
+            return self._reject('not quasi-static')
+        self.stats.quasi_static += 1
+        return self.learn(shaft, stiffness, motor1, motor2)
+
+    def rms_error(self, shafts: npt.ArrayLike, stiffnesses: npt.ArrayLike,
+                  motors1: npt.ArrayLike, motors2: npt.ArrayLike) -> float:
+        """
+        Return the RMS motor prediction error over measured samples [rad] (NaN if none).
+
+        Parameters
+        ----------
+        shafts, stiffnesses, motors1, motors2 : array_like, shape (n,)
+            Measured shaft positions [rad], observed stiffnesses [N*m/rad], motors [rad].
+
+        """
+        arrays = [np.asarray(a, dtype=np.float64).ravel()
+                  for a in (shafts, stiffnesses, motors1, motors2)]
+        if len({a.size for a in arrays}) != 1:
+            raise ValueError('shafts, stiffnesses, motors1, motors2 must have the same length')
+        if arrays[0].size == 0:
+            return math.nan
+        errors = [self.sample_error(*values) for values in zip(*arrays)]
+        return float(np.sqrt(np.mean(np.square(errors))))
+
+
+@dataclass(frozen=True)
+class JointStep:
+    """
+    Outcome of one measured sample of an :class:`ObservedJoint`.
+
+    Attributes
+    ----------
+    stiffness : float
+        Observed joint stiffness [N*m/rad] (NaN if the sample was unusable).
+    identified : bool
+        Whether the observer had identified both springs (else ``stiffness`` is the prior's).
+    quasi_static : bool
+        The gate's decision.
+    result : LearnResult
+        What the learner did with the sample.
+
+    """
+
+    stiffness: float
+    identified: bool
+    quasi_static: bool
+    result: LearnResult
+
+
+class ObservedJoint:
+    """
+    A joint's learner fed through its stiffness observer: the one path from measurements to LWPR.
+
+    The node and ``vsa_relearn`` both call :meth:`step` with each measured sample, so online and
+    offline learning see identical gating and observed stiffness. The observer's identified
+    springs are re-read at most every ``model_refresh_period`` seconds (its fit is a least-squares
+    search too costly for every cycle); between refreshes the observed stiffness is eq. (5) with
+    the cached springs at the measured deflections, which is what the observer computes.
+
+    Parameters
+    ----------
+    learner : JointLearner
+        The joint's inverse model.
+    observer : StiffnessObserver
+        The joint's stiffness observer.
+    require_identified : bool
+        Learn only once the observer has identified both springs (before that its stiffness is
+        the nominal prior's, which would teach the model the static model back).
+    model_refresh_period : float
+        Seconds between reads of the observer's identified springs, >= 0.
+
+    """
+
+    def __init__(self, learner: JointLearner, observer: StiffnessObserver,
+                 require_identified: bool = True, model_refresh_period: float = 0.5) -> None:
+        if not isinstance(learner, JointLearner):
+            raise TypeError(f'learner must be JointLearner, got {type(learner).__name__}')
+        if not isinstance(observer, StiffnessObserver):
+            raise TypeError(f'observer must be StiffnessObserver, got {type(observer).__name__}')
+        self.learner = learner
+        self.observer = observer
+        self.require_identified = bool(require_identified)
+        self.model_refresh_period = _positive(model_refresh_period, 'model_refresh_period',
+                                              allow_zero=True)
+        self._springs: QbmoveModel | None = None
+        self._identified = False
+        self._refreshed_at = -math.inf
+        self._last_t = -math.inf
+
+    def observed_stiffness(self, t: float, shaft: float, motor1: float,
+                           motor2: float) -> tuple[float, bool]:
+        """
+        Return (observed stiffness [N*m/rad], identified) at the given measured positions.
+
+        Parameters
+        ----------
+        t : float
+            Time [s] (decides whether the cached springs are refreshed).
+        shaft, motor1, motor2 : float
+            Measured positions [rad].
+
+        """
+        if self._springs is None or t - self._refreshed_at >= self.model_refresh_period or \
+                t < self._refreshed_at:
+            self._springs, self._identified = self.observer.model()
+            self._refreshed_at = t
+        return float(self._springs.stiffness(shaft, motor1, motor2)), self._identified
+
+    def step(self, t: float, motor1: float, motor2: float, shaft: float, current1: float,
+             current2: float) -> JointStep:
+        """
+        Feed one measured sample to the gate, the observer and (if quasi-static) the learner.
+
+        Parameters
+        ----------
+        t : float
+            Measurement time [s].
+        motor1, motor2, shaft : float
+            Encoder positions [rad].
+        current1, current2 : float
+            Motor currents [A].
+
+        """
+        values = (t, motor1, motor2, shaft, current1, current2)
+        if not all(isinstance(v, (int, float, np.floating, np.integer)) and
+                   math.isfinite(float(v)) for v in values):
+            self.learner.gate.reset()
+            self.learner.stats.offered += 1
+            return JointStep(math.nan, self._identified, False,
+                             self.learner._reject('non-finite measurement'))
+        t, motor1, motor2, shaft, current1, current2 = (float(v) for v in values)
+        quasi_static = self.learner.gate.update(t, shaft, motor1, motor2)
+        if t >= self._last_t:
+            # The observer needs non-decreasing time; an older sample (a replayed bag looping)
+            # is still gated and learned with the springs identified so far.
+            self.observer.update(t, motor1, motor2, shaft, current1, current2,
+                                 quasi_static=quasi_static)
+            self._last_t = t
+        stiffness, identified = self.observed_stiffness(t, shaft, motor1, motor2)
+        if self.require_identified and not identified:
+            self.learner.stats.offered += 1
+            result = self.learner._reject('observer not identified') if quasi_static else \
+                self.learner._reject('not quasi-static')
+        else:
+            result = self.learner.observe(t, shaft, motor1, motor2, stiffness,
+                                          quasi_static=quasi_static)
+        return JointStep(stiffness, identified, quasi_static, result)
+
+
+def make_learners(names: list[str], factory: Callable[[str], JointLearner]
+                  ) -> dict[str, JointLearner]:
+    """
+    Return one learner per joint name, built by ``factory(name)``, refusing duplicate names.
+
+    Parameters
+    ----------
+    names : list of str
+        Joint (board) names.
+    factory : callable
+        ``factory(name) -> JointLearner``.
+
+    """
+    if len(set(names)) != len(names):
+        raise ValueError(f'names must be unique, got {names!r}')
+    return {name: factory(name) for name in names}
