@@ -1,0 +1,460 @@
+"""
+Unit tests of vsa_ros.core.lwpr: API, parameters, kernels, outputs, pruning, persistence.
+
+Expected values come from lwpr-reference.md (defaults, kernel formulas, pruning rule),
+from analytic identities (independence of outputs, output normalisation) or from finite
+differences, never from the code under test itself.
+"""
+
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+
+from vsa_ros.core.lwpr import FORMAT_VERSION, LWPR
+
+GOLDEN = os.path.join(os.path.dirname(__file__), '..', 'data', 'lwpr_golden')
+
+
+def cross(x):
+    x = np.atleast_2d(x)
+    x1, x2 = x[:, 0], x[:, 1]
+    return np.maximum.reduce([np.exp(-10.0 * x1 ** 2), np.exp(-50.0 * x2 ** 2),
+                              1.25 * np.exp(-5.0 * (x1 ** 2 + x2 ** 2))])
+
+
+def _settings(name):
+    data = np.load(os.path.join(GOLDEN, f'{name}.npz'))
+    return data, json.loads(str(data['settings']))
+
+
+@pytest.fixture(scope='module')
+def trained():
+    """Models trained on the first 3000 samples of the golden streams (P1 diag, P2 full)."""
+    out = {}
+    for name in ('P1', 'P2'):
+        data, settings = _settings(name)
+        model = LWPR(2, 1, **settings)
+        for x, y in zip(data['X'][:3000], data['Y'][:3000]):
+            model.update(x, y)
+        out[name] = model
+    return out
+
+
+def _snapshot(model):
+    return ([s[:, :k].copy() for s, k in zip(model._state, model._k)], list(model.num_rfs),
+            model.n_data, model.mean_x.copy(), model.var_x.copy())
+
+
+def _assert_same_state(a, b):
+    for sa, sb in zip(a[0], b[0]):
+        np.testing.assert_array_equal(sa, sb)
+    assert a[1:3] == b[1:3]
+    np.testing.assert_array_equal(a[3], b[3])
+    np.testing.assert_array_equal(a[4], b[4])
+
+
+# ---------------------------------------------------------------- parameters
+
+def test_defaults_are_the_reference_defaults():
+    # lwpr-reference.md §2.1 (lwpr_init_model).
+    p = LWPR(3, 2).params
+    np.testing.assert_array_equal(p['norm_in'], np.ones(3))
+    np.testing.assert_array_equal(p['norm_out'], np.ones(2))
+    assert p['kernel'] == 'Gaussian'
+    assert p['diag_only'] is True and p['update_D'] is True and p['meta'] is False
+    assert p['meta_rate'] == 250.0 and p['penalty'] == 1e-6
+    np.testing.assert_array_equal(p['init_alpha'], np.full((3, 3), 50.0))
+    np.testing.assert_array_equal(p['init_D'], 25.0 * np.eye(3))
+    np.testing.assert_array_equal(p['init_M'], 5.0 * np.eye(3))
+    assert p['w_gen'] == 0.1 and p['w_prune'] == 1.0
+    assert (p['init_lambda'], p['final_lambda'], p['tau_lambda']) == (0.999, 0.99999, 0.9999)
+    assert p['init_S2'] == 1e-10 and p['add_threshold'] == 0.5
+    assert LWPR(3, 2).w_gen == 0.1
+
+
+def test_init_d_forms_and_cholesky():
+    a = np.array([[4.0, 2.0], [2.0, 5.0]])
+    m = LWPR(2, 1, init_D=a, diag_only=False).params['init_M']
+    # Upper-triangular factor with a = M^T M: M = [[2, 1], [0, 2]].
+    np.testing.assert_allclose(m, [[2.0, 1.0], [0.0, 2.0]], atol=1e-15)
+    np.testing.assert_array_equal(LWPR(2, 1, init_D=[4.0, 9.0]).params['init_M'],
+                                  np.diag([2.0, 3.0]))
+
+
+@pytest.mark.parametrize('kwargs, exc', [
+    ({'init_D': np.array([[1.0, 2.0], [2.0, 1.0]])}, ValueError),    # not positive definite
+    ({'init_D': np.array([[1.0, 0.5], [0.0, 1.0]])}, ValueError),    # not symmetric
+    ({'init_D': np.eye(3)}, ValueError),                             # wrong shape
+    ({'init_D': -1.0}, ValueError),
+    ({'init_alpha': 0.0}, ValueError),
+    ({'init_alpha': np.ones(3)}, ValueError),
+    ({'norm_in': [1.0, 0.0]}, ValueError),
+    ({'norm_out': [1.0, 1.0]}, ValueError),
+    ({'kernel': 'Epanechnikov'}, ValueError),
+    ({'w_gen': 1.5}, ValueError),
+    ({'init_lambda': 1.5}, ValueError),
+    ({'penalty': float('nan')}, ValueError),
+    ({'meta_rate': 'fast'}, TypeError),
+    ({'no_such_param': 1}, TypeError),
+])
+def test_bad_parameters_raise(kwargs, exc):
+    with pytest.raises(exc):
+        LWPR(2, 1, **kwargs)
+
+
+@pytest.mark.parametrize('n_in, n_out', [(0, 1), (2, 0), (1.5, 1), (True, 1)])
+def test_bad_dimensions_raise(n_in, n_out):
+    with pytest.raises(ValueError):
+        LWPR(n_in, n_out)
+
+
+# ---------------------------------------------------------------- basic behaviour
+
+def test_empty_model_predicts_zero_with_infinite_confidence():
+    model = LWPR(2, 1)
+    np.testing.assert_array_equal(model.predict([0.1, 0.2]), [0.0])
+    y, conf = model.predict_conf([0.1, 0.2])
+    assert y[0] == 0.0 and conf[0] == 1e20
+    np.testing.assert_array_equal(model.predict_batch(np.zeros((3, 2))), np.zeros((3, 1)))
+    # The first update creates one RF that does not learn from its creating sample (§2.7) and
+    # is not trustworthy, so the fit is 0 (§2.3).
+    assert model.update([0.1, 0.2], [1.0])[0] == 0.0
+    assert model.num_rfs == [1]
+
+
+def test_bisquare_kernel_support_and_shape():
+    # One input, init_D = 25: a sample at distance dx gives q = 25 dx^2.  BiSquare is
+    # w = (1 - q/4)^2 for q < 4 as the C code computes it (§2.11.5): q = 3 gives w = 0.0625
+    # <= w_gen = 0.1 (new RF), q = 1.5 gives 0.39 (no new RF).  The Gaussian gives 0.22 at
+    # q = 3 (no new RF), and the (1 - q/2)^2 of the Doxygen comment 0.0625 at q = 1.5.
+    def n_rfs_after(kernel, q):
+        model = LWPR(1, 1, kernel=kernel)
+        model.update([0.0], [0.0])
+        model.update([math.sqrt(q / 25.0)], [0.0])
+        return model.num_rfs[0]
+
+    assert n_rfs_after('BiSquare', 3.0) == 2
+    assert n_rfs_after('BiSquare', 1.5) == 1
+    assert n_rfs_after('Gaussian', 3.0) == 1
+    assert n_rfs_after('Gaussian', 5.0) == 2
+
+
+def test_bisquare_learns_cross_and_has_compact_support():
+    rng = np.random.default_rng(3)
+    model = LWPR(2, 1, kernel='BiSquare', init_D=50.0 * np.eye(2), init_alpha=250.0,
+                 w_gen=0.2)
+    for _ in range(4):
+        x = rng.uniform(-1.0, 1.0, size=(1000, 2))
+        y = cross(x) + rng.uniform(-0.05, 0.05, size=1000)
+        for xi, yi in zip(x, y):
+            model.update(xi, yi)
+    xt = rng.uniform(-1.0, 1.0, size=(500, 2))
+    ft = cross(xt)
+    pred = model.predict_batch(xt)[:, 0]
+    assert np.mean((pred - ft) ** 2) / ft.var() < 0.15
+    np.testing.assert_allclose(pred, [model.predict(x)[0] for x in xt], rtol=0, atol=1e-12)
+    # Far outside every RF the BiSquare activation is exactly 0: no prediction, conf 1e20.
+    y, conf = model.predict_conf([50.0, 50.0], cutoff=0.0)
+    assert y[0] == 0.0 and conf[0] == 1e20
+
+
+def test_multi_output_is_independent_sub_models():
+    # §2.9: every output has its own RFs and only xn is shared, so a 2-output model equals two
+    # 1-output models; norm_out divides the targets and scales the predictions (§2.1).
+    rng = np.random.default_rng(7)
+    x = rng.uniform(-1.0, 1.0, size=(1500, 2))
+    y = np.column_stack([cross(x), np.sin(2.0 * x[:, 0]) * x[:, 1]])
+    y += rng.normal(0.0, 0.05, size=y.shape)
+    norm_out = np.array([2.0, 0.5])
+    both = LWPR(2, 2, norm_out=norm_out, w_gen=0.2)
+    single = [LWPR(2, 1, w_gen=0.2), LWPR(2, 1, w_gen=0.2)]
+    for xi, yi in zip(x, y):
+        fit = both.update(xi, yi)
+        for d in range(2):
+            fd = single[d].update(xi, [yi[d] / norm_out[d]])
+            assert fit[d] == fd[0] * norm_out[d]
+    assert both.num_rfs == [single[0].num_rfs[0], single[1].num_rfs[0]]
+    xt = rng.uniform(-1.0, 1.0, size=(200, 2))
+    for xi in xt:
+        yb, cb = both.predict_conf(xi)
+        for d in range(2):
+            ys, cs = single[d].predict_conf(xi)
+            assert yb[d] == ys[0] * norm_out[d]
+            assert cb[d] == cs[0] * norm_out[d]
+    pb = both.predict_batch(xt)
+    ps = np.column_stack([single[d].predict_batch(xt)[:, 0] * norm_out[d] for d in range(2)])
+    np.testing.assert_allclose(pb, ps, rtol=0, atol=1e-12)
+
+
+def test_norm_in_equals_scaled_inputs():
+    # xn = x ./ norm_in (§2.1): a model with norm_in = s on x behaves like one on x / s.
+    rng = np.random.default_rng(11)
+    x = rng.uniform(-1.0, 1.0, size=(800, 2))
+    y = cross(x)
+    s = np.array([2.0, 4.0])
+    a = LWPR(2, 1, norm_in=s)
+    b = LWPR(2, 1)
+    for xi, yi in zip(x, y):
+        assert a.update(xi * s, [yi])[0] == b.update(xi, [yi])[0]
+    _, ja = a.predict_J(np.array([0.1, 0.2]) * s)
+    _, jb = b.predict_J([0.1, 0.2])
+    np.testing.assert_allclose(ja, jb / s[None, :], rtol=1e-12)
+
+
+def test_projections_are_added_in_higher_dimension():
+    # With N = 4 RFs start with R = 2 (§2.2) and add PLS directions when the residual error of
+    # the last one drops below add_threshold times the previous (§2.6).  A target depending on
+    # all four inputs needs them.
+    rng = np.random.default_rng(5)
+    model = LWPR(4, 1, init_D=4.0, w_gen=0.2)
+    coef = np.array([1.0, -0.7, 0.5, 0.3])
+    x = rng.uniform(-1.0, 1.0, size=(6000, 4))
+    y = x @ coef + 0.2 * np.sin(2.0 * x[:, 0]) + rng.normal(0.0, 0.01, size=6000)
+    for xi, yi in zip(x, y):
+        model.update(xi, [yi])
+    n_reg = model._state[0][model._row['n_reg'], :model.num_rfs[0]]
+    assert n_reg.max() >= 3
+    xt = rng.uniform(-0.8, 0.8, size=(300, 4))
+    ft = xt @ coef + 0.2 * np.sin(2.0 * xt[:, 0])
+    pred = model.predict_batch(xt)[:, 0]
+    assert np.mean((pred - ft) ** 2) / ft.var() < 0.02
+    np.testing.assert_allclose(pred, [model.predict(x)[0] for x in xt], rtol=0, atol=1e-12)
+
+
+def test_meta_and_full_d_variants_run_and_learn():
+    rng = np.random.default_rng(2)
+    for kwargs in ({'diag_only': True, 'meta': True}, {'diag_only': False, 'meta': False},
+                   {'update_D': False}):
+        model = LWPR(2, 1, init_D=25.0, init_alpha=250.0, w_gen=0.2, **kwargs)
+        x = rng.uniform(-1.0, 1.0, size=(3000, 2))
+        y = cross(x) + rng.normal(0.0, 0.1, size=3000)
+        for xi, yi in zip(x, y):
+            model.update(xi, [yi])
+        xt = rng.uniform(-1.0, 1.0, size=(400, 2))
+        ft = cross(xt)
+        nmse = np.mean((model.predict_batch(xt)[:, 0] - ft) ** 2) / ft.var()
+        assert nmse < 0.2, kwargs
+
+
+# ---------------------------------------------------------------- pruning
+
+def _model_file_dict(path):
+    with np.load(path, allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
+def test_pruning_removes_the_wider_rf(tmp_path):
+    # Two RFs at c = 0 and c = 0.45 (1-D, D = 25, w_gen = 0.1: the second sample has
+    # w = exp(-25 * 0.45^2 / 2) = 0.08 and creates an RF).  The second RF is made narrower
+    # (D = 100) through the file format.  A sample at x = 0.29 activates both above
+    # w_prune = 0.2 (0.35 for the wide RF, the most active, and 0.28 for the narrow one), so
+    # one is pruned: the C library prunes the one with the smaller trace of D, i.e. the wider
+    # RF at c = 0, even though it is the most active (§2.7, §2.11.1; MATLAB would prune the
+    # narrow one).
+    model = LWPR(1, 1, w_prune=0.2, update_D=False)
+    model.update([0.0], [0.0])
+    model.update([0.45], [0.0])
+    assert model.num_rfs == [2]
+    path = tmp_path / 'm.npz'
+    model.save(path)
+    data = _model_file_dict(path)
+    np.testing.assert_array_equal(data['rf0_c'], [[0.0, 0.45]])
+    data['rf0_D'] = np.array([[25.0, 100.0]])
+    data['rf0_M'] = np.array([[5.0, 10.0]])
+    np.savez(path, **data)
+    model = LWPR.load(path)
+    x = 0.29
+    w_a = math.exp(-0.5 * 25.0 * x ** 2)            # RF at 0 (wide)
+    w_b = math.exp(-0.5 * 100.0 * (x - 0.45) ** 2)  # RF at 0.45 (narrow)
+    assert w_a > w_b > 0.2
+    model.update([x], [0.0])
+    assert model.num_rfs == [1]
+    assert model.n_pruned == [1]
+    model.save(path)
+    np.testing.assert_array_equal(_model_file_dict(path)['rf0_c'], [[0.45]])
+
+
+def test_pruning_fires_on_cross_with_low_w_prune():
+    rng = np.random.default_rng(1)
+    model = LWPR(2, 1, init_D=50.0, init_alpha=250.0, w_gen=0.2, w_prune=0.5)
+    ref = LWPR(2, 1, init_D=50.0, init_alpha=250.0, w_gen=0.2)
+    x = rng.uniform(-1.0, 1.0, size=(4000, 2))
+    y = cross(x) + rng.uniform(-0.05, 0.05, size=4000)
+    for xi, yi in zip(x, y):
+        model.update(xi, [yi])
+        ref.update(xi, [yi])
+    assert model.n_pruned[0] > 0
+    assert ref.n_pruned == [0]        # default w_prune = 1.0: pruning never fires (§2.1)
+    assert model.num_rfs[0] < ref.num_rfs[0] + model.n_pruned[0]
+
+
+# ---------------------------------------------------------------- bad input
+
+@pytest.mark.parametrize('x, y', [
+    ([np.nan, 0.0], [1.0]), ([0.0, np.inf], [1.0]), ([0.0, 0.0], [np.nan]),
+    ([0.0, 0.0], [-np.inf]), ([0.0, 0.0, 0.0], [1.0]), ([0.0], [1.0]),
+    ([0.0, 0.0], [1.0, 2.0]), ([[0.0, 0.0], [0.0, 0.0]], [1.0]),
+])
+def test_bad_update_input_raises_and_leaves_model_unchanged(trained, x, y):
+    model = trained['P1']
+    before = _snapshot(model)
+    with pytest.raises(ValueError):
+        model.update(x, y)
+    _assert_same_state(before, _snapshot(model))
+
+
+@pytest.mark.parametrize('method', ['predict', 'predict_conf', 'predict_J'])
+@pytest.mark.parametrize('x', [[np.nan, 0.0], [0.0, np.inf], [0.0, 0.0, 0.0], [0.0]])
+def test_bad_predict_input_raises(trained, method, x):
+    with pytest.raises(ValueError):
+        getattr(trained['P1'], method)(x)
+
+
+def test_bad_batch_and_cutoff_raise(trained):
+    model = trained['P1']
+    with pytest.raises(ValueError):
+        model.predict_batch(np.zeros((4, 3)))
+    with pytest.raises(ValueError):
+        model.predict_batch(np.array([[0.0, np.nan]]))
+    with pytest.raises(ValueError):
+        model.predict([0.0, 0.0], cutoff=-1.0)
+
+
+# ---------------------------------------------------------------- predictions
+
+@pytest.mark.parametrize('name', ['P1', 'P2'])
+def test_predict_batch_equals_predict_loop(trained, name):
+    model = trained[name]
+    rng = np.random.default_rng(0)
+    xt = rng.uniform(-1.3, 1.3, size=(2000, 2))
+    for cutoff in (0.001, 0.0):
+        loop = np.array([model.predict(x, cutoff=cutoff) for x in xt])
+        np.testing.assert_allclose(model.predict_batch(xt, cutoff=cutoff), loop, rtol=0,
+                                   atol=1e-12)
+
+
+@pytest.mark.parametrize('name', ['P1', 'P2'])
+def test_predict_j_matches_finite_differences(trained, name):
+    model = trained[name]
+    rng = np.random.default_rng(4)
+    h = 1e-6
+    for x in rng.uniform(-0.9, 0.9, size=(50, 2)):
+        y, jac = model.predict_J(x, cutoff=0.0)
+        assert y[0] == model.predict(x, cutoff=0.0)[0]
+        fd = np.empty(2)
+        for j in range(2):
+            e = np.zeros(2)
+            e[j] = h
+            fd[j] = (model.predict(x + e, cutoff=0.0)[0]
+                     - model.predict(x - e, cutoff=0.0)[0]) / (2.0 * h)
+        np.testing.assert_allclose(jac[0], fd, rtol=1e-5, atol=1e-6)
+
+
+def test_predict_j_bisquare_and_norms_match_finite_differences():
+    rng = np.random.default_rng(9)
+    model = LWPR(2, 2, kernel='BiSquare', norm_in=[2.0, 0.5], norm_out=[3.0, 0.2],
+                 diag_only=False, meta=True, w_gen=0.2)
+    x = rng.uniform(-1.0, 1.0, size=(3000, 2)) * [2.0, 0.5]
+    xs = x / [2.0, 0.5]
+    y = np.column_stack([cross(xs), xs[:, 0] * xs[:, 1]]) * [3.0, 0.2]
+    for xi, yi in zip(x, y):
+        model.update(xi, yi)
+    h = 1e-7
+    for xq in rng.uniform(-0.8, 0.8, size=(30, 2)) * [2.0, 0.5]:
+        _, jac = model.predict_J(xq, cutoff=0.0)
+        fd = np.empty((2, 2))
+        for j in range(2):
+            e = np.zeros(2)
+            e[j] = h
+            fd[:, j] = (model.predict(xq + e, cutoff=0.0)
+                        - model.predict(xq - e, cutoff=0.0)) / (2.0 * h)
+        np.testing.assert_allclose(jac, fd, rtol=1e-4, atol=1e-5)
+
+
+# ---------------------------------------------------------------- persistence
+
+@pytest.mark.parametrize('name', ['P1', 'P2'])
+def test_save_load_round_trip_is_exact(trained, tmp_path, name):
+    data, _ = _settings(name)
+    model = trained[name]
+    path = tmp_path / 'model.npz'
+    model.save(path)
+    loaded = LWPR.load(path)
+    assert loaded.num_rfs == model.num_rfs
+    assert loaded.params.keys() == model.params.keys()
+    for k, v in model.params.items():
+        np.testing.assert_array_equal(loaded.params[k], v)
+    for x in data['Xtest'][:200]:
+        for method in ('predict_conf', 'predict_J'):
+            for a, b in zip(getattr(loaded, method)(x), getattr(model, method)(x)):
+                np.testing.assert_array_equal(a, b)
+    # Learning continues identically: copy the trained model through a file first, so the
+    # shared fixture is not changed.
+    model.save(tmp_path / 'copy.npz')
+    original = LWPR.load(tmp_path / 'copy.npz')
+    for x, y in zip(data['X'][3000:3500], data['Y'][3000:3500]):
+        assert np.array_equal(original.update(x, y), loaded.update(x, y))
+    assert original.num_rfs == loaded.num_rfs
+    loaded.save(tmp_path / 'a.npz')
+    original.save(tmp_path / 'b.npz')
+    assert (tmp_path / 'a.npz').read_bytes() == (tmp_path / 'b.npz').read_bytes()
+
+
+def test_save_is_atomic_and_leaves_no_temporary_files(trained, tmp_path):
+    path = tmp_path / 'model.npz'
+    LWPR(2, 1).save(path)
+    trained['P1'].save(path)                 # replaces the file
+    assert LWPR.load(path).num_rfs == trained['P1'].num_rfs
+    assert sorted(os.listdir(tmp_path)) == ['model.npz']
+    with pytest.raises(OSError):
+        trained['P1'].save(tmp_path / 'no_such_dir' / 'model.npz')
+    assert sorted(os.listdir(tmp_path)) == ['model.npz']
+
+
+def test_corrupt_files_raise_value_error(trained, tmp_path):
+    model = trained['P2']
+    before = _snapshot(model)
+    good = tmp_path / 'good.npz'
+    model.save(good)
+    raw = good.read_bytes()
+    cases = {
+        'truncated.npz': raw[:len(raw) // 2],
+        'empty.npz': b'',
+        'garbage.npz': b'not a model at all' * 10,
+        'flipped.npz': raw[:200] + bytes([raw[200] ^ 0xFF]) + raw[201:],
+    }
+    for name, content in cases.items():
+        (tmp_path / name).write_bytes(content)
+        with pytest.raises(ValueError):
+            LWPR.load(tmp_path / name)
+    # A valid npz that is not an LWPR file, or misses a field, or has a wrong shape.
+    np.savez(tmp_path / 'other.npz', a=np.zeros(3))
+    with pytest.raises(ValueError):
+        LWPR.load(tmp_path / 'other.npz')
+    data = _model_file_dict(good)
+    broken = dict(data)
+    del broken['rf0_beta']
+    np.savez(tmp_path / 'missing.npz', **broken)
+    with pytest.raises(ValueError):
+        LWPR.load(tmp_path / 'missing.npz')
+    broken = dict(data)
+    broken['rf0_U'] = broken['rf0_U'][:, :3]
+    np.savez(tmp_path / 'shape.npz', **broken)
+    with pytest.raises(ValueError):
+        LWPR.load(tmp_path / 'shape.npz')
+    # The caller's model is untouched by all of this.
+    _assert_same_state(before, _snapshot(model))
+
+
+def test_wrong_version_raises(tmp_path):
+    path = tmp_path / 'm.npz'
+    LWPR(2, 1).save(path)
+    data = _model_file_dict(path)
+    assert int(data['version']) == FORMAT_VERSION
+    data['version'] = np.array(FORMAT_VERSION + 1)
+    np.savez(path, **data)
+    with pytest.raises(ValueError, match='version'):
+        LWPR.load(path)
