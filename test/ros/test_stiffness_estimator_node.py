@@ -13,15 +13,15 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker
-
 from vsa_interfaces.msg import CartesianStiffness
+
 from vsa_ros.nodes.conversions import (
     make_cartesian_stiffness,
     make_pose,
     make_wrench,
     seconds_to_stamp,
 )
-from vsa_ros.nodes.stiffness_estimator_node import StiffnessEstimatorNode
+from vsa_ros.nodes.stiffness_estimator_node import LATCHED_QOS, StiffnessEstimatorNode
 
 K_TRUE = np.array([[300.0, 40.0], [40.0, 120.0]])
 EQUILIBRIUM = np.array([0.10, 0.30])
@@ -65,12 +65,12 @@ class Harness:
         self.wrench_pub = self.io.create_publisher(WrenchStamped, 'wrench', 1000)
         self.pose_pub = self.io.create_publisher(PoseStamped, 'pose', 1000)
         self.commanded_pub = self.io.create_publisher(CartesianStiffness,
-                                                      'commanded_stiffness', 10)
+                                                      'commanded_stiffness', LATCHED_QOS)
         self.estimates = []
         self.markers = []
         self.io.create_subscription(CartesianStiffness, 'estimated_stiffness',
                                     self.estimates.append, 100)
-        self.io.create_subscription(Marker, 'stiffness_ellipses', self.markers.append, 100)
+        self.io.create_subscription(Marker, 'estimated_stiffness_marker', self.markers.append, 100)
         self.reset_client = self.io.create_client(Trigger, 'stiffness_estimator/reset')
         executor.add_node(self.node)
         executor.add_node(self.io)

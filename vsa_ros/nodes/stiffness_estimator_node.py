@@ -5,13 +5,14 @@ Subscribes
     ``wrench`` (geometry_msgs/WrenchStamped): force applied *to* the end effector in the arm's
     base frame [N] (set ``reaction_wrench`` when the sensor reports the end effector's reaction);
     ``pose`` (geometry_msgs/PoseStamped): end-effector position [m];
-    ``commanded_stiffness`` (vsa_interfaces/CartesianStiffness): the reference for the
-    orientation error and the commanded ellipse.
+    ``commanded_stiffness`` (vsa_interfaces/CartesianStiffness, reliable + transient local,
+    as stiffness_shaper latches it): the reference for the orientation error and the commanded
+    ellipse.
 Publishes
     ``estimated_stiffness`` (vsa_interfaces/CartesianStiffness, source "estimated") with standard
     errors, residual RMS, R^2, condition number, sample count and the orientation error to the
     commanded matrix [deg] (NaN until one is received);
-    ``stiffness_ellipses`` (visualization_msgs/Marker): flat CYLINDER markers, namespace
+    ``estimated_stiffness_marker`` (visualization_msgs/Marker): flat CYLINDER markers, namespace
     "estimated" (id 0) and "commanded" (id 1), diameters 2 * principal stiffness *
     ``marker_scale`` [m per N/m], centred on the mean end-effector position.
 Services
@@ -43,10 +44,11 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker
-
 from vsa_interfaces.msg import CartesianStiffness
+
 from vsa_ros.core.estimation import ellipse, OnlineStiffnessEstimator, orientation_error
 from vsa_ros.nodes.conversions import (
     ellipse_marker,
@@ -58,6 +60,9 @@ from vsa_ros.nodes.conversions import (
 )
 
 DROP_REASONS = ('nan', 'stale', 'out_of_order', 'unpaired')
+#: QoS of commanded_stiffness: stiffness_shaper latches it, so a late estimator still gets it.
+LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 _BUFFER = 200  # unpaired messages kept per topic while waiting for a partner
 _ESTIMATED_COLOR = (0.1, 0.4, 1.0, 0.6)
 _COMMANDED_COLOR = (1.0, 0.5, 0.0, 0.4)
@@ -111,9 +116,9 @@ class StiffnessEstimatorNode(Node):
         self.create_subscription(WrenchStamped, 'wrench', self._on_wrench, qos)
         self.create_subscription(PoseStamped, 'pose', self._on_pose, qos)
         self.create_subscription(CartesianStiffness, 'commanded_stiffness',
-                                 self._on_commanded, 10)
+                                 self._on_commanded, LATCHED_QOS)
         self._estimate_pub = self.create_publisher(CartesianStiffness, 'estimated_stiffness', 10)
-        self._marker_pub = self.create_publisher(Marker, 'stiffness_ellipses', 10)
+        self._marker_pub = self.create_publisher(Marker, 'estimated_stiffness_marker', 10)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_timer(1.0 / p['publish_rate'], self._on_timer)
 
