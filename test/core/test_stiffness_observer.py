@@ -180,12 +180,14 @@ def test_torque_constant_ratio_from_the_balance():
 
 
 def test_deterministic():
-    samples, _ = simulate_board(ASYMMETRIC, seed=6, passes=1, step_duration=0.2)
+    samples, _ = simulate_board(ASYMMETRIC, seed=6)
     results = []
     for _ in range(2):
         observer = StiffnessObserver(StiffnessObserverConfig(torque_constant=KT))
-        feed(observer, samples[:3000])
-        results.append(observer.estimate(0.1, 0.5, -0.3).stiffness)
+        feed(observer, samples)
+        estimate = observer.estimate(0.1, 0.5, -0.3)
+        assert estimate.identified
+        results.append(estimate.stiffness)
     assert results[0] == results[1]
 
 
@@ -270,3 +272,23 @@ def test_on_the_simulated_board_physics_with_wear():
                                                     start_time=sequence.end_time))
     errors = _physics_errors(observer, worn)
     assert np.max(errors) < 0.05, f'max relative error {np.max(errors):.3f}'
+
+
+def test_state_round_trip_through_npz(tmp_path):
+    samples, _ = simulate_board(ASYMMETRIC, seed=9)
+    observer = StiffnessObserver(StiffnessObserverConfig(torque_constant=KT))
+    feed(observer, samples)
+    observer.fit()
+    path = tmp_path / 'observer.npz'
+    np.savez(path, **observer.get_state())
+    restored = StiffnessObserver(StiffnessObserverConfig(torque_constant=KT))
+    with np.load(path) as data:
+        restored.set_state(dict(data))
+    assert restored.estimate().identified
+    for point in [(0.1, 0.5, -0.3), (-0.8, -0.4, -1.2)]:
+        assert restored.estimate(*point).stiffness == observer.estimate(*point).stiffness
+    assert restored.n_samples_ == observer.n_samples_
+    state = observer.get_state()
+    state['weight'] = state['weight'][:, :, :10]
+    with pytest.raises(ValueError, match='weight'):
+        restored.set_state(state)

@@ -185,7 +185,8 @@ def _out(array: npt.NDArray) -> npt.NDArray:
 
 def solve_increasing(func: Callable[[FloatArray], tuple[FloatArray, FloatArray]],
                      low: FloatArray, high: FloatArray, tol: float = _TOL,
-                     max_iter: int = _MAX_ITER) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
+                     max_iter: int = _MAX_ITER,
+                     start: FloatArray | None = None) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
     """
     Find the root of an increasing function in [low, high] elementwise (safeguarded Newton).
 
@@ -202,6 +203,8 @@ def solve_increasing(func: Callable[[FloatArray], tuple[FloatArray, FloatArray]]
         Absolute tolerance on z.
     max_iter : int
         Iteration limit.
+    start : ndarray, shape (n,), optional
+        Initial guess (clipped into the bracket); the bracket's midpoint by default.
 
     Returns
     -------
@@ -211,7 +214,7 @@ def solve_increasing(func: Callable[[FloatArray], tuple[FloatArray, FloatArray]]
     """
     low = np.array(low, dtype=np.float64)
     high = np.array(high, dtype=np.float64)
-    z = 0.5 * (low + high)
+    z = 0.5 * (low + high) if start is None else np.clip(start, low, high)
     converged = np.zeros(z.shape, dtype=bool)
     for _ in range(max_iter):
         value, slope = func(z)
@@ -397,7 +400,8 @@ class QbmoveModel:
                 return u + d2 - 2.0 * self.max_preset, 1.0 + dd2
 
             u_preset, _ = solve_increasing(preset_residual, np.zeros(x.shape),
-                                           np.full(x.shape, 2.0 * self.max_preset))
+                                           np.full(x.shape, 2.0 * self.max_preset),
+                                           start=np.full(x.shape, self.max_preset))
             bounds.append(u_preset)
         return np.min(np.stack(bounds), axis=0)
 
@@ -465,7 +469,10 @@ class QbmoveModel:
                 value, slope = self._stiffness_of_u(u)
                 return value - s, slope
 
-            u, converged = solve_increasing(residual, np.zeros(x.shape), u_max)
+            # Start from the closed form of equal springs with the mean parameters.
+            a_mean = 0.5 * (self.spring1.a + self.spring2.a)
+            guess = np.arccosh(np.maximum(s / s_min, 1.0)) / a_mean
+            u, converged = solve_increasing(residual, np.zeros(x.shape), u_max, start=guess)
             d2, _ = self._spring2_deflection(u)
         q1 = x + u
         q2 = x - d2

@@ -448,6 +448,57 @@ class StiffnessObserver:
             self._fit_ratio(self._fits)
         return self._fits
 
+    # -- persistence -----------------------------------------------------------------------------
+
+    def get_state(self) -> dict[str, FloatArray]:
+        """
+        Return the learned tables as arrays (e.g. for ``numpy.savez`` beside a saved model).
+
+        The velocity filter and the friction directions are not kept: they restart with the next
+        samples. The config is not included; restore into an observer with the same bins.
+
+        """
+        pairs = np.asarray(self._pairs, dtype=np.float64).reshape(-1, 2)
+        return {'weight': self._weight.copy(), 'mean_deflection': self._mean_deflection.copy(),
+                'mean_current': self._mean_current.copy(), 'pairs': pairs,
+                'torque_constant_ratio': np.array(self._ratio),
+                'n_samples': np.array(float(self.n_samples_))}
+
+    def set_state(self, state: dict[str, npt.ArrayLike]) -> None:
+        """
+        Restore tables saved by :meth:`get_state` and refit.
+
+        Parameters
+        ----------
+        state : mapping
+            Arrays as returned by get_state; the tables must match this observer's bins.
+
+        """
+        shape = self._weight.shape
+        arrays = {}
+        for name in ('weight', 'mean_deflection', 'mean_current'):
+            if name not in state:
+                raise ValueError(f'state is missing {name!r}')
+            array = np.array(state[name], dtype=np.float64)
+            if array.shape != shape or not np.all(np.isfinite(array)):
+                raise ValueError(f'state[{name!r}] must be finite with shape {shape}, got '
+                                 f'{array.shape}')
+            arrays[name] = array
+        if np.any(arrays['weight'] < 0.0):
+            raise ValueError("state['weight'] must be >= 0")
+        pairs = np.array(state.get('pairs', np.zeros((0, 2))), dtype=np.float64).reshape(-1, 2)
+        ratio = float(np.asarray(state.get('torque_constant_ratio', self._ratio)))
+        if not (math.isfinite(ratio) and ratio > 0.0):
+            raise ValueError(f"state['torque_constant_ratio'] must be > 0, got {ratio}")
+        self.reset()
+        self._weight = arrays['weight']
+        self._mean_deflection = arrays['mean_deflection']
+        self._mean_current = arrays['mean_current']
+        self._pairs.extend((float(a), float(b)) for a, b in pairs)
+        self._ratio = ratio
+        self.n_samples_ = int(float(np.asarray(state.get('n_samples', 0.0))))
+        self.fit()
+
     # -- output ----------------------------------------------------------------------------------
 
     def model(self) -> tuple[QbmoveModel, bool]:
@@ -504,7 +555,8 @@ class StiffnessObserver:
         else:
             spans = [f.deflection_span[1] - f.deflection_span[0] for f in fits]
             message = (f'not enough deflection excitation (spans {spans[0]:.3f}, {spans[1]:.3f} '
-                       f'rad, need {self.config.min_deflection_span}); prior model')
+                       f'rad, need {self.config.min_deflection_span}; bins {fits[0].n_bins}, '
+                       f'{fits[1].n_bins}, need {self.config.min_bins}); prior model')
         return JointStiffnessEstimate(
             stiffness=parts[0] + parts[1], spring_stiffness=parts,
             deflection=(float(deflection[0]), float(deflection[1])), model=model,
