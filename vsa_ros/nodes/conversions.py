@@ -18,7 +18,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker
 
-from vsa_interfaces.msg import CartesianStiffness
+from vsa_interfaces.msg import CartesianStiffness, JointReferences, VsaJointState
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -437,4 +437,156 @@ def motor_commands_to_joint_state(board_names: Sequence[str], refs: npt.ArrayLik
             if np.isfinite(refs[board, motor]):
                 msg.name.append(name + suffix)
                 msg.position.append(float(refs[board, motor]))
+    return msg
+
+
+# --------------------------------------------------------------------------------------------
+# lwpr_controller: driver joint states -> per-joint measurements, JointReferences, VsaJointState
+# --------------------------------------------------------------------------------------------
+
+
+class JointReferenceError(ValueError):
+    """A joint_references message that must be refused as a whole."""
+
+
+def joint_measurements_from_joint_state(msg: JointState, joint_names: Sequence[str]
+                                        ) -> FloatArray:
+    """
+    Return each joint's measured (motor1, motor2, shaft, current1, current2) from joint_states.
+
+    Parameters
+    ----------
+    msg : JointState
+        The driver's message: ``<name>_motor1``, ``<name>_motor2``, ``<name>_shaft`` positions
+        [rad]; motor efforts are currents [A].
+    joint_names : sequence of str
+        Joint (board) names, n_joints of them.
+
+    Returns
+    -------
+    ndarray, shape (n_joints, 5)
+        Positions [rad] and currents [A]; NaN for whatever the message does not carry (a joint
+        it does not name, a board that did not answer, missing efforts).
+
+    """
+    position = dict(zip(msg.name, msg.position))
+    effort = dict(zip(msg.name, msg.effort)) if len(msg.effort) == len(msg.name) else {}
+    out = np.full((len(joint_names), 5), np.nan)
+    for row, joint in enumerate(joint_names):
+        motor1, motor2 = (joint + suffix for suffix in MOTOR_SUFFIXES)
+        shaft = joint + SHAFT_SUFFIX
+        out[row, 0] = position.get(motor1, math.nan)
+        out[row, 1] = position.get(motor2, math.nan)
+        out[row, 2] = position.get(shaft, math.nan)
+        out[row, 3] = effort.get(motor1, math.nan)
+        out[row, 4] = effort.get(motor2, math.nan)
+    return out
+
+
+def joint_references_from_msg(msg: JointReferences, joint_names: Sequence[str]
+                              ) -> tuple[FloatArray, FloatArray]:
+    """
+    Return the position [rad] and stiffness [N*m/rad] references of a JointReferences message.
+
+    Parameters
+    ----------
+    msg : JointReferences
+        Names (empty: the controller's joint order) with positions and stiffnesses.
+    joint_names : sequence of str
+        The controller's joints.
+
+    Returns
+    -------
+    positions, stiffnesses : ndarray, shape (n_joints,)
+        NaN for joints the message does not name (they keep their previous reference).
+
+    Raises
+    ------
+    JointReferenceError
+        Lengths differ, a name repeats or is unknown, or a value is NaN or infinite.
+
+    """
+    names = list(msg.name) if len(msg.name) else list(joint_names)
+    positions = list(msg.position)
+    stiffnesses = list(msg.stiffness)
+    if not (len(names) == len(positions) == len(stiffnesses)):
+        raise JointReferenceError(f'joint_references has {len(names)} names, '
+                                  f'{len(positions)} positions and {len(stiffnesses)} '
+                                  'stiffnesses')
+    if len(set(names)) != len(names):
+        raise JointReferenceError('joint_references names a joint twice')
+    index = {name: i for i, name in enumerate(joint_names)}
+    unknown = [name for name in names if name not in index]
+    if unknown:
+        raise JointReferenceError(f'joint_references names unknown joints {unknown}')
+    out_position = np.full(len(joint_names), np.nan)
+    out_stiffness = np.full(len(joint_names), np.nan)
+    for name, position, stiffness in zip(names, positions, stiffnesses):
+        if not (math.isfinite(position) and math.isfinite(stiffness)):
+            raise JointReferenceError(f'reference of {name} is ({position}, {stiffness}), '
+                                      'not finite')
+        out_position[index[name]] = position
+        out_stiffness[index[name]] = stiffness
+    return out_position, out_stiffness
+
+
+def make_joint_references(names: Sequence[str], positions: npt.ArrayLike,
+                          stiffnesses: npt.ArrayLike, stamp: Time | None = None
+                          ) -> JointReferences:
+    """
+    Build a JointReferences message (positions [rad], stiffnesses [N*m/rad]).
+
+    Parameters
+    ----------
+    names : sequence of str
+        Joint names.
+    positions, stiffnesses : array_like, shape (n,)
+        References.
+    stamp : builtin_interfaces.msg.Time, optional
+        Header stamp.
+
+    """
+    msg = JointReferences()
+    if stamp is not None:
+        msg.header.stamp = stamp
+    msg.name = list(names)
+    msg.position = [float(v) for v in np.asarray(positions, dtype=np.float64).ravel()]
+    msg.stiffness = [float(v) for v in np.asarray(stiffnesses, dtype=np.float64).ravel()]
+    return msg
+
+
+def make_vsa_joint_state(stamp: Time | None, names: Sequence[str], state: npt.ArrayLike,
+                         clamped: Sequence[bool], learning: Sequence[bool],
+                         num_rfs: Sequence[int]) -> VsaJointState:
+    """
+    Build the controller's VsaJointState.
+
+    Parameters
+    ----------
+    stamp : builtin_interfaces.msg.Time or None
+        Header stamp.
+    names : sequence of str
+        Joint names, n of them.
+    state : array_like, shape (n, 6)
+        Per joint: measured position [rad], observed stiffness [N*m/rad], position and
+        stiffness references, motor 1 and motor 2 references [rad]; NaN where unknown.
+    clamped, learning : sequence of bool, length n
+        Reference clamped; model learned from this cycle's sample.
+    num_rfs : sequence of int, length n
+        Receptive fields of each joint's model.
+
+    """
+    state = np.asarray(state, dtype=np.float64)
+    if state.shape != (len(names), 6):
+        raise ValueError(f'state must have shape ({len(names)}, 6), got {state.shape}')
+    msg = VsaJointState()
+    if stamp is not None:
+        msg.header.stamp = stamp
+    msg.name = list(names)
+    columns = [[float(v) for v in state[:, i]] for i in range(6)]
+    (msg.position, msg.stiffness, msg.position_reference, msg.stiffness_reference,
+     msg.motor1_reference, msg.motor2_reference) = columns
+    msg.clamped = [bool(v) for v in clamped]
+    msg.learning = [bool(v) for v in learning]
+    msg.num_rfs = [int(v) for v in num_rfs]
     return msg
