@@ -177,6 +177,13 @@ def test_torque_constant_ratio_from_the_balance():
     errors_estimated, _, _ = _relative_errors(estimated, ASYMMETRIC)
     assert np.max(errors_estimated) < 0.05
     assert np.mean(errors_fixed) > 0.05  # assuming equal motors is wrong here
+    # A board reporting motor 2's current with the opposite sign gives the same ratio.
+    flipped = samples.copy()
+    flipped[:, 5] *= -1.0
+    observer = StiffnessObserver(StiffnessObserverConfig(torque_constant=KT,
+                                                         estimate_torque_ratio=True))
+    feed(observer, flipped)
+    assert observer.estimate().torque_constant_ratio == pytest.approx(1.2, rel=0.03)
 
 
 def test_deterministic():

@@ -424,9 +424,11 @@ class StiffnessObserver:
         if not self.config.estimate_torque_ratio or len(self._pairs) < self.config.min_bins:
             return
         pairs = np.asarray(self._pairs)
-        # Friction-free fitted currents; the balance kt1 c1(d1) + kt2 c2(d2) = 0 gives the ratio.
-        part1 = fits[0].current_scale * np.sinh(fits[0].exponent * pairs[:, 0])
-        part2 = fits[1].current_scale * np.sinh(fits[1].exponent * pairs[:, 1])
+        # Friction-free spring torques in amperes, |c_i| sinh(a_i d_i) (|c| so that the boards'
+        # current sign conventions do not matter); the balance kt1 part1 + kt2 part2 = 0 gives
+        # the ratio.
+        part1 = abs(fits[0].current_scale) * np.sinh(fits[0].exponent * pairs[:, 0])
+        part2 = abs(fits[1].current_scale) * np.sinh(fits[1].exponent * pairs[:, 1])
         denominator = float(np.dot(part2, part2))
         if denominator <= 0.0:
             return
