@@ -1,0 +1,1088 @@
+"""
+The qbmove bus: one serial port, several boards, request/response with timeouts and retries.
+
+``QbmoveBus`` speaks the v6 protocol of qbmove-protocol.md through the codec in
+``vsa_ros.core.qbmove_protocol`` (which alone turns ticks and mA into rad and A) over a
+``SerialTransport``.  It serves the boards of one port sequentially under one lock (§10), flushes
+stale input before a request only when the line may hold some (after an error or a reopen),
+validates the ID, command and checksum of every reply, counts every error per board, and reopens
+the port after an unplug (the path comes back: it retries every ``reconnect_period``).
+
+``BusWorker`` runs ``QbmoveBus.cycle`` at a fixed rate in its own thread and exchanges the latest
+commands and measurements with its owner (the ROS node, a benchmark) through a lock.
+
+Units: rad and A at this module's interface; ticks and mA only inside the codec calls.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import logging
+import math
+import threading
+import time
+from typing import Callable, NamedTuple, Sequence
+
+import numpy as np
+import numpy.typing as npt
+
+from vsa_ros.core import qbmove_protocol as qp
+from vsa_ros.core.qbmove_protocol import DeviceTimeoutError, Frame, ProtocolError
+from vsa_ros.io.serial_transport import SerialTransport, TransportError
+
+__all__ = [
+    'ACTIVATION_LIMIT', 'BoardCounters', 'BoardStatus', 'BusWorker', 'CycleResult', 'MotorFailure',
+    'QbmoveBus', 'TransportError',
+]
+
+_log = logging.getLogger(__name__)
+
+#: Encoder magnitude beyond which the firmware refuses activation: 26000 internal ticks of 65536
+#: per turn, about 142.8 deg (qbmove-protocol.md §2 notes, §8.9).
+ACTIVATION_LIMIT = 26000.0 / 65536.0 * 2.0 * math.pi
+
+# Total frame sizes of the replies the cycle expects (LEN + 4, §1.2, §2).
+_LEN_MEASUREMENTS = 4 + 2 + 6
+_LEN_CURRENTS = 4 + 2 + 4
+_LEN_CURR_AND_MEAS = 4 + 2 + 10
+_LEN_GET_ACTIVATE = 4 + 2 + 1
+_LEN_PING = 4 + 2
+_LEN_SET_INPUTS_ACK = 4 + 2 + 1
+
+
+@dataclasses.dataclass
+class BoardCounters:
+    """
+    Error and traffic counters of one board (cumulative since the bus was created).
+
+    Attributes
+    ----------
+    requests : int
+        Requests that expect a reply.
+    replies : int
+        Requests answered with a valid reply.
+    timeouts : int
+        Attempts that got no byte at all before the timeout.
+    checksum_errors : int
+        Attempts whose reply failed the XOR checksum (§1.1).
+    malformed : int
+        Attempts with bytes but no valid reply: wrong ID/command/length, truncation, garbage.
+    stale : int
+        Valid frames that answered an earlier request (late replies), skipped.
+    retries : int
+        Attempts after the first.
+    failures : int
+        Requests that failed on every attempt.
+    consecutive_failures : int
+        Failed requests since the last success.
+
+    """
+
+    requests: int = 0
+    replies: int = 0
+    timeouts: int = 0
+    checksum_errors: int = 0
+    malformed: int = 0
+    stale: int = 0
+    retries: int = 0
+    failures: int = 0
+    consecutive_failures: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        """Return the counters as a name -> value dict."""
+        return dataclasses.asdict(self)
+
+
+@dataclasses.dataclass
+class BoardStatus:
+    """
+    What the bus knows of one board.
+
+    Attributes
+    ----------
+    device_id : int
+        Board ID.
+    responding : bool
+        The board answered recently (False after ``unresponsive_after`` failed requests).
+    motors_on : bool | None
+        Last activation state read back or set (None: unknown).
+    resolutions : tuple of int
+        Resolution shifts of motor 1, motor 2, shaft (param 7, §3.1); default 1.
+    position_limits : tuple of float
+        (inf1, sup1, inf2, sup2) [rad] from param 11, empty until read.
+    max_stiffness : float | None
+        Maximum motor co-contraction [rad] from get-info (§3.4).
+    firmware_version : str | None
+        From get-info.
+    counters : BoardCounters
+        Error counters.
+    last_reply : float | None
+        Monotonic time of the last valid reply [s].
+
+    """
+
+    device_id: int
+    responding: bool = False
+    motors_on: bool | None = None
+    resolutions: tuple[int, int, int] = (1, 1, 1)
+    position_limits: tuple[float, ...] = ()
+    max_stiffness: float | None = None
+    firmware_version: str | None = None
+    counters: BoardCounters = dataclasses.field(default_factory=BoardCounters)
+    last_reply: float | None = None
+    next_probe: float = 0.0
+
+
+@dataclasses.dataclass
+class CycleResult:
+    """
+    The outcome of one bus cycle.
+
+    Attributes
+    ----------
+    stamp : float
+        Monotonic time at the end of the reads [s].
+    positions : ndarray, shape (n_boards, 3)
+        Motor 1, motor 2, shaft positions [rad]; NaN rows for boards that did not answer.
+    currents : ndarray, shape (n_boards, 2)
+        Motor currents [A]; NaN where not read or not answered.
+    ok : ndarray of bool, shape (n_boards,)
+        The board's positions were read this cycle.
+    port_open : bool
+        The port was open for the cycle.
+    recovered : tuple of int
+        Indices of boards that answered again after being unresponsive, or after a reopen.
+    duration : float
+        Time the cycle took [s].
+
+    """
+
+    stamp: float
+    positions: npt.NDArray[np.float64]
+    currents: npt.NDArray[np.float64]
+    ok: npt.NDArray[np.bool_]
+    port_open: bool
+    recovered: tuple[int, ...] = ()
+    duration: float = 0.0
+
+
+class QbmoveBus:
+    """
+    Request/response access to the qbmove boards on one serial port.
+
+    Every public method takes the bus lock, so the worker thread and service callbacks can share
+    one bus.  Methods that talk to one board raise ``DeviceTimeoutError`` (no valid reply after
+    every attempt), ``ProtocolError`` (valid frames of the wrong kind) or ``TransportError``
+    (port gone; the bus closes it and ``cycle``/``ensure_open`` reopen it later).
+
+    Parameters
+    ----------
+    port : str or SerialTransport
+        Port path/URL (a ``SerialTransport`` is made for it) or a ready transport.
+    device_ids : sequence of int
+        Board IDs on this port, in cycle order.
+    baudrate : int
+        Line speed [baud], when ``port`` is a path.
+    timeout : float
+        Per-attempt reply timeout [s] (§10: 5-20 ms).
+    retries : int
+        Extra attempts after a failed one (2 = three attempts, §3.9).
+    read_currents : bool
+        ``cycle`` also reads the motor currents.
+    combined_read : bool
+        ``cycle`` reads currents and positions with CMD 134 instead of CMD 133 + 132 (§8.1).
+    use_ack : bool
+        ``cycle`` and ``set_inputs`` send CMD_SET_INPUTS_ACK and wait for its reply.
+    motor_limits : (float, float)
+        Safety clip of every motor reference [rad] (the node clamps and warns before this).
+    reconnect_period : float
+        Seconds between reopen attempts and between probes of an unresponsive board.
+    unresponsive_after : int
+        Consecutive failed requests after which a board counts as unresponsive; it is then
+        probed once per ``reconnect_period`` with a single attempt, so a dead board costs the
+        others one timeout per period instead of every cycle.
+    clock : callable
+        Monotonic clock [s] (injectable for tests).
+
+    """
+
+    def __init__(self, port: str | SerialTransport, device_ids: Sequence[int], *,
+                 baudrate: int = 2_000_000, timeout: float = 0.01, retries: int = 2,
+                 read_currents: bool = True, combined_read: bool = False,
+                 use_ack: bool = False,
+                 motor_limits: tuple[float, float] = (-2.876, 2.876),
+                 reconnect_period: float = 0.5, unresponsive_after: int = 3,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        ids = [int(i) for i in device_ids]
+        if not ids:
+            raise ValueError('device_ids must list at least one board ID')
+        if len(set(ids)) != len(ids) or not all(1 <= i <= 255 for i in ids):
+            raise ValueError(f'device_ids must be unique IDs in 1..255, got {ids}')
+        if timeout <= 0:
+            raise ValueError(f'timeout must be positive, got {timeout}')
+        if retries < 0:
+            raise ValueError(f'retries must be >= 0, got {retries}')
+        if isinstance(port, SerialTransport):
+            self.transport = port
+        else:
+            self.transport = SerialTransport(port, baudrate=baudrate, timeout=timeout)
+        self.device_ids = tuple(ids)
+        self.timeout = float(timeout)
+        self.attempts = 1 + int(retries)
+        self.read_currents = bool(read_currents)
+        self.combined_read = bool(combined_read)
+        self.use_ack = bool(use_ack)
+        self.motor_limits = (float(motor_limits[0]), float(motor_limits[1]))
+        self.reconnect_period = float(reconnect_period)
+        self.unresponsive_after = max(1, int(unresponsive_after))
+        self.clock = clock
+        self.lock = threading.RLock()
+        self.boards = {i: BoardStatus(i) for i in ids}
+        self._index = {i: k for k, i in enumerate(ids)}
+        self._dirty = True
+        self._next_reopen = 0.0
+        self._recovered: list[int] = []
+        #: Times the port was lost while open.
+        self.disconnects = 0
+        #: Successful reopenings after a loss.
+        self.reconnects = 0
+        self._ever_open = False
+        # Inter-byte gap after which a partial or corrupted reply is given up (it costs a retry,
+        # not a whole timeout).  At 2 Mbaud a byte takes 5 us; 2 ms tolerates scheduling noise.
+        self._gap = min(self.timeout, 0.002)
+        self._resolution = np.ones((len(ids), 3), dtype=np.int64)
+        self._req_meas = [qp.encode_get_measurements(i) for i in ids]
+        self._req_curr = [qp.encode_get_currents(i) for i in ids]
+        self._req_both = [qp.encode_get_curr_and_meas(i) for i in ids]
+
+    # --------------------------------------------------------------------------- port
+
+    @property
+    def is_open(self) -> bool:
+        """Whether the port is open."""
+        return self.transport.is_open
+
+    def open(self) -> None:  # noqa: A003 (pyserial's name)
+        """Open the port now; raises ``TransportError`` if it is absent."""
+        with self.lock:
+            self.transport.open()
+            self._dirty = True
+            self._ever_open = True
+
+    def close(self) -> None:
+        """Close the port."""
+        with self.lock:
+            self.transport.close()
+
+    def ensure_open(self) -> bool:
+        """Return whether the port is open, reopening it at most once per reconnect period."""
+        with self.lock:
+            if self.transport.is_open:
+                return True
+            now = self.clock()
+            if now < self._next_reopen:
+                return False
+            self._next_reopen = now + self.reconnect_period
+            try:
+                self.transport.open()
+            except TransportError as error:
+                _log.debug('reopen of %s failed: %s', self.transport.port, error)
+                return False
+            self._dirty = True
+            if self._ever_open:
+                self.reconnects += 1
+            self._ever_open = True
+            # Every board must prove itself again; the cycle reports them as recovered.
+            for board in self.boards.values():
+                board.responding = False
+                board.motors_on = None
+                board.next_probe = 0.0
+            return True
+
+    def _lost(self, error: TransportError) -> None:
+        self.disconnects += 1
+        self.transport.close()
+        self._next_reopen = self.clock() + self.reconnect_period
+        for board in self.boards.values():
+            board.responding = False
+        _log.debug('lost %s: %s', self.transport.port, error)
+
+    def _board(self, device_id: int) -> BoardStatus:
+        try:
+            return self.boards[device_id]
+        except KeyError:
+            raise ValueError(f'device_id {device_id} is not on this bus '
+                             f'{list(self.device_ids)}') from None
+
+    # ----------------------------------------------------------------- request/response
+
+    def _write(self, data: bytes) -> None:
+        try:
+            self.transport.write(data)
+        except TransportError as error:
+            self._lost(error)
+            raise
+
+    def _flush_if_dirty(self) -> None:
+        # reset_input_buffer is a syscall; after a clean exchange the line holds nothing, so
+        # it is only needed after an error or a reopen (qbAPI flushes before every write, §3.9).
+        if self._dirty:
+            self.transport.reset_input_buffer()
+            self._dirty = False
+
+    def _transact(self, board: BoardStatus, request: bytes, command: int, reply_len: int,
+                  attempts: int | None = None, prefix: bytes = b'') -> Frame:
+        """
+        Send ``request`` and return the board's valid reply to ``command``.
+
+        ``prefix`` (unanswered frames such as SET_INPUTS) goes out with the first attempt only,
+        in the same write.
+        """
+        counters = board.counters
+        counters.requests += 1
+        attempts = self.attempts if attempts is None else attempts
+        try:
+            for attempt in range(attempts):
+                if attempt:
+                    counters.retries += 1
+                self._flush_if_dirty()
+                self.transport.write(prefix + request if prefix else request)
+                prefix = b''
+                frame = self._read_reply(board, command, reply_len)
+                if frame is not None:
+                    self._replied(board)
+                    return frame
+                self._dirty = True
+        except TransportError as error:
+            self._lost(error)
+            raise
+        self._failed(board)
+        raise DeviceTimeoutError(f'board {board.device_id} did not answer command {command} '
+                                 f'after {attempts} attempts')
+
+    def _replied(self, board: BoardStatus) -> None:
+        counters = board.counters
+        counters.replies += 1
+        counters.consecutive_failures = 0
+        board.last_reply = self.clock()
+        if not board.responding:
+            board.responding = True
+            self._recovered.append(self._index[board.device_id])
+
+    def _failed(self, board: BoardStatus) -> None:
+        counters = board.counters
+        counters.failures += 1
+        counters.consecutive_failures += 1
+        if counters.consecutive_failures >= self.unresponsive_after:
+            board.responding = False
+            board.next_probe = self.clock() + self.reconnect_period
+
+    def _read_reply(self, board: BoardStatus, command: int, reply_len: int) -> Frame | None:
+        device_id = board.device_id
+        counters = board.counters
+        deadline = self.clock() + self.timeout
+        data = self.transport.read(reply_len, self.timeout)
+        n = len(data)
+        # Fast path: exactly the expected frame (the common case, no allocation beyond it).
+        if (n == reply_len and data[0] == 0x3A and data[1] == 0x3A and data[2] == device_id
+                and data[3] == reply_len - 4 and data[4] == command):
+            chk = 0
+            for byte in data[4:-1]:
+                chk ^= byte
+            if chk == data[-1]:
+                return Frame(device_id, command, data[5:-1])
+            counters.checksum_errors += 1
+            return None
+        if n == 0:
+            counters.timeouts += 1
+            return None
+        return self._resync(board, command, bytearray(data), deadline)
+
+    def _resync(self, board: BoardStatus, command: int, buf: bytearray,
+                deadline: float) -> Frame | None:
+        # Slow path: stale frames, split or corrupted replies.  Scan for '::' headers as the
+        # codec's FrameParser does (§1.2), keep what may still complete, and give up after an
+        # inter-byte gap instead of the full timeout.
+        device_id = board.device_id
+        counters = board.counters
+        saw_bad_checksum = False
+        pos = 0
+        while True:
+            need = 1
+            while True:
+                start = buf.find(b'::', pos)
+                if start < 0:
+                    pos = len(buf) - 1 if buf.endswith(b':') else len(buf)
+                    break
+                pos = start
+                if len(buf) - start < 4:
+                    need = 4 - (len(buf) - start)
+                    break
+                length = buf[start + 3]
+                if length < 2:
+                    pos = start + 1
+                    continue
+                end = start + 4 + length
+                if end > len(buf):
+                    need = end - len(buf)
+                    break
+                body = buf[start + 4:end - 1]
+                if qp.checksum(body) != buf[end - 1]:
+                    saw_bad_checksum = True
+                    pos = start + 1
+                    continue
+                if buf[start + 2] == device_id and body[0] == command:
+                    return Frame(device_id, command, bytes(body[1:]))
+                counters.stale += 1
+                pos = end
+            del buf[:pos]
+            pos = 0
+            left = deadline - self.clock()
+            wait = min(self._gap, left) if left > 0 else 0.0
+            more = self.transport.read(need, wait) if wait > 0 else b''
+            if not more:
+                if saw_bad_checksum:
+                    counters.checksum_errors += 1
+                else:
+                    counters.malformed += 1
+                return None
+            buf += more
+
+    def _write_unanswered(self, data: bytes) -> None:
+        try:
+            self._flush_if_dirty()
+            self.transport.write(data)
+        except TransportError as error:
+            self._lost(error)
+            raise
+
+    # ---------------------------------------------------------------- single-board ops
+
+    def ping(self, device_id: int, attempts: int | None = None) -> bool:
+        """
+        Return True if the board answers CMD_PING (§2).
+
+        Parameters
+        ----------
+        device_id : int
+            Board ID.
+        attempts : int, optional
+            Attempts (default the bus setting).
+
+        """
+        with self.lock:
+            board = self._board(device_id)
+            try:
+                frame = self._transact(board, qp.encode_ping(device_id), qp.Command.PING,
+                                       _LEN_PING, attempts)
+                qp.decode_ping(frame)
+            except (DeviceTimeoutError, ProtocolError):
+                return False
+            return True
+
+    def get_activate(self, device_id: int) -> bool:
+        """Return True if both motors of the board are on (CMD_GET_ACTIVATE, §2)."""
+        with self.lock:
+            board = self._board(device_id)
+            frame = self._transact(board, qp.encode_get_activate(device_id),
+                                   qp.Command.GET_ACTIVATE, _LEN_GET_ACTIVATE)
+            try:
+                board.motors_on = qp.decode_get_activate(frame)
+            except ProtocolError:
+                board.counters.malformed += 1
+                raise
+            return board.motors_on
+
+    def activate(self, device_id: int, on: bool = True, verify: bool = True) -> bool:
+        """
+        Switch both motors on or off and return whether the board reports that state.
+
+        CMD_ACTIVATE has no reply, and the firmware silently refuses to activate when an encoder
+        reads beyond about 142.8 deg (§2 notes, §8.9), so the state is read back with
+        CMD_GET_ACTIVATE; the command is resent up to the bus's attempts (Simulink retries 5
+        times, §5.3).
+
+        Parameters
+        ----------
+        device_id : int
+            Board ID.
+        on : bool
+            True powers the motors.
+        verify : bool
+            Read the state back; with False the result is True once the command is written.
+
+        """
+        with self.lock:
+            board = self._board(device_id)
+            for _ in range(self.attempts):
+                self._write_unanswered(qp.encode_activate(device_id, on))
+                if not verify:
+                    board.motors_on = bool(on)
+                    return True
+                # The new state takes effect at the next 1 ms firmware cycle, and GET replies
+                # are built from the previous cycle's data (§2 notes): poll briefly.
+                for _ in range(3):
+                    time.sleep(0.002)
+                    try:
+                        if self.get_activate(device_id) == bool(on):
+                            return True
+                    except (DeviceTimeoutError, ProtocolError):
+                        pass
+            return False
+
+    def set_inputs(self, device_id: int, motor1: float, motor2: float) -> None:
+        """
+        Set the two motor references [rad] (CMD_SET_INPUTS, or _ACK with ``use_ack``).
+
+        Parameters
+        ----------
+        device_id : int
+            Board ID.
+        motor1, motor2 : float
+            References [rad], clipped to ``motor_limits``.
+
+        """
+        with self.lock:
+            board = self._board(device_id)
+            low, high = self.motor_limits
+            res = board.resolutions
+            t1 = int(qp.rad_to_ticks(min(max(float(motor1), low), high), res[0]))
+            t2 = int(qp.rad_to_ticks(min(max(float(motor2), low), high), res[1]))
+            if self.use_ack:
+                self._transact(board, qp.encode_set_inputs_ack(device_id, t1, t2),
+                               qp.Command.SET_INPUTS_ACK, _LEN_SET_INPUTS_ACK)
+            else:
+                self._write_unanswered(qp.encode_set_inputs(device_id, t1, t2))
+
+    def get_measurements(self, device_id: int) -> npt.NDArray[np.float64]:
+        """Return motor 1, motor 2 and shaft positions [rad], shape (3,) (CMD 132)."""
+        with self.lock:
+            board = self._board(device_id)
+            frame = self._transact(board, qp.encode_get_measurements(device_id),
+                                   qp.Command.GET_MEASUREMENTS, _LEN_MEASUREMENTS)
+            ticks = self._decode(board, qp.decode_measurements, frame)
+            return np.asarray(qp.ticks_to_rad(list(ticks), list(board.resolutions)))
+
+    def get_currents(self, device_id: int) -> npt.NDArray[np.float64]:
+        """Return the two motor currents [A], shape (2,) (CMD 133)."""
+        with self.lock:
+            board = self._board(device_id)
+            frame = self._transact(board, qp.encode_get_currents(device_id),
+                                   qp.Command.GET_CURRENTS, _LEN_CURRENTS)
+            milliamps = self._decode(board, qp.decode_currents, frame)
+            return np.asarray(qp.ma_to_amp(list(milliamps)))
+
+    def get_currents_and_measurements(self, device_id: int
+                                      ) -> tuple[npt.NDArray[np.float64],
+                                                 npt.NDArray[np.float64]]:
+        """Return (positions [rad] shape (3,), currents [A] shape (2,)) from CMD 134 (§8.1)."""
+        with self.lock:
+            board = self._board(device_id)
+            frame = self._transact(board, qp.encode_get_curr_and_meas(device_id),
+                                   qp.Command.GET_CURR_AND_MEAS, _LEN_CURR_AND_MEAS)
+            c1, c2, p1, p2, p3 = self._decode(board, qp.decode_curr_and_meas, frame)
+            return (np.asarray(qp.ticks_to_rad([p1, p2, p3], list(board.resolutions))),
+                    np.asarray(qp.ma_to_amp([c1, c2])))
+
+    @staticmethod
+    def _decode(board: BoardStatus, decoder: Callable[[Frame], tuple], frame: Frame) -> tuple:
+        try:
+            return decoder(frame)
+        except ProtocolError:
+            board.counters.malformed += 1
+            raise
+
+    def set_watchdog(self, device_id: int, seconds: float) -> None:
+        """
+        Set the firmware watchdog [s], 0..5, 0 disables it (CMD_SET_WATCHDOG, §3.7; no reply).
+
+        The firmware switches the motors off when no byte arrives for that long, so a crashed
+        host leaves no motor powered.
+        """
+        if not 0.0 <= seconds <= 5.0:
+            raise ValueError(f'seconds must be in [0, 5], got {seconds}')
+        with self.lock:
+            self._board(device_id)
+            self._write_unanswered(qp.encode_set_watchdog(device_id,
+                                                          2 * round(seconds * 50.0)))
+
+    def _read_unframed(self, request: bytes) -> bytes:
+        # Long replies (get-info text, §1.5/§4.3; the parameter list with its wrong LEN byte)
+        # are read until silence, as qbAPI and API7 do; 20 ms of silence is ample at 2 Mbaud.
+        self._write_unanswered(request)
+        try:
+            data = self.transport.read_until_silence(
+                silence=max(0.02, 2 * self.timeout), first_timeout=max(0.2, 10 * self.timeout))
+        except TransportError as error:
+            self._lost(error)
+            raise
+        self._dirty = True
+        return data
+
+    def get_info(self, device_id: int) -> str:
+        """
+        Return the board's get-info text (CMD_GET_INFO, unframed ASCII, §4.3).
+
+        Parameters
+        ----------
+        device_id : int
+            Board ID.
+
+        """
+        with self.lock:
+            board = self._board(device_id)
+            board.counters.requests += 1
+            for attempt in range(self.attempts):
+                if attempt:
+                    board.counters.retries += 1
+                data = self._read_unframed(qp.encode_get_info(device_id))
+                if data:
+                    text = data.decode('ascii', errors='replace')
+                    if 'ID:' in text or 'Firmware' in text:
+                        self._replied(board)
+                        info = qp.parse_info(text)
+                        board.firmware_version = info.firmware_version
+                        res = board.resolutions[0]
+                        board.max_stiffness = float(qp.ticks_to_rad(info.max_stiffness, res))
+                        return text
+                    board.counters.malformed += 1
+                else:
+                    board.counters.timeouts += 1
+            self._failed(board)
+            raise DeviceTimeoutError(f'board {device_id} sent no info text')
+
+    def get_param_list(self, device_id: int) -> qp.ParamList:
+        """
+        Read the board's parameter list (CMD_GET_PARAM_LIST index 0, §4.1).
+
+        Also stores the resolutions and the position limits [rad] in ``boards[device_id]``.
+        """
+        with self.lock:
+            board = self._board(device_id)
+            board.counters.requests += 1
+            for attempt in range(self.attempts):
+                if attempt:
+                    board.counters.retries += 1
+                data = self._read_unframed(qp.encode_get_param_list(device_id))
+                if not data:
+                    board.counters.timeouts += 1
+                    continue
+                try:
+                    params = qp.decode_param_list(data)
+                    if params.device_id != device_id:
+                        raise ProtocolError(f'parameter list from ID {params.device_id}')
+                    resolutions = params.resolutions
+                    limits = params.position_limits
+                except ProtocolError:
+                    board.counters.malformed += 1
+                    continue
+                self._replied(board)
+                board.resolutions = tuple(int(r) for r in resolutions)  # type: ignore
+                self._resolution[self._index[device_id]] = board.resolutions
+                res = [board.resolutions[0], board.resolutions[0],
+                       board.resolutions[1], board.resolutions[1]]
+                board.position_limits = tuple(float(v) for v in
+                                              qp.ticks_to_rad(list(limits), res))
+                return params
+            self._failed(board)
+            raise DeviceTimeoutError(f'board {device_id} sent no parameter list')
+
+    def read_board_config(self, device_id: int) -> BoardStatus:
+        """
+        Read the parameter list and the info text of a board and return its status.
+
+        The resolutions must be known before any tick is converted (§3.1), so the driver calls
+        this for every board when it configures.
+        """
+        with self.lock:
+            self.get_param_list(device_id)
+            self.get_info(device_id)
+            return self.boards[device_id]
+
+    # ----------------------------------------------------------------------- the cycle
+
+    def cycle(self, commands: npt.ArrayLike | None = None) -> CycleResult:
+        """
+        Set the motor references of every board, then read its positions (and currents).
+
+        Unanswered SET_INPUTS frames of all boards travel in one write together with the first
+        read request; the reads then go board by board (replies must not collide on the bus,
+        §2 notes).  A board that stopped answering is probed once per reconnect period only.
+        A lost port is reopened at most once per reconnect period; the result then says
+        ``port_open=False``.  Never raises for board or port trouble.
+
+        Parameters
+        ----------
+        commands : array_like, shape (n_boards, 2), optional
+            Motor 1 and motor 2 references [rad]; a row with NaN sends nothing to that board;
+            None sends no references at all.
+
+        """
+        with self.lock:
+            t0 = self.clock()
+            n = len(self.device_ids)
+            pos_ticks = np.zeros((n, 3), dtype=np.int64)
+            cur_ma = np.zeros((n, 2), dtype=np.int64)
+            ok = np.zeros(n, dtype=bool)
+            cur_ok = np.zeros(n, dtype=bool)
+            if not self.ensure_open():
+                return self._result(t0, pos_ticks, cur_ma, ok, cur_ok, False)
+            try:
+                rows = self._encode_commands(commands)
+                # Unanswered SET_INPUTS of every board ride in front of the first read request.
+                batch = b''.join(rows) if rows and not self.use_ack else b''
+                for k, device_id in enumerate(self.device_ids):
+                    board = self.boards[device_id]
+                    attempts = None
+                    if not board.responding:
+                        if t0 < board.next_probe:
+                            continue
+                        board.next_probe = t0 + self.reconnect_period
+                        attempts = 1
+                    try:
+                        if self.use_ack and rows and rows[k]:
+                            self._transact(board, rows[k], qp.Command.SET_INPUTS_ACK,
+                                           _LEN_SET_INPUTS_ACK, attempts)
+                        if self.combined_read:
+                            frame = self._transact(board, self._req_both[k],
+                                                   qp.Command.GET_CURR_AND_MEAS,
+                                                   _LEN_CURR_AND_MEAS, attempts, batch)
+                            batch = b''
+                            c1, c2, p1, p2, p3 = self._decode(board, qp.decode_curr_and_meas,
+                                                              frame)
+                            pos_ticks[k] = (p1, p2, p3)
+                            cur_ma[k] = (c1, c2)
+                            ok[k] = cur_ok[k] = True
+                        else:
+                            frame = self._transact(board, self._req_meas[k],
+                                                   qp.Command.GET_MEASUREMENTS,
+                                                   _LEN_MEASUREMENTS, attempts, batch)
+                            batch = b''
+                            pos_ticks[k] = self._decode(board, qp.decode_measurements, frame)
+                            ok[k] = True
+                            if self.read_currents:
+                                frame = self._transact(board, self._req_curr[k],
+                                                       qp.Command.GET_CURRENTS,
+                                                       _LEN_CURRENTS, attempts)
+                                cur_ma[k] = self._decode(board, qp.decode_currents, frame)
+                                cur_ok[k] = True
+                    except (DeviceTimeoutError, ProtocolError):
+                        # The batch went out with the first attempt, answered or not.
+                        batch = b''
+                        self._dirty = True
+                if batch:
+                    # No board was polled this cycle: the references still go out.
+                    self._write_unanswered(batch)
+            except TransportError:
+                return self._result(t0, pos_ticks, cur_ma, ok, cur_ok, False)
+            return self._result(t0, pos_ticks, cur_ma, ok, cur_ok, True)
+
+    def _encode_commands(self, commands: npt.ArrayLike | None) -> list[bytes] | None:
+        if commands is None:
+            return None
+        refs = np.asarray(commands, dtype=np.float64)
+        n = len(self.device_ids)
+        if refs.shape != (n, 2):
+            raise ValueError(f'commands must have shape ({n}, 2), got {refs.shape}')
+        send = np.all(np.isfinite(refs), axis=1)
+        low, high = self.motor_limits
+        clipped = np.clip(np.where(send[:, None], refs, 0.0), low, high)
+        ticks = qp.rad_to_ticks(clipped, self._resolution[:, :2])
+        encode = qp.encode_set_inputs_ack if self.use_ack else qp.encode_set_inputs
+        return [encode(device_id, int(ticks[k, 0]), int(ticks[k, 1])) if send[k] else b''
+                for k, device_id in enumerate(self.device_ids)]
+
+    def _result(self, t0: float, pos_ticks: np.ndarray, cur_ma: np.ndarray, ok: np.ndarray,
+                cur_ok: np.ndarray, port_open: bool) -> CycleResult:
+        positions = np.asarray(qp.ticks_to_rad(pos_ticks, self._resolution), dtype=np.float64)
+        positions[~ok] = np.nan
+        currents = np.asarray(qp.ma_to_amp(cur_ma), dtype=np.float64)
+        currents[~cur_ok] = np.nan
+        recovered = tuple(sorted(set(self._recovered)))
+        self._recovered.clear()
+        stamp = self.clock()
+        return CycleResult(stamp, positions, currents, ok, port_open, recovered, stamp - t0)
+
+    def forget_recovered(self) -> None:
+        """Drop pending 'answers again' reports (after the first contact at configure)."""
+        with self.lock:
+            self._recovered.clear()
+
+    def counters(self) -> dict[int, dict[str, int]]:
+        """Return a snapshot of every board's counters, by ID."""
+        with self.lock:
+            return {i: b.counters.as_dict() for i, b in self.boards.items()}
+
+
+class MotorFailure(NamedTuple):
+    """Why a board did not reach the requested motor state."""
+
+    text: str
+    #: True when the board refused (encoder beyond the activation limit), False when it did
+    #: not answer or the port is gone.
+    refused: bool
+
+
+class BusWorker:
+    """
+    Runs ``QbmoveBus.cycle`` at a fixed rate in a thread; commands in, measurements out.
+
+    The loop keeps absolute deadlines (start + k periods); a cycle that ends after the next
+    deadline counts the slots it overran as missed and the schedule skips to the next free slot,
+    so a stall never produces a burst of catch-up cycles.  Motors only get references while they
+    are meant to be on; switching them on first sets the references to the measured motor
+    positions, so nothing jumps (also after a replug or a board that comes back).
+
+    Parameters
+    ----------
+    bus : QbmoveBus
+        The bus (opened or not; the cycle opens it).
+    rate : float
+        Cycle rate [Hz].
+    on_cycle : callable, optional
+        Called in the worker thread after every cycle with the ``CycleResult``.
+    on_event : callable, optional
+        Called in the worker thread with (level, text) for things worth logging
+        ('info', 'warn', 'error').
+
+    """
+
+    def __init__(self, bus: QbmoveBus, rate: float,
+                 on_cycle: Callable[[CycleResult], None] | None = None,
+                 on_event: Callable[[str, str], None] | None = None) -> None:
+        if not rate > 0:
+            raise ValueError(f'rate must be positive, got {rate}')
+        self.bus = bus
+        self.period = 1.0 / float(rate)
+        self.on_cycle = on_cycle
+        self.on_event = on_event
+        n = len(bus.device_ids)
+        self._lock = threading.Lock()
+        self._commands = np.full((n, 2), np.nan)
+        self._want_on = np.zeros(n, dtype=bool)
+        self._latest: CycleResult | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        #: Cycles run, slots missed (overrun), cycles where a board gave no positions.
+        self.cycles = 0
+        self.missed = 0
+        self.incomplete = 0
+        self._ends: collections.deque[float] = collections.deque(maxlen=max(8, int(rate * 2)))
+        self.last_duration = 0.0
+        self.max_duration = 0.0
+
+    # ------------------------------------------------------------------------ control
+
+    def start(self) -> None:
+        """Start the thread (idempotent)."""
+        if self._thread is not None and self._thread.is_alive():
+            return
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name='qbmove_bus', daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout: float = 2.0) -> None:
+        """Stop the thread and wait for it."""
+        self._stop.set()
+        thread, self._thread = self._thread, None
+        if thread is not None:
+            thread.join(timeout)
+
+    @property
+    def running(self) -> bool:
+        """Whether the thread runs."""
+        return self._thread is not None and self._thread.is_alive()
+
+    def set_commands(self, commands: npt.ArrayLike) -> None:
+        """Set the motor references [rad], shape (n_boards, 2); NaN leaves an entry unchanged."""
+        refs = np.asarray(commands, dtype=np.float64)
+        if refs.shape != self._commands.shape:
+            raise ValueError(f'commands must have shape {self._commands.shape}, '
+                             f'got {refs.shape}')
+        with self._lock:
+            update = np.isfinite(refs)
+            self._commands[update] = refs[update]
+
+    def commands(self) -> npt.NDArray[np.float64]:
+        """Return a copy of the current motor references [rad] (NaN: none yet)."""
+        with self._lock:
+            return self._commands.copy()
+
+    def latest(self) -> CycleResult | None:
+        """Return the most recent cycle result."""
+        with self._lock:
+            return self._latest
+
+    def motors_wanted(self) -> npt.NDArray[np.bool_]:
+        """Return which boards are meant to have their motors on."""
+        with self._lock:
+            return self._want_on.copy()
+
+    def set_motors(self, on: bool, indices: Sequence[int] | None = None
+                   ) -> dict[int, MotorFailure]:
+        """
+        Switch the motors of some or all boards on or off, verified; return failures.
+
+        Switching on holds every motor where it is: the references are set to the measured
+        positions first.  Runs in the caller's thread under the bus lock (bounded by the
+        bus's timeouts), so the cycle never interleaves stale references.
+
+        Parameters
+        ----------
+        on : bool
+            True powers the motors.
+        indices : sequence of int, optional
+            Board indices (bus order); default all.
+
+        Returns
+        -------
+        dict
+            Board index -> ``MotorFailure``, for the boards that did not reach the state.  A
+            board that did not answer stays wanted on and is powered when it answers again.
+
+        """
+        bus = self.bus
+        indices = range(len(bus.device_ids)) if indices is None else list(indices)
+        failures: dict[int, MotorFailure] = {}
+        with bus.lock:
+            with self._lock:
+                self._want_on[list(indices)] = bool(on)
+            if not bus.ensure_open():
+                text = f'port {bus.transport.port} is not available'
+                return {k: MotorFailure(text, False) for k in indices}
+            for k in indices:
+                device_id = bus.device_ids[k]
+                try:
+                    if on:
+                        refusal = self._power_on(k)
+                        if refusal:
+                            # Refused (encoder beyond the limit): not wanted on any more.
+                            failures[k] = MotorFailure(refusal, True)
+                            with self._lock:
+                                self._want_on[k] = False
+                    elif not bus.activate(device_id, False):
+                        failures[k] = MotorFailure(
+                            f'board {device_id} did not confirm deactivation', False)
+                except (DeviceTimeoutError, ProtocolError, TransportError) as error:
+                    failures[k] = MotorFailure(f'board {device_id}: {error}', False)
+        return failures
+
+    def _power_on(self, k: int) -> str | None:
+        bus = self.bus
+        device_id = bus.device_ids[k]
+        positions = bus.get_measurements(device_id)
+        if np.any(np.abs(positions) > ACTIVATION_LIMIT):
+            # The firmware would refuse anyway (§2 notes); say why.
+            return (f'board {device_id} cannot be activated: an encoder reads beyond '
+                    f'{math.degrees(ACTIVATION_LIMIT):.1f} deg ({np.round(positions, 3)} rad);'
+                    ' check the motor positions')
+        hold = positions[:2]
+        bus.set_inputs(device_id, float(hold[0]), float(hold[1]))
+        with self._lock:
+            self._commands[k] = np.clip(hold, *bus.motor_limits)
+        if not bus.activate(device_id, True):
+            return (f'board {device_id} refused activation (check the motor positions: '
+                    f'the firmware refuses beyond {math.degrees(ACTIVATION_LIMIT):.1f} deg)')
+        return None
+
+    # ------------------------------------------------------------------------ the loop
+
+    def achieved_rate(self) -> float:
+        """Return the cycle rate over the last ~2 s [Hz] (0 before two cycles)."""
+        with self._lock:
+            ends = list(self._ends)
+        if len(ends) < 2 or ends[-1] <= ends[0]:
+            return 0.0
+        return (len(ends) - 1) / (ends[-1] - ends[0])
+
+    def _event(self, level: str, text: str) -> None:
+        if self.on_event is not None:
+            try:
+                self.on_event(level, text)
+            except Exception:  # a logging callback must never kill the loop
+                _log.exception('on_event failed')
+
+    def _run(self) -> None:
+        bus = self.bus
+        clock = bus.clock
+        period = self.period
+        next_start = clock()
+        was_open = None
+        while not self._stop.is_set():
+            now = clock()
+            if now < next_start:
+                if self._stop.wait(next_start - now):
+                    break
+            with self._lock:
+                want_on = self._want_on.copy()
+                refs = self._commands.copy()
+            refs[~want_on] = np.nan
+            try:
+                result = bus.cycle(refs if want_on.any() else None)
+                if result.port_open != was_open:
+                    if result.port_open:
+                        self._event('info', f'port {bus.transport.port} open')
+                    elif was_open is not None:
+                        self._event('warn', f'port {bus.transport.port} lost; reopening every '
+                                    f'{bus.reconnect_period:g} s')
+                    was_open = result.port_open
+                if result.recovered:
+                    self._recover(result)
+            except Exception as error:  # the loop must survive anything a board can cause
+                _log.exception('bus cycle failed')
+                self._event('error', f'bus cycle failed: {error!r}')
+                self._stop.wait(period)
+                next_start = clock() + period
+                continue
+            end = clock()
+            with self._lock:
+                self._latest = result
+                self._ends.append(end)
+                self.cycles += 1
+                if not result.ok.all():
+                    self.incomplete += 1
+                self.last_duration = result.duration
+                self.max_duration = max(self.max_duration, result.duration)
+                # Deadline of this slot is next_start + period.
+                next_start += period
+                if end > next_start:
+                    overrun = int((end - next_start) // period) + 1
+                    self.missed += overrun
+                    next_start += overrun * period
+            if self.on_cycle is not None:
+                try:
+                    self.on_cycle(result)
+                except Exception:
+                    _log.exception('on_cycle failed')
+
+    def _recover(self, result: CycleResult) -> None:
+        # A board answers again (after an unplug, or after it went silent): if its motors are
+        # meant to be on, hold them at the measured positions and power them again.
+        wanted = self.motors_wanted()
+        with self.bus.lock:
+            for k in result.recovered:
+                self._recover_board(k, bool(wanted[k]))
+
+    def _recover_board(self, k: int, wanted: bool) -> None:
+        device_id = self.bus.device_ids[k]
+        if not self.bus.boards[device_id].position_limits:
+            # First contact with a board that was silent at configure: its resolutions are
+            # needed before any tick is converted (§3.1).
+            try:
+                self.bus.read_board_config(device_id)
+            except (DeviceTimeoutError, ProtocolError, TransportError) as error:
+                self._event('warn', f'board {device_id} answers but its configuration could '
+                            f'not be read: {error}')
+        if not wanted:
+            self._event('info', f'board {device_id} answers again')
+            return
+        try:
+            failure = self._power_on(k)
+        except (DeviceTimeoutError, ProtocolError, TransportError) as error:
+            failure = str(error)
+        if failure:
+            self._event('warn', f'board {device_id} answers again but: {failure}')
+        else:
+            self._event('info', f'board {device_id} answers again; motors re-activated '
+                        'at the measured positions')

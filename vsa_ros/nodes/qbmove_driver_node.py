@@ -1,0 +1,539 @@
+"""
+qbmove_driver: lifecycle node owning one serial port and the qbmove boards on it.
+
+Lifecycle (style.md, after ros2_control hardware interfaces): configure opens the port, reads
+every board's parameter list and info and starts the bus thread (measurements only); activate
+powers the motors (holding them where they are) and starts publishing ``joint_states``;
+deactivate switches the motors off; cleanup stops the thread and closes the port.
+
+Topics: pub ``joint_states`` (sensor_msgs/JointState, per board ``<name>_motor1``,
+``<name>_motor2``, ``<name>_shaft`` [rad], motor effort = current [A], shaft effort NaN),
+``/diagnostics`` (diagnostic_msgs/DiagnosticArray); sub ``motor_commands``
+(sensor_msgs/JointState, ``<name>_motor1|2`` positions [rad]).  Services: ``~/activate``
+(std_srvs/SetBool), ``~/get_info`` (vsa_interfaces/srv/GetInfo).
+
+The serial I/O runs in its own thread (``BusWorker``) at ``rate``; callbacks only exchange the
+latest commands and measurements with it under a lock, so the executor never waits on the bus
+except inside the two services, which are bounded by the request timeouts.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+import numpy as np
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+import rclpy
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.duration import Duration
+from rclpy.exceptions import ParameterUninitializedException
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.parameter import Parameter
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool
+
+from vsa_interfaces.srv import GetInfo
+
+from vsa_ros.core.qbmove_protocol import DeviceTimeoutError, ProtocolError
+from vsa_ros.io.driver_config import DEFAULT_MOTOR_LIMIT, DriverConfig, MAX_WATCHDOG
+from vsa_ros.io.qbmove_bus import BusWorker, CycleResult, QbmoveBus, TransportError
+from vsa_ros.nodes import conversions
+
+__all__ = ['QbmoveDriverNode', 'main']
+
+_SUCCESS = TransitionCallbackReturn.SUCCESS
+_FAILURE = TransitionCallbackReturn.FAILURE
+
+
+def _float_range(low: float, high: float) -> list[FloatingPointRange]:
+    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+
+
+def _int_range(low: int, high: int) -> list[IntegerRange]:
+    return [IntegerRange(from_value=low, to_value=high, step=1)]
+
+
+# name -> (default or Parameter.Type when there is no default, descriptor).  All read-only: they
+# are read once at configure into a DriverConfig, which validates them together.
+_PARAMETERS = {
+    'port': (Parameter.Type.STRING, ParameterDescriptor(
+        description='Serial port path or pyserial URL of the bus (e.g. /dev/ttyUSB0, a '
+                    'simulator pty). Required: no default.', read_only=True)),
+    'baudrate': (2_000_000, ParameterDescriptor(
+        description='Line speed [baud]; v6 boards run at 2000000 (qbmove-protocol.md §3.8).',
+        integer_range=_int_range(9600, 12_000_000), read_only=True)),
+    'device_ids': ([1], ParameterDescriptor(
+        description='Board IDs on the bus (1..255, unique), in cycle order.', read_only=True)),
+    'joint_names': (Parameter.Type.STRING_ARRAY, ParameterDescriptor(
+        description='One name per board; joints are <name>_motor1, <name>_motor2, '
+                    '<name>_shaft. Unset or empty: qbmove<ID>.', read_only=True)),
+    'rate': (100.0, ParameterDescriptor(
+        description='Bus cycle and joint_states rate [Hz].',
+        floating_point_range=_float_range(0.1, 2000.0), read_only=True)),
+    'timeout': (0.01, ParameterDescriptor(
+        description='Reply timeout per request attempt [s] (§10: 5-20 ms for v6 boards).',
+        floating_point_range=_float_range(0.0005, 1.0), read_only=True)),
+    'retries': (2, ParameterDescriptor(
+        description='Extra attempts after a failed request (2 = 3 attempts, as API7).',
+        integer_range=_int_range(0, 10), read_only=True)),
+    'motor_limits': ([-DEFAULT_MOTOR_LIMIT, DEFAULT_MOTOR_LIMIT], ParameterDescriptor(
+        description='[low, high] motor reference limits [rad]; commands are clamped to them '
+                    '(firmware default +-2.876 rad, §3.2).',
+        floating_point_range=_float_range(-math.pi, math.pi), read_only=True)),
+    'read_currents': (True, ParameterDescriptor(
+        description='Read motor currents every cycle (published as motor effort [A]).',
+        read_only=True)),
+    'combined_read': (False, ParameterDescriptor(
+        description='Read currents and positions with one CMD 134 instead of CMD 133 + 132; '
+                    'NMMI v6 firmware lays CMD 134 out wrongly (§8.1).', read_only=True)),
+    'power_on_activate': (True, ParameterDescriptor(
+        description='Power the motors on lifecycle activate (they go off on deactivate); '
+                    'false: only ~/activate powers them.', read_only=True)),
+    'watchdog': (0.5, ParameterDescriptor(
+        description='Firmware watchdog [s]: motors switch off after this long without traffic; '
+                    '0 disables (§3.7).',
+        floating_point_range=_float_range(0.0, MAX_WATCHDOG), read_only=True)),
+    'use_ack': (False, ParameterDescriptor(
+        description='Send CMD_SET_INPUTS_ACK and wait for its reply (firmware >= 6.2 only).',
+        read_only=True)),
+    'reconnect_period': (0.5, ParameterDescriptor(
+        description='Seconds between attempts to reopen a lost port or to probe a silent '
+                    'board.', floating_point_range=_float_range(0.01, 60.0), read_only=True)),
+    'diagnostics_period': (1.0, ParameterDescriptor(
+        description='Seconds between /diagnostics messages.',
+        floating_point_range=_float_range(0.05, 60.0), read_only=True)),
+    'autostart': (False, ParameterDescriptor(
+        description='main() configures and activates the node at start (no lifecycle manager '
+                    'needed).', read_only=True)),
+}
+
+
+class QbmoveDriverNode(LifecycleNode):
+    """
+    The qbmove driver as a lifecycle node (see the module docstring).
+
+    Parameters
+    ----------
+    node_name : str
+        Node name.
+    **kwargs
+        Passed to ``LifecycleNode`` (``context=``, ``parameter_overrides=`` ...).
+
+    """
+
+    def __init__(self, node_name: str = 'qbmove_driver', **kwargs) -> None:
+        super().__init__(node_name, **kwargs)
+        for name, (default, descriptor) in _PARAMETERS.items():
+            self.declare_parameter(name, default, descriptor)
+        self.config: DriverConfig | None = None
+        self.bus: QbmoveBus | None = None
+        self.worker: BusWorker | None = None
+        self._lock = threading.Lock()
+        self._latest: CycleResult | None = None
+        self._published: CycleResult | None = None
+        self._active = False
+        self._command_index: dict[str, tuple[int, int]] = {}
+        self._msg: JointState | None = None
+        #: Commands refused (NaN/inf, malformed) and motor references clamped to the limits.
+        self.commands_refused = 0
+        self.commands_clamped = 0
+        self.commands_accepted = 0
+        self._entities: list = []
+        self._joint_pub = None
+        self._diag_pub = None
+        self._guard = None
+
+    # ------------------------------------------------------------------- parameters
+
+    def _read_config(self) -> DriverConfig:
+        values = {}
+        for name in _PARAMETERS:
+            try:
+                values[name] = self.get_parameter(name).value
+            except ParameterUninitializedException:
+                values[name] = None
+        if values['port'] is None:
+            raise ValueError("parameter 'port' is required: give the serial port path, e.g. "
+                             "--ros-args -p port:=/dev/ttyUSB0 (or a simulator's pty path)")
+        return DriverConfig(
+            port=values['port'], baudrate=values['baudrate'],
+            device_ids=tuple(values['device_ids']),
+            joint_names=tuple(values['joint_names'] or ()),
+            rate=float(values['rate']), timeout=float(values['timeout']),
+            retries=values['retries'], motor_limits=tuple(values['motor_limits']),
+            read_currents=values['read_currents'], combined_read=values['combined_read'],
+            power_on_activate=values['power_on_activate'],
+            watchdog=float(values['watchdog']), use_ack=values['use_ack'],
+            reconnect_period=float(values['reconnect_period']),
+            diagnostics_period=float(values['diagnostics_period']))
+
+    # -------------------------------------------------------------------- lifecycle
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            config = self._read_config()
+        except (ValueError, TypeError) as error:
+            self.get_logger().error(f'cannot configure: {error}')
+            return _FAILURE
+        bus = QbmoveBus(config.port, config.device_ids, baudrate=config.baudrate,
+                        timeout=config.timeout, retries=config.retries,
+                        read_currents=config.read_currents, combined_read=config.combined_read,
+                        use_ack=config.use_ack, motor_limits=config.motor_limits,
+                        reconnect_period=config.reconnect_period)
+        try:
+            bus.open()
+        except TransportError as error:
+            self.get_logger().error(f'cannot configure: cannot open port {config.port!r}: '
+                                    f'{error}')
+            return _FAILURE
+        silent = []
+        try:
+            for device_id in config.device_ids:
+                try:
+                    bus.read_board_config(device_id)
+                    bus.activate(device_id, False, verify=False)
+                    bus.set_watchdog(device_id, config.watchdog)
+                except (DeviceTimeoutError, ProtocolError):
+                    silent.append(device_id)
+        except TransportError as error:
+            bus.close()
+            self.get_logger().error(f'cannot configure: port {config.port!r} failed: {error}')
+            return _FAILURE
+        if len(silent) == len(config.device_ids):
+            bus.close()
+            self.get_logger().error(
+                f'cannot configure: no board answers on {config.port} (IDs {list(silent)}); '
+                'check the IDs, the baud rate and the power')
+            return _FAILURE
+        if silent:
+            self.get_logger().warning(f'boards {silent} do not answer on {config.port}; they '
+                                      f'are probed every {config.reconnect_period:g} s')
+        for device_id in config.device_ids:
+            board = bus.boards[device_id]
+            if board.position_limits:
+                self.get_logger().info(
+                    f'board {device_id}: {board.firmware_version}, resolutions '
+                    f'{board.resolutions}, motor limits '
+                    f'{np.round(board.position_limits, 3).tolist()} rad')
+        bus.forget_recovered()
+        self.config = config
+        self.bus = bus
+        self._command_index = conversions.motor_command_index(config.joint_names)
+        self._msg = None
+        self._create_entities(config)
+        self.worker = BusWorker(bus, config.rate, on_cycle=self._on_cycle,
+                                on_event=self._on_worker_event)
+        self.worker.start()
+        self.get_logger().info(f'configured: {len(config.device_ids)} boards on '
+                               f'{config.port} at {config.rate:g} Hz')
+        return _SUCCESS
+
+    def _create_entities(self, config: DriverConfig) -> None:
+        services = MutuallyExclusiveCallbackGroup()
+        self._joint_pub = self.create_lifecycle_publisher(JointState, 'joint_states', 10)
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._guard = self.create_guard_condition(self._publish_latest)
+        self._entities = [
+            self.create_subscription(JointState, 'motor_commands', self._on_motor_commands,
+                                     qos_profile_sensor_data),
+            self.create_service(SetBool, '~/activate', self._on_activate_service,
+                                callback_group=services),
+            self.create_service(GetInfo, '~/get_info', self._on_get_info_service,
+                                callback_group=services),
+            self.create_timer(config.diagnostics_period, self._publish_diagnostics),
+        ]
+
+    def _destroy_entities(self) -> None:
+        for entity in self._entities:
+            kind = type(entity).__name__
+            if kind == 'Subscription':
+                self.destroy_subscription(entity)
+            elif kind == 'Service':
+                self.destroy_service(entity)
+            elif kind == 'Timer':
+                self.destroy_timer(entity)
+        self._entities = []
+        if self._guard is not None:
+            self.destroy_guard_condition(self._guard)
+            self._guard = None
+        if self._joint_pub is not None:
+            self.destroy_lifecycle_publisher(self._joint_pub)
+            self._joint_pub = None
+        if self._diag_pub is not None:
+            self.destroy_publisher(self._diag_pub)
+            self._diag_pub = None
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        config, worker = self.config, self.worker
+        if config.power_on_activate:
+            failures = worker.set_motors(True)
+            refused = [f for f in failures.values() if f.refused]
+            if refused:
+                # A board refused (encoder beyond the activation limit): power nothing.
+                worker.set_motors(False)
+                for failure in refused:
+                    self.get_logger().error(f'cannot activate: {failure.text}')
+                return _FAILURE
+            for failure in failures.values():
+                self.get_logger().warning(f'motors will be powered when the board answers: '
+                                          f'{failure.text}')
+        self._active = True
+        self.get_logger().info('active: publishing joint_states'
+                               + (', motors on' if config.power_on_activate else ''))
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._active = False
+        self._power_off('deactivate')
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._release()
+        return _SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._active = False
+        if self.worker is not None:
+            self._power_off('shutdown')
+        self._release()
+        return _SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._active = False
+        if self.worker is not None:
+            self._power_off('error')
+        self._release()
+        return _SUCCESS
+
+    def _power_off(self, why: str) -> None:
+        failures = self.worker.set_motors(False) if self.worker is not None else {}
+        for failure in failures.values():
+            self.get_logger().warning(f'{why}: {failure.text}')
+
+    def _release(self) -> None:
+        if self.worker is not None:
+            self.worker.stop()
+            self.worker = None
+        if self.bus is not None:
+            self.bus.close()
+            self.bus = None
+        self._destroy_entities()
+        self.config = None
+        with self._lock:
+            self._latest = self._published = None
+
+    def destroy_node(self) -> None:
+        """Stop the bus thread (motors off) before the node goes."""
+        self._active = False
+        if self.worker is not None:
+            self._power_off('destroy')
+        self._release()
+        super().destroy_node()
+
+    # --------------------------------------------------------------- bus thread side
+
+    def _on_cycle(self, result: CycleResult) -> None:
+        # Worker thread: hand the result over and wake the executor (guard conditions are
+        # thread-safe); the executor publishes.
+        with self._lock:
+            self._latest = result
+            guard = self._guard
+        if guard is not None and self._active:
+            guard.trigger()
+
+    def _on_worker_event(self, level: str, text: str) -> None:
+        logger = self.get_logger()
+        {'info': logger.info, 'warn': logger.warning}.get(level, logger.error)(text)
+
+    # ------------------------------------------------------------------ executor side
+
+    def _stamp(self, result: CycleResult):
+        # The measurement happened ``age`` seconds ago on the bus clock (monotonic).
+        age = max(0.0, self.bus.clock() - result.stamp) if self.bus is not None else 0.0
+        return (self.get_clock().now() - Duration(nanoseconds=int(age * 1e9))).to_msg()
+
+    def _publish_latest(self) -> None:
+        with self._lock:
+            result = self._latest
+            if result is None or result is self._published:
+                return
+            self._published = result
+        if not self._active or self._joint_pub is None or self.config is None:
+            return
+        self._msg = conversions.joint_state_from_measurements(
+            self.config.joint_names, result.positions, result.currents,
+            stamp=self._stamp(result), msg=self._msg)
+        self._joint_pub.publish(self._msg)
+
+    def _on_motor_commands(self, msg: JointState) -> None:
+        config, worker = self.config, self.worker
+        if config is None or worker is None:
+            return
+        logger = self.get_logger()
+        if not self._active:
+            logger.warning('motor_commands ignored: the driver is not active',
+                           throttle_duration_sec=5.0)
+            return
+        try:
+            refs, unknown = conversions.motor_commands_from_joint_state(
+                msg, self._command_index, len(config.device_ids))
+        except conversions.CommandError as error:
+            self.commands_refused += 1
+            logger.warning(f'motor command refused: {error}', throttle_duration_sec=1.0)
+            return
+        if unknown:
+            logger.warning(f'motor command names unknown joints {unknown}; known: '
+                           f'{sorted(self._command_index)}', throttle_duration_sec=5.0)
+        low, high = config.motor_limits
+        given = np.isfinite(refs)
+        clamped = np.clip(refs, low, high)
+        outside = given & (clamped != refs)
+        if outside.any():
+            self.commands_clamped += int(outside.sum())
+            logger.warning(f'motor command clamped to the limits [{low}, {high}] rad',
+                           throttle_duration_sec=1.0)
+        if given.any():
+            worker.set_commands(clamped)
+            self.commands_accepted += 1
+
+    def _on_activate_service(self, request: SetBool.Request,
+                             response: SetBool.Response) -> SetBool.Response:
+        if self.worker is None or not self._active:
+            response.success = False
+            response.message = 'the driver is not active (configure and activate it first)'
+            return response
+        failures = self.worker.set_motors(bool(request.data))
+        response.success = not failures
+        state = 'on' if request.data else 'off'
+        if failures:
+            response.message = '; '.join(f.text for f in failures.values())
+        else:
+            response.message = f'motors {state} on boards {list(self.config.device_ids)}'
+        return response
+
+    def _on_get_info_service(self, request: GetInfo.Request,
+                             response: GetInfo.Response) -> GetInfo.Response:
+        bus, config = self.bus, self.config
+        if bus is None or config is None:
+            response.success = False
+            response.message = 'the driver is not configured'
+            return response
+        if request.device_id == 0:
+            ids = list(config.device_ids)
+        elif request.device_id in config.device_ids:
+            ids = [request.device_id]
+        else:
+            response.success = False
+            response.message = (f'device_id {request.device_id} is not on this bus '
+                                f'{list(config.device_ids)}')
+            return response
+        errors = []
+        for device_id in ids:
+            try:
+                text = bus.get_info(device_id)
+            except (DeviceTimeoutError, ProtocolError, TransportError) as error:
+                errors.append(f'board {device_id}: {error}')
+                continue
+            response.device_ids.append(device_id)
+            response.info.append(text)
+        response.success = not errors
+        response.message = '; '.join(errors) if errors else f'info of boards {ids}'
+        return response
+
+    def _publish_diagnostics(self) -> None:
+        bus, worker, config = self.bus, self.worker, self.config
+        if bus is None or worker is None or config is None or self._diag_pub is None:
+            return
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = self.diagnostics()
+        self._diag_pub.publish(msg)
+
+    def diagnostics(self) -> list[DiagnosticStatus]:
+        """Return the diagnostic statuses: the bus, then one per board."""
+        bus, worker, config = self.bus, self.worker, self.config
+        if bus is None or worker is None or config is None:
+            return []
+        name = self.get_name()
+        rate = worker.achieved_rate()
+        port_open = bus.is_open
+        bus_status = DiagnosticStatus(name=f'{name}: bus', hardware_id=config.port)
+        if not port_open:
+            bus_status.level = DiagnosticStatus.ERROR
+            bus_status.message = f'port lost, reopening every {config.reconnect_period:g} s'
+        elif rate < 0.9 * config.rate and worker.cycles > 2 * config.rate:
+            bus_status.level = DiagnosticStatus.WARN
+            bus_status.message = f'loop rate {rate:.1f} Hz below the {config.rate:g} Hz target'
+        else:
+            bus_status.level = DiagnosticStatus.OK
+            bus_status.message = f'{rate:.1f} Hz'
+        bus_status.values = _key_values({
+            'port_open': port_open, 'target_rate_hz': config.rate,
+            'achieved_rate_hz': round(rate, 2), 'cycles': worker.cycles,
+            'missed_cycles': worker.missed, 'incomplete_cycles': worker.incomplete,
+            'last_cycle_ms': round(worker.last_duration * 1e3, 3),
+            'max_cycle_ms': round(worker.max_duration * 1e3, 3),
+            'disconnects': bus.disconnects, 'reconnects': bus.reconnects,
+            'commands_accepted': self.commands_accepted,
+            'commands_refused': self.commands_refused,
+            'commands_clamped': self.commands_clamped,
+            'active': self._active})
+        statuses = [bus_status]
+        wanted = worker.motors_wanted()
+        for k, (device_id, joint) in enumerate(zip(config.device_ids, config.joint_names)):
+            board = bus.boards[device_id]
+            counters = board.counters
+            status = DiagnosticStatus(name=f'{name}: {joint} (ID {device_id})',
+                                      hardware_id=f'{config.port}#{device_id}')
+            if not port_open or not board.responding:
+                status.level = DiagnosticStatus.ERROR
+                status.message = 'not answering' if port_open else 'port lost'
+            elif counters.consecutive_failures:
+                status.level = DiagnosticStatus.WARN
+                status.message = f'{counters.consecutive_failures} failed requests in a row'
+            else:
+                status.level = DiagnosticStatus.OK
+                status.message = 'connected'
+            age = (bus.clock() - board.last_reply) if board.last_reply is not None else -1.0
+            status.values = _key_values({
+                'connected': bool(port_open and board.responding),
+                'motors_wanted_on': bool(wanted[k]), 'motors_on': board.motors_on,
+                'firmware': board.firmware_version, 'resolutions': list(board.resolutions),
+                'last_reply_age_s': round(age, 4), **counters.as_dict()})
+            statuses.append(status)
+        return statuses
+
+
+def _key_values(values: dict) -> list[KeyValue]:
+    return [KeyValue(key=key, value=str(value)) for key, value in values.items()]
+
+
+def main(args=None) -> None:
+    """Run the driver (Jazzy pattern); with ``autostart`` it configures and activates."""
+    rclpy.init(args=args)
+    node = None
+    executor = MultiThreadedExecutor(num_threads=2)
+    try:
+        node = QbmoveDriverNode()
+        executor.add_node(node)
+        if node.get_parameter('autostart').value:
+            if node.trigger_configure() != _SUCCESS:
+                node.get_logger().error('autostart: configure failed')
+            elif node.trigger_activate() != _SUCCESS:
+                node.get_logger().error('autostart: activate failed')
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
