@@ -149,28 +149,27 @@ class DriverConfig:
             if not isinstance(getattr(self, flag), bool):
                 raise TypeError(f'{flag} must be a bool, got {getattr(self, flag)!r}')
         _check_range('watchdog', self.watchdog, 0.0, MAX_WATCHDOG)
+        if 0.0 < self.watchdog < 3.0 / self.rate:
+            # The cycle is the only traffic that feeds the firmware watchdog (§3.7).
+            raise ValueError(f'watchdog must be 0 (off) or at least 3 cycle periods '
+                             f'({3.0 / self.rate:g} s at rate {self.rate:g} Hz), '
+                             f'got {self.watchdog}')
         _check_range('reconnect_period', self.reconnect_period, 0.01, 60.0)
         _check_range('diagnostics_period', self.diagnostics_period, 0.05, 60.0)
 
     @property
     def attempts(self) -> int:
-        """
-        Total attempts per request (1 + retries).
-        """
+        """Total attempts per request (1 + retries)."""
         return 1 + self.retries
 
     @property
     def period(self) -> float:
-        """
-        Bus cycle period [s].
-        """
+        """Bus cycle period [s]."""
         return 1.0 / self.rate
 
     @property
     def watchdog_centiseconds(self) -> int:
-        """
-        The watchdog period in the 2-cs steps the firmware accepts (§2), rounded, in cs.
-        """
+        """Return the watchdog period [cs], rounded to the 2-cs steps the firmware takes (§2)."""
         return 2 * round(self.watchdog * 50.0)
 
 
