@@ -57,6 +57,10 @@ _DEFAULT_OPTIONS = {
     'clock': time.perf_counter,
 }
 
+# A local solve stops once position error and norm are below this fraction of their
+# tolerances, so the result has margin over them.
+_STOP_MARGIN = 1e-2
+
 # Statuses (also the words a service response can carry).
 STATUS_OK = 'ok'
 STATUS_OUTSIDE_WORKSPACE = 'outside_workspace'
@@ -452,13 +456,37 @@ class _Local:
 
 def _local_solve(problem: _Problem, x0: FloatArray, bounds: list[tuple[float, float]],
                  opts: dict[str, object]) -> _Local:
-    res = minimize(problem.fun, x0, jac=problem.grad, method='SLSQP', bounds=bounds,
-                   constraints=({'type': 'eq', 'fun': problem.con, 'jac': problem.con_jac},),
-                   options={'maxiter': int(opts['maxiter']), 'ftol': float(opts['ftol'])})
-    x = np.clip(res.x, [b[0] for b in bounds], [b[1] for b in bounds])
+    lower = np.array([b[0] for b in bounds])
+    upper = np.array([b[1] for b in bounds])
+    # Stop as soon as the iterate is well inside the success tolerances: at a reachable target
+    # f -> 0, where SLSQP's relative progress tests can keep it iterating on rounding noise
+    # until maxiter (a warm start at an exact solution would otherwise cost maxiter steps).
+    position_goal = float(opts['position_tol']) * _STOP_MARGIN
+    norm_goal_sq = (float(opts['objective_tol']) * _STOP_MARGIN) ** 2
+
+    def reached() -> bool:
+        return (math.hypot(problem.ex - problem.px, problem.ey - problem.py) <= position_goal
+                and problem.sq <= norm_goal_sq)
+
+    def stop_when_reached(intermediate_result) -> None:
+        problem.update(intermediate_result.x)
+        if reached():
+            raise StopIteration
+
+    problem.update(x0)
+    n_iterations = 0
+    x = x0
+    if not reached():
+        res = minimize(problem.fun, x0, jac=problem.grad, method='SLSQP', bounds=bounds,
+                       constraints=({'type': 'eq', 'fun': problem.con,
+                                     'jac': problem.con_jac},),
+                       callback=stop_when_reached,
+                       options={'maxiter': int(opts['maxiter']), 'ftol': float(opts['ftol'])})
+        x = np.clip(res.x, lower, upper)
+        n_iterations = int(res.nit)
     problem.update(x)
-    return _Local(x=x, position_error=float(np.hypot(*(problem.p - problem.position))),
-                  norm=math.sqrt(max(problem.sq, 0.0)), n_iterations=int(res.nit))
+    return _Local(x=x, position_error=math.hypot(problem.ex - problem.px, problem.ey - problem.py),
+                  norm=math.sqrt(max(problem.sq, 0.0)), n_iterations=n_iterations)
 
 
 def _singular_nudge(arm: PlanarArm, q: FloatArray, k: FloatArray) -> FloatArray:
