@@ -46,7 +46,8 @@ def eq13_norm(stiffness, target, weights, coupling_weight=0.0):
 
 def check_solution(result, arm, position, target, weights, coupling_weight=0.0):
     """Recompute position, stiffness and norm from (q, k); return (position error, norm)."""
-    assert np.all(result.q >= arm.joint_limits[:, 0]) and np.all(result.q <= arm.joint_limits[:, 1])
+    assert np.all(result.q >= arm.joint_limits[:, 0])
+    assert np.all(result.q <= arm.joint_limits[:, 1])
     assert np.all(result.k >= arm.stiffness_limits[:, 0])
     assert np.all(result.k <= arm.stiffness_limits[:, 1])
     achieved = arm.fk(result.q)
@@ -247,7 +248,7 @@ def test_singular_start_is_nudged_and_solved():
 
 def test_results_are_deterministic_and_the_clock_is_injectable():
     ticks = iter(np.arange(0.0, 1e3, 0.25))
-    kwargs = dict(weights=(1, 1), q0=[0.5] * 4, k0=K0, seed=3)
+    kwargs = {'weights': (1, 1), 'q0': [0.5] * 4, 'k0': K0, 'seed': 3}
     first = shape_stiffness(ARM, (0.0241, 0.3564), (60.0, 350.0), clock=lambda: next(ticks),
                             **kwargs)
     assert first.solve_time == 0.25

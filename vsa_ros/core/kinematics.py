@@ -196,7 +196,7 @@ class PlanarArm:
 
     @property
     def n_joints(self) -> int:
-        """Number of joints (= links)."""
+        """Return the number of joints (= links)."""
         return int(self._lengths.shape[0])
 
     @property

@@ -35,7 +35,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.optimize import minimize
 
-from vsa_ros.core.kinematics import _adjugate_inverse, _eigen_ratio, _forward, PlanarArm
+from vsa_ros.core.kinematics import _eigen_ratio, _forward, PlanarArm
 
 __all__ = ['ShapingResult', 'TrajectoryResult', 'shape_stiffness', 'shape_trajectory']
 
