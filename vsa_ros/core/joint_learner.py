@@ -66,8 +66,12 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, field
+import io
 import math
+import os
+import tempfile
 from typing import Any, Callable, Mapping
+import zipfile
 
 import numpy as np
 import numpy.typing as npt
@@ -632,6 +636,77 @@ class ObservedJoint:
             result = self.learner.observe(t, shaft, motor1, motor2, stiffness,
                                           quasi_static=quasi_static)
         return JointStep(stiffness, identified, quasi_static, result)
+
+
+def observer_state_path(model_path: str | os.PathLike[str]) -> str:
+    """Return the file beside a joint's model file that holds its observer's tables."""
+    return os.fspath(model_path) + '.observer.npz'
+
+
+def _write_atomically(path: str, data: bytes) -> None:
+    directory = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix='.' + os.path.basename(path) + '-', suffix='.tmp',
+                               dir=directory)
+    try:
+        with os.fdopen(fd, 'wb') as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def save_joint(path: str | os.PathLike[str], joint: ObservedJoint) -> None:
+    """
+    Save a joint's residual model (LWPR file) and its observer's tables, each atomically.
+
+    Parameters
+    ----------
+    path : str or Path
+        Model file; the observer's tables go to ``observer_state_path(path)``.
+    joint : ObservedJoint
+        The joint to save.
+
+    """
+    buffer = io.BytesIO()
+    np.savez(buffer, **joint.observer.get_state())
+    _write_atomically(observer_state_path(path), buffer.getvalue())
+    joint.learner.model.save(path)
+
+
+def load_observer_state(path: str | os.PathLike[str], observer: StiffnessObserver) -> bool:
+    """
+    Restore an observer's tables saved beside a model file; return whether a file was there.
+
+    Parameters
+    ----------
+    path : str or Path
+        The model file (not the tables file).
+    observer : StiffnessObserver
+        Restored in place.
+
+    Raises
+    ------
+    ValueError
+        If the tables file is corrupt or does not fit the observer's bins (the observer is
+        left unchanged).
+
+    """
+    state_path = observer_state_path(path)
+    if not os.path.exists(state_path):
+        return False
+    try:
+        with np.load(state_path, allow_pickle=False) as data:
+            state = {key: data[key] for key in data.files}
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as error:
+        raise ValueError(f'{state_path}: not a readable observer state ({error})') from None
+    observer.set_state(state)
+    return True
 
 
 def make_learners(names: list[str], factory: Callable[[str], JointLearner]

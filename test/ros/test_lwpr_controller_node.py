@@ -1,0 +1,271 @@
+"""lwpr_controller in-process: references -> motor commands, online learning, services, files."""
+
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool, Trigger
+from vsa_interfaces.msg import JointReferences, VsaJointState
+
+from vsa_ros.core.lwpr import LWPR
+from vsa_ros.nodes.conversions import joint_state_from_measurements, seconds_to_stamp
+from vsa_ros.nodes.lwpr_controller_node import LwprControllerNode
+from vsa_ros.sim.qbmove_physics import QbmovePhysics, QbmovePhysicsParams, SpringParams
+
+A = 6.8465
+K = 0.0223
+
+
+def nominal_preset(stiffness):
+    """Preset of two nominal springs for a stiffness, from eq. (5): S = 2ak cosh(a p)."""
+    return math.acosh(stiffness / (2 * A * K)) / A
+
+
+def wait_for(predicate, timeout=5.0):
+    """Poll until predicate() is true; return whether it became true."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(0.005)
+    return predicate()
+
+
+class Harness:
+    """A controller node plus a test node publishing its inputs and collecting its outputs."""
+
+    def __init__(self, executor, context, **parameters):
+        overrides = [Parameter('joint_names', value=parameters.pop('joint_names', ['j1'])),
+                     Parameter('torque_constant', value=1 / 1.5),
+                     Parameter('command_period', value=0.0)]
+        overrides += [Parameter(name, value=value) for name, value in parameters.items()]
+        self.controller = LwprControllerNode(context=context, parameter_overrides=overrides)
+        self.node = __import__('rclpy').create_node('controller_test', context=context)
+        self.commands = []
+        self.states = []
+        self.node.create_subscription(JointState, 'motor_commands', self.commands.append, 100)
+        self.node.create_subscription(VsaJointState, 'vsa_state', self.states.append, 100)
+        self.references = self.node.create_publisher(JointReferences, 'joint_references', 10)
+        self.joint_states = self.node.create_publisher(JointState, 'joint_states', 100)
+        self.save = self.node.create_client(Trigger, '/lwpr_controller/save_model')
+        self.set_learning = self.node.create_client(SetBool, '/lwpr_controller/set_learning')
+        executor.add_node(self.controller)
+        executor.add_node(self.node)
+        self.thread = threading.Thread(target=executor.spin, daemon=True)
+        self.thread.start()
+        assert wait_for(lambda: self.references.get_subscription_count() > 0
+                        and self.joint_states.get_subscription_count() > 0
+                        and self.controller.count_publishers('joint_states') > 0)
+        assert wait_for(lambda: self.node.count_subscribers('vsa_state') > 0
+                        and self.controller._state_pub.get_subscription_count() > 0
+                        and self.controller._command_pub.get_subscription_count() > 0)
+
+    def send_references(self, names, positions, stiffnesses):
+        msg = JointReferences()
+        msg.name = list(names)
+        msg.position = [float(v) for v in positions]
+        msg.stiffness = [float(v) for v in stiffnesses]
+        before = len(self.commands)
+        self.references.publish(msg)
+        return before
+
+    def call(self, client, request):
+        assert client.wait_for_service(timeout_sec=5.0)
+        future = client.call_async(request)
+        assert wait_for(future.done)
+        return future.result()
+
+
+@pytest.fixture
+def harness_factory(ros_executor, ros_context):
+    harnesses = []
+
+    def make(**parameters):
+        harness = Harness(ros_executor, ros_context, **parameters)
+        harnesses.append(harness)
+        return harness
+
+    yield make
+
+
+def last_command(harness):
+    msg = harness.commands[-1]
+    return dict(zip(msg.name, msg.position))
+
+
+def test_references_in_give_static_inverse_motor_commands_out(harness_factory):
+    harness = harness_factory(joint_names=['j1', 'j2'])
+    before = harness.send_references(['j2', 'j1'], [-0.4, 0.3], [2.0, 6.0])
+    assert wait_for(lambda: len(harness.commands) > before)
+    command = last_command(harness)
+    for name, x, s in (('j1', 0.3, 6.0), ('j2', -0.4, 2.0)):
+        p = nominal_preset(s)  # no model yet: the static inverse of eq. (4)-(5)
+        assert command[f'{name}_motor1'] == pytest.approx(x + p, abs=1e-9)
+        assert command[f'{name}_motor2'] == pytest.approx(x - p, abs=1e-9)
+    # Empty names mean the controller's joint order.
+    before = harness.send_references([], [0.1, 0.2], [3.0, 3.0])
+    assert wait_for(lambda: len(harness.commands) > before)
+    command = last_command(harness)
+    assert command['j2_motor1'] == pytest.approx(0.2 + nominal_preset(3.0), abs=1e-9)
+
+
+@pytest.mark.parametrize('names, positions, stiffnesses', [
+    (['j1'], [math.nan], [5.0]),
+    (['j1'], [0.1], [math.inf]),
+    (['j1', 'j1'], [0.1, 0.2], [5.0, 5.0]),
+    (['nope'], [0.1], [5.0]),
+    (['j1'], [0.1, 0.2], [5.0]),
+])
+def test_bad_references_are_refused_and_change_nothing(harness_factory, names, positions,
+                                                       stiffnesses):
+    harness = harness_factory()
+    before = harness.send_references(['j1'], [0.25], [4.0])
+    assert wait_for(lambda: len(harness.commands) > before)
+    good = last_command(harness)
+    harness.send_references(names, positions, stiffnesses)
+    assert wait_for(lambda: harness.controller.refused == 1)
+    time.sleep(0.05)
+    assert last_command(harness) == good
+    assert harness.controller._position_ref[0] == 0.25
+
+
+def publish_state(harness, t, motor1, motor2, shaft, currents=(0.0, 0.0), names=('j1',)):
+    positions = np.array([[motor1, motor2, shaft]] * len(names))
+    msg = joint_state_from_measurements(list(names), positions,
+                                        np.array([currents] * len(names)),
+                                        stamp=seconds_to_stamp(t))
+    harness.joint_states.publish(msg)
+
+
+def test_clamped_reference_is_reported_in_vsa_state(harness_factory):
+    harness = harness_factory()
+    before = harness.send_references(['j1'], [0.2], [40.0])
+    assert wait_for(lambda: len(harness.commands) > before)
+    command = last_command(harness)
+    # 40 N*m/rad is beyond the nominal springs' 13.08 at max_preset 0.65 rad: preset clamped.
+    assert command['j1_motor1'] - command['j1_motor2'] == pytest.approx(1.3, abs=1e-9)
+    publish_state(harness, 1.0, command['j1_motor1'], command['j1_motor2'], 0.2)
+    assert wait_for(lambda: len(harness.states) > 0)
+    state = harness.states[-1]
+    assert list(state.clamped) == [True]
+    assert state.stiffness_reference[0] == 40.0
+    assert state.motor1_reference[0] == pytest.approx(command['j1_motor1'])
+    assert harness.controller.clamp_count >= 1
+
+
+def test_learns_from_quasi_static_joint_states_and_set_learning_stops_it(harness_factory):
+    harness = harness_factory(require_identified=False)
+    board = QbmovePhysics(QbmovePhysicsParams(
+        springs=(SpringParams(), SpringParams(k=0.0223 * 1.15))), motor_positions=(0.4, -0.2))
+    shaft = board.static_equilibrium()
+    # Held still: speeds are zero, the gate opens after window + min_duration = 0.2 s.
+    for i in range(40):
+        publish_state(harness, 10.0 + 0.01 * i, 0.4, -0.2, shaft, board.motor_currents)
+    assert wait_for(lambda: len(harness.states) >= 40)
+    learning = [state.learning[0] for state in harness.states]
+    assert not any(learning[:19])
+    assert all(learning[21:])
+    rfs = harness.states[-1].num_rfs[0]
+    assert rfs >= 2  # at least one receptive field per output
+    response = harness.call(harness.set_learning, SetBool.Request(data=False))
+    assert response.success
+    count = len(harness.states)
+    for i in range(40):
+        publish_state(harness, 11.0 + 0.01 * i, 0.4, -0.2, shaft, board.motor_currents)
+    assert wait_for(lambda: len(harness.states) >= count + 40)
+    assert not any(state.learning[0] for state in harness.states[count:])
+    # A moving joint does not teach it either.
+    harness.call(harness.set_learning, SetBool.Request(data=True))
+    count = len(harness.states)
+    for i in range(40):
+        publish_state(harness, 12.0 + 0.01 * i, 0.4 + 0.01 * i, -0.2, shaft)
+    assert wait_for(lambda: len(harness.states) >= count + 40)
+    assert not any(state.learning[0] for state in harness.states[count:])
+
+
+def test_save_model_writes_a_loadable_file_that_a_new_node_loads(harness_factory, tmp_path):
+    harness = harness_factory(require_identified=False, model_path=str(tmp_path) + '/')
+    for i in range(40):
+        publish_state(harness, 0.01 * i, 0.5, -0.1, 0.2, (0.1, -0.1))
+    assert wait_for(lambda: len(harness.states) >= 40)
+    response = harness.call(harness.save, Trigger.Request())
+    assert response.success, response.message
+    path = tmp_path / 'j1.lwpr'
+    model = LWPR.load(path)
+    assert sum(model.num_rfs) == harness.states[-1].num_rfs[0]
+    assert (tmp_path / 'j1.lwpr.observer.npz').exists()
+    # A second controller starts from the saved model: its feed-forward includes the residual.
+    second = LwprControllerNode(
+        context=harness.controller.context,
+        parameter_overrides=[Parameter('joint_names', value=['j1']),
+                             Parameter('torque_constant', value=1 / 1.5),
+                             Parameter('model_path', value=str(tmp_path))])
+    try:
+        assert second.joints['j1'].learner.num_rfs == sum(model.num_rfs)
+        a = second.joints['j1'].learner.predict(0.2, 5.0)
+        b = harness.controller.joints['j1'].learner.predict(0.2, 5.0)
+        assert (a.motor1, a.motor2) == (b.motor1, b.motor2)
+    finally:
+        second.destroy_node()
+
+
+def test_save_without_model_path_fails_cleanly(harness_factory):
+    harness = harness_factory()
+    response = harness.call(harness.save, Trigger.Request())
+    assert not response.success
+    assert 'model_path' in response.message
+
+
+def test_corrupt_model_file_is_rejected_at_start(ros_context, tmp_path):
+    path = tmp_path / 'j1.lwpr'
+    path.write_bytes(b'PK\x03\x04 not really a model')
+    node = LwprControllerNode(
+        context=ros_context,
+        parameter_overrides=[Parameter('joint_names', value=['j1']),
+                             Parameter('torque_constant', value=1 / 1.5),
+                             Parameter('model_path', value=str(path))])
+    try:
+        learner = node.joints['j1'].learner
+        assert learner.num_rfs == 0
+        command = learner.predict(0.1, 5.0)
+        assert command.motor1 == pytest.approx(0.1 + nominal_preset(5.0), abs=1e-9)
+        # Kept aside for inspection; the next save writes a fresh model.
+        assert (tmp_path / 'j1.lwpr.corrupt').read_bytes() == b'PK\x03\x04 not really a model'
+        assert not path.exists()
+    finally:
+        node.destroy_node()
+
+
+def test_model_is_saved_at_shutdown_after_learning(ros_context, tmp_path):
+    node = LwprControllerNode(
+        context=ros_context,
+        parameter_overrides=[Parameter('joint_names', value=['j1']),
+                             Parameter('torque_constant', value=1 / 1.5),
+                             Parameter('require_identified', value=False),
+                             Parameter('model_path', value=str(tmp_path / 'j1.lwpr'))])
+    for i in range(40):
+        msg = joint_state_from_measurements(['j1'], np.array([[0.5, -0.1, 0.2]]),
+                                            np.array([[0.1, -0.1]]),
+                                            stamp=seconds_to_stamp(0.01 * i))
+        node._on_joint_states(msg)
+    learned = node.joints['j1'].learner.num_rfs
+    node.destroy_node()
+    assert learned > 0
+    assert sum(LWPR.load(tmp_path / 'j1.lwpr').num_rfs) == learned
+
+
+@pytest.mark.parametrize('overrides, match', [
+    ([Parameter('torque_constant', value=1.0)], 'joint_names'),
+    ([Parameter('joint_names', value=['a'])], 'torque_constant'),
+    ([Parameter('joint_names', value=['a', 'a']), Parameter('torque_constant', value=1.0)],
+     'unique'),
+    ([Parameter('joint_names', value=['a', 'b']), Parameter('torque_constant', value=1.0),
+      Parameter('model_path', value='/tmp/some_file_not_a_dir.lwpr')], 'directory'),
+])
+def test_missing_or_invalid_parameters_are_refused(ros_context, overrides, match):
+    with pytest.raises(ValueError, match=match):
+        LwprControllerNode(context=ros_context, parameter_overrides=overrides)

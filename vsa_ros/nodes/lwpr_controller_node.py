@@ -1,0 +1,392 @@
+"""
+lwpr_controller: learned feed-forward (position, stiffness) -> motor references per VSA joint.
+
+Steps 1-2 of method.md: one inverse model per joint (``vsa_ros.core.joint_learner``: static prior
+plus LWPR residual) turns each joint's reference into motor references, and keeps learning from
+the driver's measured states while the joint is quasi-static.
+
+Subscribes
+    ``joint_references`` (vsa_interfaces/JointReferences): position [rad] and stiffness
+    [N*m/rad] per joint; names empty for the controller's joint order. A message with a NaN or
+    infinite value, an unknown or repeated name or mismatched lengths is refused as a whole.
+    ``joint_states`` (sensor_msgs/JointState, the driver's): ``<name>_motor1``,
+    ``<name>_motor2``, ``<name>_shaft`` positions [rad], motor efforts = currents [A].
+Publishes
+    ``motor_commands`` (sensor_msgs/JointState): ``<name>_motor1|2`` references [rad], on every
+    accepted reference and every ``command_period`` seconds (so what the model learns reaches
+    the motors);
+    ``vsa_state`` (vsa_interfaces/VsaJointState) on every joint_states message: measured
+    position, observed stiffness, references, motor references, clamped, learning, num_rfs.
+Services
+    ``~/save_model`` (std_srvs/Trigger): save every joint's model now (atomically);
+    ``~/set_learning`` (std_srvs/SetBool): switch online learning on or off.
+
+Models are files ``<model_path>/<joint>.lwpr`` (``model_path`` a directory) or ``model_path``
+itself for a single joint; each has its observer's tables beside it (``.observer.npz``). They are
+loaded at start if present; a corrupt file is logged as an error, moved aside to
+``<file>.corrupt`` and the joint starts from the static prior. Saves are atomic, every
+``save_period`` seconds when something was learned, and at shutdown.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from typing import Any
+
+import numpy as np
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool, Trigger
+from vsa_interfaces.msg import JointReferences, VsaJointState
+
+from vsa_ros.core.joint_learner import (
+    GateConfig, JointLearner, load_observer_state, ObservedJoint, save_joint)
+from vsa_ros.core.lwpr import LWPR
+from vsa_ros.core.qbmove_model import QbmoveModel, SpringParameters
+from vsa_ros.core.stiffness_observer import StiffnessObserver, StiffnessObserverConfig
+from vsa_ros.nodes.conversions import (
+    joint_measurements_from_joint_state,
+    joint_references_from_msg,
+    JointReferenceError,
+    make_vsa_joint_state,
+    motor_commands_to_joint_state,
+    stamp_to_seconds,
+)
+
+#: File name suffix of a joint's model inside a model directory.
+MODEL_SUFFIX = '.lwpr'
+
+
+def _float_range(low: float, high: float) -> list[FloatingPointRange]:
+    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+
+
+def model_files(model_path: str, joint_names: list[str]) -> dict[str, str]:
+    """
+    Return each joint's model file for a ``model_path`` parameter value ({} if it is empty).
+
+    Parameters
+    ----------
+    model_path : str
+        A directory (existing, or ending in a path separator): ``<dir>/<joint>.lwpr``; otherwise
+        the file of the single joint.
+    joint_names : list of str
+        The controller's joints.
+
+    """
+    if not model_path:
+        return {}
+    if os.path.isdir(model_path) or model_path.endswith(os.sep):
+        return {name: os.path.join(model_path, name + MODEL_SUFFIX) for name in joint_names}
+    if len(joint_names) != 1:
+        raise ValueError(f'model_path {model_path!r} is a file, but there are '
+                         f'{len(joint_names)} joints: give a directory')
+    return {joint_names[0]: model_path}
+
+
+class LwprControllerNode(Node):
+    """
+    One learned inverse model per joint: references in, motor commands out, learning online.
+
+    Parameters
+    ----------
+    **kwargs
+        Passed to rclpy's Node (``context=``, ``parameter_overrides=``, ...).
+
+    Raises
+    ------
+    ValueError
+        On an invalid parameter value, naming the parameter.
+
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('lwpr_controller', **kwargs)
+        self._files: dict[str, str] = {}
+        self._learned_since_save = False
+        try:
+            self._setup()
+        except Exception:
+            # A half-built node would linger in the graph (ros2-from-pip.md, "Tests with rclpy").
+            Node.destroy_node(self)
+            raise
+
+    def _setup(self) -> None:
+        p = self._declare_parameters()
+        self._params = p
+        self.joint_names: list[str] = list(p['joint_names'])
+        self._files = model_files(p['model_path'], self.joint_names)
+        prior = QbmoveModel(SpringParameters(k=p['prior_k'], a=p['prior_a']),
+                            SpringParameters(k=p['prior_k'], a=p['prior_a']),
+                            max_preset=p['max_preset'])
+        gate = GateConfig(max_shaft_speed=p['max_shaft_speed'],
+                          max_motor_speed=p['max_motor_speed'], min_duration=p['min_duration'],
+                          velocity_window=p['velocity_window'])
+        self.joints: dict[str, ObservedJoint] = {}
+        for name in self.joint_names:
+            observer = StiffnessObserver(StiffnessObserverConfig(
+                torque_constant=p['torque_constant'],
+                torque_constant_ratio=p['torque_constant_ratio'],
+                estimate_torque_ratio=p['estimate_torque_ratio'], prior=prior))
+            learner = JointLearner(prior=prior, model=self._load_model(name), gate=gate)
+            self._load_observer(name, observer)
+            self.joints[name] = ObservedJoint(learner, observer,
+                                              require_identified=p['require_identified'])
+        self.learning = bool(p['learning'])
+        for joint in self.joints.values():
+            joint.learner.learning_enabled = self.learning
+        n = len(self.joint_names)
+        self._position_ref = np.full(n, np.nan)
+        self._stiffness_ref = np.full(n, np.nan)
+        self._commands = np.full((n, 2), np.nan)
+        self._clamped = np.zeros(n, dtype=bool)
+        self._learned_since_save = False
+        self.refused = 0
+        self.clamp_count = 0
+
+        self._command_pub = self.create_publisher(JointState, 'motor_commands', 10)
+        self._state_pub = self.create_publisher(VsaJointState, 'vsa_state', 10)
+        self.create_subscription(JointReferences, 'joint_references', self._on_references, 10)
+        self.create_subscription(JointState, 'joint_states', self._on_joint_states,
+                                 p['queue_depth'])
+        self.create_service(Trigger, '~/save_model', self._on_save_model)
+        self.create_service(SetBool, '~/set_learning', self._on_set_learning)
+        if p['command_period'] > 0.0:
+            self.create_timer(p['command_period'], self._publish_commands)
+        if p['save_period'] > 0.0 and self._files:
+            self.create_timer(p['save_period'], self._on_save_timer)
+        self.get_logger().info(
+            f'controlling {self.joint_names}; models '
+            f'{self._files if self._files else "not saved (model_path empty)"}; '
+            f'learning {"on" if self.learning else "off"}')
+
+    # -- parameters -------------------------------------------------------------------------
+
+    def _declare_parameters(self) -> dict[str, Any]:
+        specs: list[tuple[str, Any, str, dict[str, Any]]] = [
+            ('joint_names', Parameter.Type.STRING_ARRAY,
+             'joint (board) names, as the driver names them; required', {}),
+            ('torque_constant', Parameter.Type.DOUBLE,
+             'spring-side torque constant of motor 1 for the stiffness observer [N*m/A]; '
+             'required', {'floating_point_range': _float_range(1e-6, 1e3)}),
+            ('torque_constant_ratio', 1.0, 'motor 2 / motor 1 torque constant',
+             {'floating_point_range': _float_range(1e-3, 1e3)}),
+            ('estimate_torque_ratio', False,
+             'identify the torque constant ratio from the unloaded torque balance', {}),
+            ('model_path', '', 'directory of <joint>.lwpr model files, or the file of a single '
+             'joint; empty: models are not loaded or saved', {}),
+            ('save_period', 60.0, 'seconds between periodic saves (only after learning); 0 off',
+             {'floating_point_range': _float_range(0.0, 86400.0)}),
+            ('learning', True, 'learn online from joint_states at start', {}),
+            ('require_identified', True,
+             'learn only once the observer has identified both springs', {}),
+            ('max_shaft_speed', 0.05, 'quasi-static gate: largest shaft speed [rad/s]',
+             {'floating_point_range': _float_range(1e-6, 100.0)}),
+            ('max_motor_speed', 0.05, 'quasi-static gate: largest motor speed [rad/s]',
+             {'floating_point_range': _float_range(1e-6, 100.0)}),
+            ('min_duration', 0.1, 'quasi-static gate: time at rest before learning [s]',
+             {'floating_point_range': _float_range(0.0, 100.0)}),
+            ('velocity_window', 0.1, 'quasi-static gate: span speeds are estimated over [s]',
+             {'floating_point_range': _float_range(1e-4, 10.0)}),
+            ('prior_k', 0.0223, 'static prior: spring torque scale k of eq. 5 [N*m]',
+             {'floating_point_range': _float_range(1e-6, 10.0)}),
+            ('prior_a', 6.8465, 'static prior: spring exponent a of eq. 5 [1/rad]',
+             {'floating_point_range': _float_range(1e-3, 100.0)}),
+            ('max_preset', 0.65, 'largest co-contraction (q1 - q2) / 2 commanded [rad]',
+             {'floating_point_range': _float_range(1e-3, 1.5)}),
+            ('command_period', 0.1,
+             'seconds between re-sent motor commands of the current references; 0 off',
+             {'floating_point_range': _float_range(0.0, 3600.0)}),
+            ('queue_depth', 100, 'joint_states subscription depth', {}),
+            ('warning_period', 5.0, 'throttle of per-cycle warnings [s]',
+             {'floating_point_range': _float_range(0.0, 3600.0)}),
+        ]
+        values: dict[str, Any] = {}
+        for name, default, description, extra in specs:
+            descriptor = ParameterDescriptor(description=description, read_only=True, **extra)
+            if isinstance(default, Parameter.Type):
+                descriptor.type = default.value
+            elif isinstance(default, bool):
+                descriptor.type = ParameterType.PARAMETER_BOOL
+            elif isinstance(default, float):
+                descriptor.type = ParameterType.PARAMETER_DOUBLE
+            elif isinstance(default, int):
+                descriptor.type = ParameterType.PARAMETER_INTEGER
+            else:
+                descriptor.type = ParameterType.PARAMETER_STRING
+            values[name] = self.declare_parameter(name, default, descriptor).value
+        names = values['joint_names']
+        if not names:
+            raise ValueError('joint_names is required (the boards this controller drives)')
+        if len(set(names)) != len(names) or not all(names):
+            raise ValueError(f'joint_names must be unique and non-empty, got {list(names)}')
+        if values['torque_constant'] is None:
+            raise ValueError('torque_constant is required (spring-side N*m/A of motor 1)')
+        if values['queue_depth'] < 1:
+            raise ValueError(f'queue_depth must be >= 1, got {values["queue_depth"]}')
+        return values
+
+    # -- model files ------------------------------------------------------------------------
+
+    def _load_model(self, name: str) -> LWPR | None:
+        path = self._files.get(name)
+        if path is None or not os.path.exists(path):
+            return None
+        try:
+            model = LWPR.load(path)
+            JointLearner(model=model)  # checks 2 inputs, 2 outputs
+        except (ValueError, OSError) as error:
+            aside = path + '.corrupt'
+            self.get_logger().error(
+                f'model of {name} at {path} is unusable ({error}); moved to {aside}, starting '
+                f'from the static model')
+            try:
+                os.replace(path, aside)
+            except OSError as move_error:
+                self.get_logger().error(f'could not move {path} aside: {move_error}')
+            return None
+        self.get_logger().info(f'loaded model of {name} from {path} '
+                               f'({int(np.sum(model.num_rfs))} receptive fields)')
+        return model
+
+    def _load_observer(self, name: str, observer: StiffnessObserver) -> None:
+        path = self._files.get(name)
+        if path is None:
+            return
+        try:
+            load_observer_state(path, observer)
+        except ValueError as error:
+            self.get_logger().error(f'observer state of {name} is unusable ({error}); the '
+                                    f'observer starts from scratch')
+
+    def save_models(self) -> tuple[bool, str]:
+        """Save every joint's model and observer state atomically; return (success, message)."""
+        if not self._files:
+            return False, 'model_path is empty: nowhere to save'
+        saved, failed = [], []
+        for name, path in self._files.items():
+            try:
+                directory = os.path.dirname(os.path.abspath(path))
+                os.makedirs(directory, exist_ok=True)
+                save_joint(path, self.joints[name])
+                saved.append(path)
+            except OSError as error:
+                failed.append(f'{name}: {error}')
+        if failed:
+            message = f'saving failed for {"; ".join(failed)}'
+            self.get_logger().error(message)
+            return False, message
+        self._learned_since_save = False
+        return True, f'saved {", ".join(saved)}'
+
+    def _on_save_timer(self) -> None:
+        if self._learned_since_save:
+            self.save_models()
+
+    def destroy_node(self) -> None:
+        """Save the models (if anything was learned since the last save), then destroy."""
+        if self._files and self._learned_since_save:
+            self.save_models()
+        super().destroy_node()
+
+    # -- services ---------------------------------------------------------------------------
+
+    def _on_save_model(self, request: Trigger.Request,
+                       response: Trigger.Response) -> Trigger.Response:
+        response.success, response.message = self.save_models()
+        return response
+
+    def _on_set_learning(self, request: SetBool.Request,
+                         response: SetBool.Response) -> SetBool.Response:
+        self.learning = bool(request.data)
+        for joint in self.joints.values():
+            joint.learner.learning_enabled = self.learning
+            joint.learner.gate.reset()
+        response.success = True
+        response.message = f'learning {"on" if self.learning else "off"}'
+        return response
+
+    # -- references -> motor commands -------------------------------------------------------
+
+    def _on_references(self, msg: JointReferences) -> None:
+        try:
+            positions, stiffnesses = joint_references_from_msg(msg, self.joint_names)
+        except JointReferenceError as error:
+            self.refused += 1
+            self.get_logger().warning(f'refused joint_references: {error}',
+                                      throttle_duration_sec=self._params['warning_period'])
+            return
+        given = np.isfinite(positions)
+        self._position_ref[given] = positions[given]
+        self._stiffness_ref[given] = stiffnesses[given]
+        self._publish_commands()
+
+    def _publish_commands(self) -> None:
+        clamped_names = []
+        for i, name in enumerate(self.joint_names):
+            if not math.isfinite(self._position_ref[i]):
+                continue
+            command = self.joints[name].learner.predict(self._position_ref[i],
+                                                        self._stiffness_ref[i])
+            self._commands[i] = (command.motor1, command.motor2)
+            self._clamped[i] = command.clamped
+            if command.clamped:
+                clamped_names.append(
+                    f'{name} ({self._position_ref[i]:.3f} rad, {self._stiffness_ref[i]:.3f} '
+                    f'N*m/rad -> {command.position:.3f} rad, {command.stiffness:.3f} N*m/rad)')
+        if clamped_names:
+            self.clamp_count += 1
+            self.get_logger().warning(
+                f'references outside the reachable range, clamped: {", ".join(clamped_names)}',
+                throttle_duration_sec=self._params['warning_period'])
+        if np.any(np.isfinite(self._commands)):
+            self._command_pub.publish(motor_commands_to_joint_state(
+                self.joint_names, self._commands, self.get_clock().now().to_msg()))
+
+    # -- measurements -> learning, state ----------------------------------------------------
+
+    def _on_joint_states(self, msg: JointState) -> None:
+        measurements = joint_measurements_from_joint_state(msg, self.joint_names)
+        t = stamp_to_seconds(msg.header.stamp)
+        if t <= 0.0:
+            t = self.get_clock().now().nanoseconds * 1e-9
+        n = len(self.joint_names)
+        state = np.full((n, 6), np.nan)
+        learned = np.zeros(n, dtype=bool)
+        for i, name in enumerate(self.joint_names):
+            motor1, motor2, shaft, current1, current2 = measurements[i]
+            step = self.joints[name].step(t, motor1, motor2, shaft, current1, current2)
+            learned[i] = step.result.learned
+            state[i, :2] = (shaft, step.stiffness)
+        if np.any(learned):
+            self._learned_since_save = True
+        state[:, 2] = self._position_ref
+        state[:, 3] = self._stiffness_ref
+        state[:, 4:] = self._commands
+        self._state_pub.publish(make_vsa_joint_state(
+            msg.header.stamp, self.joint_names, state, self._clamped, learned,
+            [self.joints[name].learner.num_rfs for name in self.joint_names]))
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the lwpr_controller node until shutdown (models are saved on the way out)."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = LwprControllerNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
