@@ -1,0 +1,167 @@
+"""Physics of the simulated qbmove against analytic spring formulas (method.md eq. 4-5)."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy import optimize
+
+from vsa_ros.sim.qbmove_physics import (
+    encoder_ticks, QbmovePhysics, QbmovePhysicsParams, SpringParams)
+
+A, K = 6.8465, 0.0223
+
+
+def settle(physics: QbmovePhysics, seconds: float = 2.0) -> None:
+    for _ in range(int(seconds * 1000)):
+        physics.step(0.001)
+
+
+def test_symmetric_springs_equilibrium_at_mean_of_motors():
+    physics = QbmovePhysics(motor_positions=(0.0, 0.0), seed=1)
+    physics.motors_enabled = True
+    physics.set_motor_references(0.5, 0.1)
+    settle(physics)
+    np.testing.assert_allclose(physics.motor_positions, [0.5, 0.1], atol=1e-9)
+    # eq. 4: x_e = (q1 + q2) / 2, up to the band where Coulomb friction holds the shaft.
+    stiffness = 2 * A * K * math.cosh(A * 0.2)
+    assert abs(physics.shaft_position - 0.3) <= 0.01 / stiffness + 1e-6
+
+
+def test_stiffness_formula_and_its_derivative_meaning():
+    physics = QbmovePhysics(motor_positions=(0.4, -0.2), shaft_position=0.05)
+    x, (q1, q2) = 0.05, (0.4, -0.2)
+    expected = A * K * math.cosh(A * (x - q1)) + A * K * math.cosh(A * (x - q2))
+    assert physics.stiffness == pytest.approx(expected, rel=1e-12)
+    # S is minus the derivative of the elastic torque on the shaft.
+    eps = 1e-6
+    torque = []
+    for dx in (-eps, eps):
+        physics.set_shaft_state(x + dx)
+        torque.append(physics.elastic_torque)
+    assert -(torque[1] - torque[0]) / (2 * eps) == pytest.approx(expected, rel=1e-6)
+    physics.set_shaft_state(x)
+    np.testing.assert_allclose(physics.spring_torques,
+                               [K * math.sinh(A * (x - q1)), K * math.sinh(A * (x - q2))])
+
+
+def test_preset_table_of_section_7():
+    # sigma(p) = 2 a k cosh(a p) for the shaft at the motors' mean.
+    for preset, sigma in ((0.0, 0.30), (0.19, 0.58), (0.575, 7.2)):
+        physics = QbmovePhysics(QbmovePhysicsParams(springs=(SpringParams(0.0222, 6.7328),
+                                                             SpringParams(0.0222, 6.7328))),
+                                motor_positions=(preset, -preset), shaft_position=0.0)
+        assert physics.stiffness == pytest.approx(sigma, rel=0.03)
+
+
+def test_asymmetric_springs_equilibrium():
+    springs = (SpringParams(k=0.03, a=6.0), SpringParams(k=0.02, a=7.5))
+    params = QbmovePhysicsParams(springs=springs, shaft_coulomb=0.0)
+    physics = QbmovePhysics(params, motor_positions=(0.3, -0.3), seed=2)
+    settle(physics, 3.0)
+
+    def residual(x):
+        return 0.03 * math.sinh(6.0 * (x - 0.3)) + 0.02 * math.sinh(7.5 * (x + 0.3))
+
+    expected = optimize.brentq(residual, -0.3, 0.3)
+    assert physics.shaft_position == pytest.approx(expected, abs=1e-6)
+    assert physics.static_equilibrium() == pytest.approx(expected, abs=1e-9)
+    assert abs(expected) > 1e-3         # not the symmetric answer
+
+
+def test_external_torque_deflects_by_the_spring_law():
+    params = QbmovePhysicsParams(shaft_coulomb=0.0)
+    physics = QbmovePhysics(params, motor_positions=(0.3, -0.3))
+    physics.external_torque = 0.2
+    settle(physics, 3.0)
+    x = physics.shaft_position
+    # Balance: 0.2 = k sinh(a (x - 0.3)) + k sinh(a (x + 0.3)).
+    assert K * math.sinh(A * (x - 0.3)) + K * math.sinh(A * (x + 0.3)) == pytest.approx(
+        0.2, rel=1e-5)
+
+
+def test_coulomb_friction_holds_small_deflections():
+    physics = QbmovePhysics(motor_positions=(0.0, 0.0), shaft_position=0.02)
+    # Restoring torque 2 k sinh(a * 0.02) = 0.0061 N·m < f_c = 0.01 N·m: the shaft stays.
+    assert 2 * K * math.sinh(A * 0.02) < 0.01
+    settle(physics, 1.0)
+    assert physics.shaft_position == pytest.approx(0.02, abs=1e-12)
+    # A bigger deflection breaks away and comes back into the friction band.
+    physics.set_shaft_state(0.15)
+    settle(physics, 2.0)
+    band = math.asinh(0.01 / (2 * K)) / A      # where 2 k sinh(a x) = f_c
+    assert abs(physics.shaft_position) <= band + 1e-6
+    assert physics.shaft_position != pytest.approx(0.15)
+
+
+def test_motor_speed_limit_and_disabled_motors():
+    params = QbmovePhysicsParams(motor_max_speed=2.0)
+    physics = QbmovePhysics(params)
+    physics.set_motor_references(1.0, -1.0)
+    settle(physics, 0.2)
+    np.testing.assert_allclose(physics.motor_positions, [0.0, 0.0])   # off: they hold
+    physics.motors_enabled = True
+    settle(physics, 0.1)
+    # Far from the reference the servo saturates at 2 rad/s: 0.2 rad after 0.1 s.
+    np.testing.assert_allclose(physics.motor_positions, [0.2, -0.2], atol=1e-6)
+    settle(physics, 2.0)
+    np.testing.assert_allclose(physics.motor_positions, [1.0, -1.0], atol=1e-6)
+
+
+def test_currents_follow_spring_torque_with_sign_and_noise():
+    params = QbmovePhysicsParams(current_noise=0.0, friction_current=0.0)
+    physics = QbmovePhysics(params, motor_positions=(0.4, -0.4), shaft_position=0.0)
+    physics.motors_enabled = True
+    settle(physics, 0.5)
+    tau = physics.spring_torques
+    # i = c_t * (-tau): motor 1 (above the shaft) pushes up against its spring.
+    np.testing.assert_allclose(physics.motor_currents, -1.5 * tau, rtol=1e-3)
+    assert physics.motor_currents[0] > 0 > physics.motor_currents[1]
+    noisy = [QbmovePhysics(motor_positions=(0.4, -0.4), seed=s) for s in (1, 1, 2)]
+    for p in noisy:
+        p.motors_enabled = True
+        settle(p, 0.05)
+    np.testing.assert_array_equal(noisy[0].motor_currents, noisy[1].motor_currents)
+    assert not np.array_equal(noisy[0].motor_currents, noisy[2].motor_currents)
+
+
+def test_wear_changes_a_spring_at_run_time():
+    physics = QbmovePhysics(QbmovePhysicsParams(shaft_coulomb=0.0), motor_positions=(0.3, -0.3))
+    settle(physics, 1.0)
+    assert abs(physics.shaft_position) < 1e-6
+    physics.set_spring(0, k=0.04)       # spring 1 stiffer: shaft moves toward motor 1
+    settle(physics, 2.0)
+    assert physics.shaft_position > 0.02
+    assert physics.params.springs[0].k == 0.04 and physics.params.springs[1].k == K
+    with pytest.raises(ValueError):
+        physics.set_spring(0, k=-1.0)
+
+
+def test_stiff_preset_stays_stable():
+    # Near the max preset the stiffness is tens of N·m/rad: sub-stepping keeps it bounded.
+    physics = QbmovePhysics(QbmovePhysicsParams(shaft_coulomb=0.0), motor_positions=(0.8, -0.8),
+                            shaft_position=0.2)
+    settle(physics, 1.0)
+    assert abs(physics.shaft_position) < 1e-3
+    assert math.isfinite(physics.shaft_velocity)
+
+
+def test_encoder_quantisation():
+    tick = 2 * math.pi / 65536
+    assert encoder_ticks(0.0) == 0
+    assert encoder_ticks(15.9 * tick) == 0
+    assert encoder_ticks(16.1 * tick) == 16
+    assert encoder_ticks(-0.1 * tick) == -16
+    assert encoder_ticks(2 * math.pi) == 65536           # multi-turn
+    assert encoder_ticks(1000.5 * 16 * tick) == 16000
+
+
+def test_invalid_parameters():
+    with pytest.raises(ValueError):
+        QbmovePhysicsParams(shaft_inertia=0.0)
+    with pytest.raises(ValueError):
+        SpringParams(k=math.nan)
+    with pytest.raises(ValueError):
+        QbmovePhysics(motor_positions=(0.0,))
+    with pytest.raises(ValueError):
+        QbmovePhysics().step(-1.0)
