@@ -49,6 +49,11 @@ _W_UPDATE = 0.001          # activation needed to update an RF
 _INIT_SMALL = 1e-10        # initial sum_w and n_data of a projection
 _GROW = 16                 # the reference grows its RF pointer arrays by 16
 
+_ADD = np.add.reduce
+_MAX = np.maximum.reduce
+_AND = np.logical_and.reduce
+_OR = np.logical_or.reduce
+
 _KERNELS = {'gaussian': 'Gaussian', 'bisquare': 'BiSquare'}
 
 _DEFAULTS: dict[str, Any] = {
@@ -86,13 +91,13 @@ def _layout(n_in: int) -> tuple[dict[str, tuple[int, int, tuple[int, ...]]], int
     n = n_in
     r = n_in
     shapes: list[tuple[str, tuple[int, ...]]] = [
-        ('c', (n,)), ('mean_x', (n,)), ('var_x', (n,)),
+        ('c', (n,)), ('mean_x', (n,)), ('beta0', ()), ('var_x', (n,)),
         ('D', (n, n)), ('M', (n, n)), ('alpha', (n, n)), ('b', (n, n)), ('h', (n, n)),
         ('U', (r, n)), ('P', (r, n)), ('SXresYres', (r, n)), ('SSXres', (r, n)),
         ('beta', (r,)), ('SSs2', (r,)), ('SSYres', (r,)), ('H', (r,)), ('r', (r,)),
         ('sum_w', (r,)), ('sum_e_cv2', (r,)), ('n_data', (r,)), ('lambda', (r,)), ('s', (r,)),
         ('beta_p', (r,)),
-        ('beta0', ()), ('sum_e2', ()), ('SSp', ()), ('w', ()), ('n_reg', ()),
+        ('sum_e2', ()), ('SSp', ()), ('w', ()), ('n_reg', ()),
         ('trustworthy', ()), ('n_eff', ()),
     ]
     out: dict[str, tuple[int, int, tuple[int, ...]]] = {}
@@ -369,6 +374,44 @@ class LWPR:
         self._lam_c = p['final_lambda'] * (1.0 - p['tau_lambda'])
         self._gauss = p['kernel'] == 'Gaussian'
         self._r_index = np.arange(n)[:, None]
+        self._xy = np.empty((n + 1, 1))
+        row = self._row
+        self._rs = {}
+        self._rs_bp = {}
+        self._rs_H = {}
+        self._rs_r = {}
+        for R in range(1, n + 1):
+            self._rs[R] = tuple(slice(row[f], row[f] + R) for f in (
+                'lambda', 'sum_w', 'n_data', 's', 'beta', 'SSs2', 'SSYres', 'sum_e_cv2')) + tuple(
+                slice(row[f], row[f] + R * n) for f in ('U', 'P', 'SXresYres', 'SSXres'))
+            self._rs_bp[R] = slice(row['beta_p'], row['beta_p'] + R)
+            self._rs_H[R] = slice(row['H'], row['H'] + R)
+            self._rs_r[R] = slice(row['r'], row['r'] + R)
+        self._s_mb = slice(row['mean_x'], row['mean_x'] + n + 1)
+        self._s_var = self._sl['var_x']
+        self._s_c = self._sl['c']
+        self._r_w = row['w']
+        self._r_nreg = row['n_reg']
+        self._r_trust = row['trustworthy']
+        self._r_ssp = row['SSp']
+        self._r_se2 = row['sum_e2']
+        self._r_neff = row['n_eff']
+        self._norm_in = p['norm_in']
+        self._norm_out = p['norm_out']
+        self._w_gen = p['w_gen']
+        self._update_D = p['update_D']
+        self._meta = p['meta']
+        self._diag_only = p['diag_only']
+        self._tau = p['tau_lambda']
+        # With n_in <= 2 every RF has R = n_in from its creation and never adds a projection.
+        self._fixed_r = n <= 2
+        # Both kernels have w <= 1, so w_sec > w_prune >= 1 never happens (§2.1).
+        self._prune_on = p['w_prune'] < 1.0
+        self._coef = []
+        for m in range(n):
+            cm = np.ones((1, n, 1))
+            cm[0, m, 0] = 2.0
+            self._coef.append(cm)
         # Template of a fresh RF column (everything the C code sets to a non-zero value).
         self._fresh = self._fresh_column()
 
@@ -512,23 +555,28 @@ class LWPR:
         self.mean_x = (self.mean_x * nd + x) * inv_n1
         aux = x - self.mean_x
         self.var_x = (self.var_x * nd + aux * aux) * inv_n1
-        xn = self._xn
-        xn[:, 0] = x / self._p['norm_in']
-        yn = y / self._p['norm_out']
+        xy = self._xy
+        n = self._n_in
+        np.divide(x, self._norm_in, out=xy[:n, 0])
+        yn = y / self._norm_out
         out = np.empty(self._n_out)
         for d in range(self._n_out):
-            out[d] = self._update_one(d, xn, float(yn[d])) * self._p['norm_out'][d]
+            xy[n, 0] = yn[d]
+            out[d] = self._update_one(d, xy, float(yn[d])) * self._norm_out[d]
         self._version += 1
         return out
 
-    def _update_one(self, d: int, xn: FloatArray, yn: float) -> float:
+    def _update_one(self, d: int, xy: FloatArray, yn: float) -> float:
+        """One output's part of lwpr_update (lwpr_aux_update_one_T and add_prune)."""
         st = self._state[d]
         k = self._k[d]
         yp = 0.0
         w_max = 0.0
         i_max = -1
+        w = None
         if k > 0:
-            q, dx_all = self._activations(st, k, xn)
+            xn = xy[:self._n_in]
+            q = self._activations(st, k, xn)[0]
             if self._gauss:
                 w = np.exp(-0.5 * q)
             else:
@@ -537,199 +585,214 @@ class LWPR:
                 w = t * t
             i_max = int(w.argmax())
             w_max = float(w[i_max])
-            act = w > _W_UPDATE
-            st[self._row['w'], :k] = 0.0
-            idx = np.flatnonzero(act)
+            st[self._r_w, :k] = 0.0
+            idx = (w > _W_UPDATE).nonzero()[0]
             if idx.size:
                 wa = w[idx]
                 if self._gauss:
                     dwdq = -0.5 * wa
                     ddwdqdq = 0.25 * wa
                 else:
-                    ta = t[idx]
-                    dwdq = -0.5 * ta
+                    dwdq = -0.5 * t[idx]
                     ddwdqdq = np.full(idx.size, 0.125)
-                nreg = st[self._row['n_reg'], idx]
-                r0 = nreg[0]
-                if (nreg == r0).all():
-                    groups = [(int(r0), idx, wa, dwdq, ddwdqdq)]
+                if self._fixed_r:
+                    groups = [(self._n_in, idx, wa, dwdq, ddwdqdq)]
                 else:
+                    nreg = st[self._r_nreg, idx]
                     groups = []
                     for rr in np.unique(nreg):
                         sel = nreg == rr
                         groups.append((int(rr), idx[sel], wa[sel], dwdq[sel], ddwdqdq[sel]))
                 num = 0.0
                 den = 0.0
+                r_tr = self._r_trust
                 for n_reg, gidx, gw, gdw, gddw in groups:
                     block = st.take(gidx, axis=1)
-                    ypk = self._update_block(block, n_reg, xn, yn, gw, gdw, gddw)
+                    ypk = self._update_block(block, n_reg, xy, gw, gdw, gddw)
                     st[:, gidx] = block
-                    trust = block[self._row['trustworthy']] > 0.0
-                    if trust.any():
-                        wt = gw[trust]
-                        num += float((wt * ypk[trust]).sum())
-                        den += float(wt.sum())
+                    trust = block[r_tr] > 0.0
+                    wt = gw[trust]
+                    if wt.size:
+                        num += float(_ADD(wt * ypk[trust]))
+                        den += float(_ADD(wt))
                 if den > 0.0:
                     yp = num / den
-        self._add_prune(d, xn, yn, w_max, i_max, w if k > 0 else None)
+        if w_max <= self._w_gen or self._prune_on:
+            self._add_prune(d, xy[:self._n_in], yn, w_max, i_max, w)
         return yp
 
-    def _update_block(self, g: FloatArray, R: int, xn: FloatArray, yn: float, w: FloatArray,
+    def _update_block(self, g: FloatArray, R: int, xy: FloatArray, w: FloatArray,
                       dwdq: FloatArray, ddwdqdq: FloatArray) -> FloatArray:
         """
         Update the RFs of a gathered block g (n_rows, k) that all have R projections.
 
         Implements update_means, update_regression, update_distance_metric,
-        check_add_projection and the n_data/lambda step of lwpr_aux_update_one_T (§2.3-2.6).
-        Returns the per-RF fits yp_k, shape (k,).
+        check_add_projection and the n_data/lambda step of lwpr_aux_update_one_T (§2.3-2.6),
+        with every expression in the C code's association order.  Returns the per-RF fits
+        yp_k, shape (k,).
         """
         n = self._n_in
         kk = g.shape[1]
-        row = self._row
-        sl = self._sl
-        p = self._p
+        (s_lam, s_sw, s_nd, s_s, s_beta, s_ss2, s_ssy, s_secv, s_U, s_P, s_SXY,
+         s_SSX) = self._rs[R]
         two_n = self._two_n
-        g[row['w']] = w
+        g[self._r_w] = w
 
-        lam = g[row['lambda']:row['lambda'] + R]
-        sum_w = g[row['sum_w']:row['sum_w'] + R]
-        n_data = g[row['n_data']:row['n_data'] + R]
-        nd0 = n_data[0].copy()            # values before this step's +1
-        ndR = n_data[R - 1].copy()
-        lam0 = lam[0].copy()
+        lam = g[s_lam]
+        sum_w = g[s_sw]
+        n_data = g[s_nd]
+        nd0 = n_data[0]                    # views: n_data and lambda change only at the end
+        ndR = n_data[R - 1]
+        lam0 = lam[0]
 
-        # --- update_means (§2.4)
+        # --- update_means (§2.4); mean_x and beta0 are adjacent rows, xy = [xn; yn]
         swl = sum_w[0] * lam0
         inv = 1.0 / (swl + w)
-        mean_x = g[sl['mean_x']]
-        mean_x[...] = (swl * mean_x + w * xn) * inv
-        xmz = xn - mean_x
-        var_x = g[sl['var_x']]
+        mb = g[self._s_mb]
+        mb[...] = (swl * mb + w * xy) * inv
+        dmz = xy - mb
+        xmz = dmz[:n]
+        ymz = dmz[n]
+        var_x = g[self._s_var]
         var_x[...] = (swl * var_x + w * xmz * xmz) * inv
-        b0 = row['beta0']
-        g[b0] = (swl * g[b0] + w * yn) * inv
-        ymz = yn - g[b0]
 
         # --- update_regression (§2.4), step (1): project with the current U, P
-        U = g[sl['U']].reshape(n, n, kk)[:R]
-        P = g[sl['P']].reshape(n, n, kk)[:R]
-        s = g[row['s']:row['s'] + R]
+        U = g[s_U].reshape(R, n, kk)
+        P = g[s_P].reshape(R, n, kk)
+        s = g[s_s]
         xres = np.empty((R, n, kk))
-        z = xmz
-        for r in range(R):
-            xres[r] = z
-            s[r] = (U[r] * z).sum(0)
-            if r < R - 1:
-                z = z - P[r] * s[r]
-        beta = g[row['beta']:row['beta'] + R]
-        yres = np.cumsum(beta * s, axis=0)
+        xres[0] = xmz
+        s[0] = _ADD(U[0] * xmz, 0)
+        for r in range(1, R):
+            np.subtract(xres[r - 1], P[r - 1] * s[r - 1], out=xres[r])
+            s[r] = _ADD(U[r] * xres[r], 0)
+        beta = g[s_beta]
+        bs = beta * s
+        # tgt[0] = ymz, tgt[r + 1] = e_cv_r; the PLS target of direction r is tgt[r].
+        tgt = np.empty((R + 1, kk))
+        tgt[0] = ymz
+        acc = bs[0]
+        tgt[1] = ymz - acc
+        for r in range(1, R):
+            acc = bs[r] + acc
+            tgt[r + 1] = ymz - acc
+        e_cv = tgt[1:]
+        ytarget = tgt[:R]
         sum_w[...] = sum_w * lam + w
-        e_cv = ymz - yres
-        ytarget = np.empty((R, kk))
-        ytarget[0] = ymz
-        ytarget[1:] = e_cv[:R - 1]
         lam_slow = 0.9 + 0.1 * lam
-        sxy = g[sl['SXresYres']].reshape(n, n, kk)[:R]
+        sxy = g[s_SXY].reshape(R, n, kk)
         sxy[...] = sxy * lam_slow[:, None, :] + (w * ytarget)[:, None, :] * xres
-        unorm = (sxy * sxy).sum(1)
+        unorm = _ADD(sxy * sxy, 1)
         ok_u = unorm > 1e-24
-        if ok_u.all():
+        if _AND(ok_u.ravel()):
             U[...] = sxy * (1.0 / np.sqrt(unorm))[:, None, :]
         else:
             safe = np.where(ok_u, unorm, 1.0)
             U[...] = np.where(ok_u[:, None, :], sxy * (1.0 / np.sqrt(safe))[:, None, :], U)
         wsj = w * s
-        SSs2 = g[row['SSs2']:row['SSs2'] + R]
-        SSs2[...] = lam * SSs2 + s * wsj
-        SSY = g[row['SSYres']:row['SSYres'] + R]
-        SSY[...] = lam * SSY + ytarget * wsj
-        SSX = g[sl['SSXres']].reshape(n, n, kk)[:R]
-        SSX[...] = lam[:, None, :] * SSX + wsj[:, None, :] * xres
-        inv_s = 1.0 / SSs2
-        beta[...] = SSY * inv_s
-        P[...] = SSX * inv_s[:, None, :]
-        ssp = row['SSp']
-        g[ssp] = lam[R - 1] * g[ssp] + (wsj * wsj * inv_s).sum(0)
+        ss2 = g[s_ss2]
+        ss2[...] = lam * ss2 + s * wsj
+        ssy = g[s_ssy]
+        ssy[...] = lam * ssy + ytarget * wsj
+        ssx = g[s_SSX].reshape(R, n, kk)
+        ssx[...] = lam[:, None, :] * ssx + wsj[:, None, :] * xres
+        inv_s = 1.0 / ss2
+        beta[...] = ssy * inv_s
+        P[...] = ssx * inv_s[:, None, :]
+        r_ssp = self._r_ssp
+        g[r_ssp] = lam[R - 1] * g[r_ssp] + _ADD(wsj * wsj * inv_s, 0)
 
         # step (3): re-project with the new U, P
         z = xmz
-        for r in range(R):
-            s[r] = (U[r] * z).sum(0)
-            if r < R - 1:
-                z = z - P[r] * s[r]
+        s[0] = _ADD(U[0] * z, 0)
+        for r in range(1, R):
+            z = z - P[r - 1] * s[r - 1]
+            s[r] = _ADD(U[r] * z, 0)
+        bs = beta * s
+        part = bs[0]                       # sum over the first R - 1 directions (R >= 2)
+        for r in range(1, R - 1):
+            part = part + bs[r]
+        full = part + bs[R - 1] if R > 1 else part
         young = ndR <= two_n
-        cs = np.cumsum(beta * s, axis=0)
-        if R == 1:
-            # The C code reads e_cv[-1] here (§2.11.7); the value is gated out, use ymz.
-            ypred = np.where(young, 0.0, cs[0])
-            ecv_r = np.where(young, ymz, e_cv[0])
+        if _OR(young):
+            if R == 1:
+                # The C code reads e_cv[-1] here (§2.11.7); the value is gated out: use ymz.
+                ypred = np.where(young, 0.0, full)
+                ecv_r = np.where(young, ymz, e_cv[0])
+            else:
+                ypred = np.where(young, part, full)
+                ecv_r = np.where(young, e_cv[R - 2], e_cv[R - 1])
         else:
-            ypred = np.where(young, cs[R - 2], cs[R - 1])
-            ecv_r = np.where(young, e_cv[R - 2], e_cv[R - 1])
+            ypred = full
+            ecv_r = e_cv[R - 1]
         e = ymz - ypred
-        gate = nd0 * (1.0 - lam0) > 0.1
-        se2 = row['sum_e2']
-        secv = g[row['sum_e_cv2']:row['sum_e_cv2'] + R]
-        if gate.all():
-            g[se2] = g[se2] * lam[R - 1] + w * e * e
+        gate = nd0 * (1.0 - lam0) > 0.1    # also derivOk[0] of the distance metric
+        r_se2 = self._r_se2
+        secv = g[s_secv]
+        all_gate = _AND(gate)
+        if all_gate:
+            g[r_se2] = g[r_se2] * lam[R - 1] + w * e * e
             secv[...] = secv * lam + w * e_cv * e_cv
-        elif gate.any():
-            g[se2] = np.where(gate, g[se2] * lam[R - 1] + w * e * e, g[se2])
+        elif _OR(gate):
+            g[r_se2] = np.where(gate, g[r_se2] * lam[R - 1] + w * e * e, g[r_se2])
             secv[...] = np.where(gate, secv * lam + w * e_cv * e_cv, secv)
-        ypk = ypred + g[b0]
-        tr = row['trustworthy']
-        g[tr] = np.where(nd0 > two_n, 1.0, g[tr])
+        ypk = ypred + mb[n]
+        g[self._r_trust][nd0 > two_n] = 1.0
 
         # --- update_distance_metric (§2.5)
-        if p['update_D']:
-            dok = nd0 * (1.0 - lam0) > 0.1      # derivOk[0]
-            if dok.all():
-                self._update_dm(g, R, xn, w, dwdq, ddwdqdq, ecv_r, e)
-            elif dok.any():
-                sub = g[:, dok]
-                self._update_dm(sub, R, xn, w[dok], dwdq[dok], ddwdqdq[dok], ecv_r[dok],
-                                e[dok])
-                g[:, dok] = sub
+        if self._update_D:
+            if all_gate:
+                self._update_dm(g, R, xy, w, dwdq, ddwdqdq, ecv_r, e)
+            elif _OR(gate):
+                sub = g[:, gate]
+                self._update_dm(sub, R, xy, w[gate], dwdq[gate], ddwdqdq[gate],
+                                ecv_r[gate], e[gate])
+                g[:, gate] = sub
 
         # --- check_add_projection (§2.6)
         added = None
         if R < n:
+            p = self._p
             mse_r = secv[R - 1] / sum_w[R - 1] + 1e-10
             mse_r1 = secv[R - 2] / sum_w[R - 2] + 1e-10
             added = ((mse_r < p['add_threshold'] * mse_r1) & (ndR > 0.99 * nd0)
                      & (ndR * (1.0 - lam[R - 1]) > 0.5))
-            if added.any():
+            if _OR(added):
+                row = self._row
                 g[row['SSs2'] + R, added] = p['init_S2']
-                g[sl['U'].start + R * n + R, added] = 1.0
-                g[sl['P'].start + R * n + R, added] = 1.0
+                g[row['U'] + R * n + R, added] = 1.0
+                g[row['P'] + R * n + R, added] = 1.0
                 g[row['sum_w'] + R, added] = _INIT_SMALL
-                g[row['lambda'] + R, added] = p['init_lambda']
-                g[row['n_reg'], added] = R + 1
-                g[ssp, added] = 0.0
+                g[self._r_nreg, added] = R + 1
+                g[r_ssp, added] = 0.0
             else:
                 added = None
 
         # --- n_data and lambda (§2.3), for every projection incl. one just added
         n_data[...] = n_data * lam + 1.0
-        lam[...] = p['tau_lambda'] * lam + self._lam_c
+        lam[...] = self._tau * lam + self._lam_c
         if added is not None:
             # A new projection starts with n_data = 0 (lwpr_mem_realloc_rf zeroes it).
+            row = self._row
             g[row['n_data'] + R, added] = 1.0
-            g[row['lambda'] + R, added] = p['tau_lambda'] * p['init_lambda'] + self._lam_c
+            g[row['lambda'] + R, added] = self._tau * self._p['init_lambda'] + self._lam_c
 
-        # --- prediction caches: projections used by predict (R' of §2.8) and their betas
-        young_now = n_data[R - 1] <= two_n
-        n_eff = R - young_now.astype(float)
-        if added is not None:
-            n_eff = np.where(added, float(R), n_eff)
-        g[row['n_eff']] = n_eff
-        bp = g[row['beta_p']:row['beta_p'] + n]
-        bp[...] = 0.0
-        bp[:R] = beta
-        bp[R - 1] = np.where(n_eff >= R, beta[R - 1], 0.0)
+        # --- prediction caches: number of projections predict uses (R' of §2.8), and the
+        # betas with the unused (young) last direction zeroed.
+        bp = g[self._rs_bp[R]]
+        bp[...] = beta
+        young_now = ndR <= two_n
+        if added is None and not _OR(young_now):
+            g[self._r_neff] = R
+        else:
+            n_eff = R - young_now.astype(float)
+            if added is not None:
+                n_eff = np.where(added, float(R), n_eff)
+            g[self._r_neff] = n_eff
+            bp[R - 1] = np.where(n_eff >= R, beta[R - 1], 0.0)
         return ypk
 
-    def _update_dm(self, g: FloatArray, R: int, xn: FloatArray, w: FloatArray,
+    def _update_dm(self, g: FloatArray, R: int, xy: FloatArray, w: FloatArray,
                    dwdq: FloatArray, ddwdqdq: FloatArray, e_cv: FloatArray,
                    e: FloatArray) -> None:
         """
@@ -740,38 +803,43 @@ class LWPR:
         """
         n = self._n_in
         kk = g.shape[1]
-        row = self._row
-        sl = self._sl
-        p = self._p
-        meta = p['meta']
-        s = g[row['s']:row['s'] + R]
-        SSs2 = g[row['SSs2']:row['SSs2'] + R]
-        n_data = g[row['n_data']:row['n_data'] + R]
-        lam = g[row['lambda']:row['lambda'] + R]
-        H = g[row['H']:row['H'] + R]
-        rr = g[row['r']:row['r'] + R]
-        secv = g[row['sum_e_cv2']:row['sum_e_cv2'] + R]
+        (s_lam, s_sw, s_nd, s_s, s_beta, s_ss2, s_ssy, s_secv, s_U, s_P, s_SXY,
+         s_SSX) = self._rs[R]
+        meta = self._meta
+        s = g[s_s]
+        SSs2 = g[s_ss2]
+        lam = g[s_lam]
+        H = g[self._rs_H[R]]
+        rr = g[self._rs_r[R]]
+        secv = g[s_secv]
 
-        ok = n_data * (1.0 - lam[0]) > 0.1
-        all_ok = bool(ok.all())
+        if self._fixed_r:
+            # All projections of an RF were created together, so their n_data are equal and
+            # derivOk of every projection equals derivOk[0], which holds for this block.
+            ok = None
+        else:
+            n_data = g[s_nd]
+            ok = n_data * (1.0 - lam[0]) > 0.1
+            if _AND(ok.ravel()):
+                ok = None
         e2 = e * e
         ecv2 = e_cv * e_cv
         ss = s * s / SSs2
-        if not all_ok:
+        Ps = s / SSs2
+        if ok is not None:
             ss = ss * ok
-        h = ss.sum(0) * w
-        W = g[row['sum_w']]
+            Ps = Ps * ok
+        h = _ADD(ss, 0) * w
+        W = g[s_sw.start]
         if R == 1:
             E = secv[0]
         else:
-            E = np.where(n_data[R - 1] > self._two_n, secv[R - 1], secv[R - 2])
-        T = g[row['sum_e2']] / (E + 1e-10)
+            big = g[s_nd.start + R - 1] > self._two_n
+            E = secv[R - 1] if _AND(big) else np.where(big, secv[R - 1], secv[R - 2])
+        T = g[self._r_se2] / (E + 1e-10)
         T = T * T
         T = T * T
         np.minimum(T, 1.0, out=T)
-        Ps = s / SSs2
-        if not all_ok:
-            Ps = Ps * ok
         Pse = e * Ps
         terms = 2.0 * Pse * H + 2.0 * Ps * Ps * rr
         dj1 = -E / W + ecv2
@@ -780,18 +848,17 @@ class LWPR:
         dj1 = dj1 / W
         wW = w / W
         pen2 = self._pen2
-        c = g[sl['c']]
-        dx = xn - c
+        dx = xy[:n] - g[self._s_c]
 
         if meta:
-            sPse = (s * Pse).sum(0)
+            sPse = _ADD(s * Pse, 0)
             ddj1 = 2.0 * (e2 * h / w - ecv2 / W) + E / (W * W)
             t4 = 4.0 * (Pse / W + Ps * sPse) * H
             for r in range(R):
                 ddj1 = ddj1 + t4[r]
             ddj1 = ddj1 / W
 
-        if p['diag_only']:
+        if self._diag_only:
             Md = g[self._sl_Md]
             Dd = g[self._sl_Dd]
             ad = g[self._sl_ad]
@@ -799,7 +866,7 @@ class LWPR:
             dqdM = dx * dx * aux
             dwdM = dqdM * dwdq
             dJdM = wW * (pen2 * Dd * aux) + dwdM * dj1
-            maxM = np.abs(Md).max(0)
+            maxM = _MAX(np.abs(Md), 0)
             if meta:
                 bd = g[self._sl_bd]
                 hd = g[self._sl_hd]
@@ -809,33 +876,31 @@ class LWPR:
                 self._idbd(bd, ad, hd, dJdM, ddJdMdM, T)
             delta = ad * T * dJdM
             lim = delta > 0.1 * maxM
-            if lim.any():
+            if _OR(lim.ravel()):
                 ad[...] = np.where(lim, ad * 0.5, ad)
                 Md[...] = np.where(lim, Md, Md - delta)
             else:
                 Md -= delta
             Dd[...] = Md * Md
         else:
-            M = g[sl['M']].reshape(n, n, kk)
-            D = g[sl['D']].reshape(n, n, kk)
-            A = g[sl['alpha']].reshape(n, n, kk)
-            mdx = (M * dx[None, :, :]).sum(1)                  # (M dx)_n
-            md = (M[:, :, None, :] * D[None, :, :, :]).sum(1)  # (M D)_nm
+            M = g[self._sl['M']].reshape(n, n, kk)
+            D = g[self._sl['D']].reshape(n, n, kk)
+            A = g[self._sl['alpha']].reshape(n, n, kk)
+            mdx = _ADD(M * dx[None, :, :], 1)                   # (M dx)_n
+            md = _ADD(M[:, :, None, :] * D[None, :, :, :], 1)   # (M D)_nm
             dqdM = mdx[:, None, :] * (2.0 * dx)[None, :, :]
             dwdM = dqdM * dwdq
             dJdM = (wW * ((2.0 * pen2) * md) + dwdM * dj1) * self._triu_f
-            maxM = np.abs(M).max(axis=(0, 1))
+            maxM = _MAX(np.abs(M).reshape(n * n, kk), 0)
             if meta:
-                Bm = g[sl['b']].reshape(n, n, kk)
-                Hm = g[sl['h']].reshape(n, n, kk)
+                Bm = g[self._sl['b']].reshape(n, n, kk)
+                Hm = g[self._sl['h']].reshape(n, n, kk)
                 ddwdMdM = ddwdqdq * dqdM * dqdM + (2.0 * dwdq * dx * dx)[None, :, :]
                 msq = M * M
                 aux1 = np.empty((n, n, kk))
                 for m in range(n):
-                    coef = np.ones((1, n, 1))
-                    coef[0, m, 0] = 2.0
-                    aux1[:, m] = (msq * coef).sum(1)
-                ddiag = D[np.arange(n), np.arange(n)]          # (n, k): D_mm
+                    aux1[:, m] = _ADD(msq * self._coef[m], 1)
+                ddiag = g[self._sl_Dd]                          # (n, k): D_mm
                 ddJ2 = (2.0 * pen2) * (ddiag[None, :, :] + aux1)
                 ddJdMdM = wW * ddJ2 + ddwdMdM * dj1 + dwdM * dwdM * ddj1
                 b_new, a_new, h_new = Bm.copy(), A.copy(), Hm.copy()
@@ -846,17 +911,18 @@ class LWPR:
                 Hm[...] = np.where(tri, h_new, Hm)
             delta = A * T * dJdM
             lim = delta > 0.1 * maxM
-            if lim.any():
+            if _OR(lim.ravel()):
                 A[...] = np.where(lim, A * 0.5, A)
                 M[...] = np.where(lim, M, M - delta)
             else:
                 M -= delta
-            D[...] = (M[:, :, None, :] * M[:, None, :, :]).sum(0)
+            D[...] = _ADD(M[:, :, None, :] * M[:, None, :, :], 0)
 
         # Memory terms of the LOO gradient, for the projections that pass derivOk.
-        Hn = lam * H + (w / (1.0 - h)) * s * e_cv * T
-        rn = lam * rr + (w * w * ecv2 / (1.0 - h)) * s * s * T
-        if all_ok:
+        omh = 1.0 - h
+        Hn = lam * H + (w / omh) * s * e_cv * T
+        rn = lam * rr + (w * w * ecv2 / omh) * s * s * T
+        if ok is None:
             H[...] = Hn
             rr[...] = rn
         else:

@@ -1,0 +1,103 @@
+#!/usr/bin/env python3
+"""
+Speed of vsa_ros.core.lwpr on the trained 2-D cross model (lwpr-reference.md §4.2).
+
+Trains a model with the P1 settings (init_D = 50 I, init_alpha = 250, w_gen = 0.2) on 20 epochs
+of 1000 fresh samples (about 55 RFs), then prints the median time per update, per predict and
+per predict_conf (median of batches of single calls), and queries per second of predict_batch
+on 10 000 inputs.  Targets: update <= 50 us, predict <= 20 us, batch >= 1e6 queries/s.
+As a same-run baseline for this noisy shared machine it also times one small numpy operation.
+
+Usage: bench/lwpr_bench.py [--seed N] [--full]   (--full: P2 settings, full D + meta)
+"""
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from vsa_ros.core.lwpr import LWPR  # noqa: E402
+
+
+def cross(x):
+    x1, x2 = x[..., 0], x[..., 1]
+    return np.maximum.reduce([np.exp(-10.0 * x1 ** 2), np.exp(-50.0 * x2 ** 2),
+                              1.25 * np.exp(-5.0 * (x1 ** 2 + x2 ** 2))])
+
+
+def per_call(fn, args, batches=9):
+    """Median over batches of the mean time per call [us]."""
+    times = []
+    n = len(args)
+    for _ in range(batches):
+        t0 = time.perf_counter()
+        for a in args:
+            fn(*a)
+        times.append((time.perf_counter() - t0) / n * 1e6)
+    return statistics.median(times), min(times)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    ap.add_argument('--seed', type=int, default=0)
+    ap.add_argument('--full', action='store_true', help='P2 settings (full D, meta)')
+    args = ap.parse_args()
+    rng = np.random.default_rng(args.seed)
+    if args.full:
+        params = dict(init_D=25.0 * np.eye(2), init_alpha=250.0, w_gen=0.2, diag_only=False,
+                      meta=True, meta_rate=250.0)
+    else:
+        params = dict(init_D=50.0 * np.eye(2), init_alpha=250.0, w_gen=0.2)
+    model = LWPR(2, 1, **params)
+    t0 = time.perf_counter()
+    for _ in range(20):
+        x = rng.uniform(-1.0, 1.0, size=(1000, 2))
+        y = cross(x) + rng.uniform(-0.05, 0.05, size=1000)
+        for xi, yi in zip(x, y):
+            model.update(xi, [yi])
+    train = time.perf_counter() - t0
+    print(f'settings: {"P2 (full D + meta)" if args.full else "P1 (diag)"}; '
+          f'trained 20000 updates in {train:.1f} s ({train / 20000 * 1e6:.1f} us/update '
+          f'while growing), {model.num_rfs[0]} RFs')
+
+    z = np.ones(7)
+    base, _ = per_call(lambda a: a * a, [(z,)] * 5000)
+    print(f'baseline: one numpy multiply on 7 floats {base:.2f} us')
+
+    x = rng.uniform(-1.0, 1.0, size=(2000, 2))
+    y = cross(x) + rng.uniform(-0.05, 0.05, size=2000)
+    upd = [(xi, [yi]) for xi, yi in zip(x, y)]
+    qry = [(xi,) for xi in x]
+    med, lo = per_call(model.update, upd, batches=5)
+    print(f'update:        median {med:7.2f} us  (min {lo:.2f})   target <= 50 us')
+    med, lo = per_call(model.predict, qry)
+    print(f'predict:       median {med:7.2f} us  (min {lo:.2f})   target <= 20 us')
+    med, lo = per_call(model.predict_conf, qry)
+    print(f'predict_conf:  median {med:7.2f} us  (min {lo:.2f})')
+    med, lo = per_call(model.predict_J, qry)
+    print(f'predict_J:     median {med:7.2f} us  (min {lo:.2f})')
+    xb = rng.uniform(-1.0, 1.0, size=(10000, 2))
+    model.predict_batch(xb)                      # builds the per-model cache once
+    times = []
+    for _ in range(9):
+        t0 = time.perf_counter()
+        model.predict_batch(xb)
+        times.append(time.perf_counter() - t0)
+    med = statistics.median(times)
+    print(f'predict_batch: {10000 / med:,.0f} queries/s on 10 000 inputs '
+          f'(median of 9; best {10000 / min(times):,.0f})   target >= 1,000,000')
+    # Cold batch: the model changed just before (cache rebuilt inside the timed call).
+    t0 = time.perf_counter()
+    model.update(x[0], [y[0]])
+    model.predict_batch(xb)
+    cold = time.perf_counter() - t0
+    print(f'predict_batch after an update (cache rebuilt): {10000 / cold:,.0f} queries/s')
+
+
+if __name__ == '__main__':
+    main()
