@@ -1,0 +1,373 @@
+"""
+The simulated planar VSA arm: N qbmove shafts coupled through the arm's kinematics.
+
+Joint i of the arm is the output shaft of one simulated qbmove: a `QbmoveBoard` (firmware and
+physics, as served on a pty) or a bare `QbmovePhysics`; the joint angle is the shaft angle in the
+board's internal frame (method.md eq. 7-9 with q_i = x_i). The arm
+couples the boards statically through the Jacobian: a force F applied to the end effector (EE)
+loads shaft i with the external torque (J(x)^T F)_i, which each board's physics integrates
+together with its own springs, friction and motors. The links are massless apart from what
+``QbmovePhysicsParams.shaft_inertia`` puts on each shaft (the arm sets it to ``link_inertia``,
+the inertia of the link and the next qbmove about the joint, lumped per joint).
+
+The coupled step `SimulatedArm.step` is deterministic and needs no thread: it computes the EE
+position and velocity from the true shaft states, the contact force (a constant applied force plus
+the perturbing robot's spring-damper contact, vsa_ros/sim/perturber.py), sets each board's external
+torque and steps every board by dt. The force is held over the step (explicit in the coupling,
+semi-implicit inside each board). That is stable while omega * dt < 2 for the stiffest contact
+mode, omega^2 = k_contact * sigma_max(J)^2 / link_inertia: with the defaults (1e4 N/m, 0.01 kg*m^2,
+sigma_max(J)^2 <= 0.3 m^2 for 4 x 0.1 m) omega * dt <= 0.55 at dt = 1 ms.
+
+Truth for verification: `true_joint_stiffness` reads each board's spring state (eq. 5 at the true
+shaft and motor angles) and `true_cartesian_stiffness` is eq. 10 at the true shaft angles with
+those stiffnesses, K_c = (J K_j^-1 J^T)^-1. Under load the chain's tangent stiffness also has a
+geometric term proportional to the force, which eq. 10 (and the article) leaves out; it vanishes
+at the unloaded equilibrium, the point the perturbation experiment estimates K_c at.
+
+Threads: when the boards are also served on ptys (vsa_ros/sim/vsa_sim_node.py) they are stepped
+only here (board.step runs the firmware's 1 kHz cycle and the physics), under ``locks`` (the pty
+ports' locks, taken in order), so the serial side always sees a consistent state.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+import contextlib
+import dataclasses
+import math
+from typing import Any, Iterator, Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+from vsa_ros.core.kinematics import PlanarArm
+from vsa_ros.core.qbmove_model import QbmoveModel, SpringParameters
+from vsa_ros.sim.perturber import Perturber
+from vsa_ros.sim.qbmove_physics import QbmovePhysics, QbmovePhysicsParams, SpringParams
+
+__all__ = ['DEFAULT_LINK_INERTIA', 'SimulatedArm', 'asymmetric_springs', 'motor_positions_for']
+
+
+class _Steppable(Protocol):
+    def step(self, dt: float) -> Any: ...
+
+
+FloatArray = npt.NDArray[np.float64]
+
+#: Inertia lumped on each joint [kg*m^2]: a 0.1 m link carrying the next qbmove (0.6 kg cube,
+#: qbmove-protocol.md §7) has 0.006 kg*m^2 about the joint; rounded up for margin.
+DEFAULT_LINK_INERTIA = 0.01
+#: Default integration step [s], the boards' 1 kHz.
+DEFAULT_DT = 1.0e-3
+
+
+def asymmetric_springs(asymmetry: float) -> tuple[SpringParams, SpringParams]:
+    """
+    Return nominal springs (method.md eq. 5) made asymmetric: k (1 + asymmetry), k (1 - asymmetry).
+
+    Parameters
+    ----------
+    asymmetry : float
+        Relative difference of the two springs' torque scales, in (-1, 1).
+
+    """
+    if not (math.isfinite(asymmetry) and -1.0 < asymmetry < 1.0):
+        raise ValueError(f'asymmetry must be in (-1, 1), got {asymmetry!r}')
+    nominal = SpringParams()
+    return (SpringParams(k=nominal.k * (1.0 + asymmetry), a=nominal.a),
+            SpringParams(k=nominal.k * (1.0 - asymmetry), a=nominal.a))
+
+
+def motor_positions_for(springs: tuple[SpringParams, SpringParams], position: float,
+                        stiffness: float) -> tuple[float, float]:
+    """
+    Return motor angles that hold a shaft at ``position`` with joint ``stiffness``, unloaded.
+
+    Uses the analytic inverse of the antagonistic model (method.md eq. 4-5) with the board's
+    true springs, so asymmetric boards are placed exactly.
+
+    Parameters
+    ----------
+    springs : tuple of 2 SpringParams
+        The board's springs (motor 1, motor 2).
+    position : float
+        Shaft angle [rad].
+    stiffness : float
+        Joint stiffness [N*m/rad] (clamped into what the springs can give).
+
+    Returns
+    -------
+    tuple of 2 float
+        (q1, q2) [rad].
+
+    """
+    model = QbmoveModel(SpringParameters(k=springs[0].k, a=springs[0].a),
+                        SpringParameters(k=springs[1].k, a=springs[1].a))
+    result = model.inverse(position, stiffness)
+    return float(result.q1), float(result.q2)
+
+
+class SimulatedArm:
+    """
+    Planar arm whose joints are the shafts of simulated qbmoves.
+
+    Parameters
+    ----------
+    boards : sequence of QbmoveBoard or QbmovePhysics
+        One board per joint, base first: anything with ``step(dt)`` whose physics is itself or
+        its ``physics`` attribute.
+    link_lengths : sequence of float, optional
+        Link lengths [m]; default 0.1 m per joint (the article's arm).
+    perturber : Perturber, optional
+        The perturbing robot; its contact acts only while `perturbing` is true.
+    locks : sequence of locks, optional
+        Held (in order) while stepping and reading the boards (shared with the serial side).
+
+    """
+
+    def __init__(self, boards: Sequence[_Steppable],
+                 link_lengths: Sequence[float] | None = None,
+                 perturber: Perturber | None = None,
+                 locks: Sequence[Any] = ()) -> None:
+        if len(boards) < 1:
+            raise ValueError('boards must hold at least one QbmoveBoard or QbmovePhysics')
+        self.boards = list(boards)
+        self.physics: list[QbmovePhysics] = [getattr(b, 'physics', b) for b in self.boards]
+        for physics in self.physics:
+            if not isinstance(physics, QbmovePhysics):
+                raise TypeError(f'boards must be QbmoveBoard or QbmovePhysics, got {physics!r}')
+        lengths = [0.1] * len(self.boards) if link_lengths is None else list(link_lengths)
+        if len(lengths) != len(self.boards):
+            raise ValueError(f'link_lengths must have one length per board ({len(self.boards)}),'
+                             f' got {len(lengths)}')
+        self.kinematics = PlanarArm(lengths)
+        self.perturber = perturber
+        self.locks = list(locks)
+        self.time = 0.0
+        self.applied_force = np.zeros(2)
+        self.contact_force = np.zeros(2)
+        self._perturbing = False
+        self._perturb_start = 0.0
+
+    @classmethod
+    def create(cls, n_joints: int = 4, link_length: float = 0.1,
+               joint_positions: Sequence[float] | None = None,
+               joint_stiffness: Sequence[float] | float = 5.0,
+               asymmetry: Sequence[float] | float = 0.0,
+               link_inertia: float = DEFAULT_LINK_INERTIA,
+               perturber: Perturber | None = None,
+               seed: int | None = 0, **physics: float) -> SimulatedArm:
+        """
+        Build an arm of identical links with boards placed at a configuration, at rest.
+
+        Parameters
+        ----------
+        n_joints : int
+            Number of joints (and boards).
+        link_length : float
+            Length of every link [m].
+        joint_positions : sequence of float, optional
+            Shaft angles [rad]; default 0.3 rad each (away from the stretched singularity).
+        joint_stiffness : float or sequence of float
+            Joint stiffness of each board at that configuration [N*m/rad].
+        asymmetry : float or sequence of float
+            Per board, relative difference of the springs' k: spring 1 gets k (1 + asymmetry),
+            spring 2 k (1 - asymmetry) (method.md: real actuators are not symmetric).
+        link_inertia : float
+            Inertia lumped on each shaft [kg*m^2].
+        perturber : Perturber, optional
+            The perturbing robot.
+        seed : int or None
+            Seed of the boards' current noise (board i gets seed + i).
+        **physics
+            Other `QbmovePhysicsParams` fields (shaft_damping, shaft_coulomb, ...).
+
+        """
+        if n_joints < 1:
+            raise ValueError(f'n_joints must be >= 1, got {n_joints}')
+        q = [0.3] * n_joints if joint_positions is None else [float(v) for v in joint_positions]
+        k = np.broadcast_to(np.asarray(joint_stiffness, dtype=float), (n_joints,))
+        asym = np.broadcast_to(np.asarray(asymmetry, dtype=float), (n_joints,))
+        if len(q) != n_joints:
+            raise ValueError(f'joint_positions must have {n_joints} values, got {len(q)}')
+        if np.any(np.abs(asym) >= 1.0):
+            raise ValueError(f'asymmetry must be in (-1, 1), got {asym}')
+        boards = []
+        for i in range(n_joints):
+            params = QbmovePhysicsParams(springs=asymmetric_springs(float(asym[i])),
+                                         shaft_inertia=link_inertia, **physics)
+            board = QbmovePhysics(params, seed=None if seed is None else seed + i)
+            board.motors_enabled = True
+            boards.append(board)
+        arm = cls(boards, [link_length] * n_joints, perturber=perturber)
+        arm.place(q, k)
+        return arm
+
+    def place(self, joint_positions: Sequence[float] | npt.ArrayLike,
+              joint_stiffness: Sequence[float] | npt.ArrayLike | float) -> None:
+        """
+        Put the motors where they hold the given configuration unloaded, shafts at rest there.
+
+        Motor angles come from the inverse antagonistic model with each board's true springs
+        (`motor_positions_for`); the motor references follow, so enabled servos hold them.
+
+        Parameters
+        ----------
+        joint_positions : array_like, shape (n_joints,)
+            Shaft angles [rad].
+        joint_stiffness : float or array_like, shape (n_joints,)
+            Joint stiffnesses [N*m/rad].
+
+        """
+        q = np.asarray(joint_positions, dtype=float)
+        if q.shape != (self.n_joints,) or not np.all(np.isfinite(q)):
+            raise ValueError(f'joint_positions must be {self.n_joints} finite angles [rad]')
+        k = np.broadcast_to(np.asarray(joint_stiffness, dtype=float), (self.n_joints,))
+        if not np.all(np.isfinite(k)) or not np.all(k > 0.0):
+            raise ValueError('joint_stiffness must be finite and > 0 [N*m/rad]')
+        with self._locked():
+            for physics, position, stiffness in zip(self.physics, q, k):
+                q1, q2 = motor_positions_for(physics.params.springs, float(position),
+                                             float(stiffness))
+                physics.set_motor_positions(q1, q2)
+                physics.set_shaft_state(float(position), 0.0)
+
+    # -- state ------------------------------------------------------------------------------
+
+    @contextlib.contextmanager
+    def _locked(self) -> Iterator[None]:
+        with contextlib.ExitStack() as stack:
+            for lock in self.locks:
+                stack.enter_context(lock)
+            yield
+
+    @property
+    def n_joints(self) -> int:
+        """Return the number of joints."""
+        return len(self.boards)
+
+    @property
+    def joint_positions(self) -> FloatArray:
+        """Return the true shaft angles [rad], shape (n_joints,)."""
+        return np.array([p.shaft_position for p in self.physics])
+
+    @property
+    def joint_velocities(self) -> FloatArray:
+        """Return the true shaft speeds [rad/s], shape (n_joints,)."""
+        return np.array([p.shaft_velocity for p in self.physics])
+
+    def true_joint_stiffness(self) -> FloatArray:
+        """Return each board's true spring stiffness (eq. 5) [N*m/rad], shape (n_joints,)."""
+        with self._locked():
+            return np.array([p.stiffness for p in self.physics])
+
+    def ee_position(self) -> FloatArray:
+        """Return the true EE position (eq. 7-8) [m], shape (2,)."""
+        with self._locked():
+            return self.kinematics.fk(self.joint_positions)
+
+    def ee_orientation(self) -> float:
+        """Return the true EE orientation (eq. 9) [rad]."""
+        with self._locked():
+            return self.kinematics.orientation(self.joint_positions)
+
+    def ee_velocity(self) -> FloatArray:
+        """Return the true EE velocity J(x) x' [m/s], shape (2,)."""
+        with self._locked():
+            return self.kinematics.jacobian(self.joint_positions) @ self.joint_velocities
+
+    def true_cartesian_stiffness(self) -> FloatArray:
+        """
+        Return eq. 10 at the true shaft angles and the boards' true joint stiffnesses.
+
+        Returns
+        -------
+        ndarray, shape (2, 2)
+            K_c [N/m].
+
+        """
+        with self._locked():
+            q = self.joint_positions
+            k = np.array([p.stiffness for p in self.physics])
+        return self.kinematics.cartesian_stiffness(q, k)
+
+    # -- perturbation -----------------------------------------------------------------------
+
+    @property
+    def perturbing(self) -> bool:
+        """Whether the perturber's contact acts on the EE."""
+        return self._perturbing
+
+    def start_perturbation(self) -> None:
+        """Bring the perturber into contact; its motion time starts now (``self.time``)."""
+        if self.perturber is None:
+            raise ValueError('start_perturbation needs a perturber')
+        self._perturb_start = self.time
+        self._perturbing = True
+
+    def stop_perturbation(self) -> None:
+        """Withdraw the perturber (no contact force from the next step on)."""
+        self._perturbing = False
+
+    @property
+    def perturbation_time(self) -> float:
+        """Time since the perturbation started [s] (meaningful while perturbing)."""
+        return self.time - self._perturb_start
+
+    # -- dynamics ---------------------------------------------------------------------------
+
+    def step(self, dt: float = DEFAULT_DT) -> FloatArray:
+        """
+        Advance the coupled arm and boards by dt.
+
+        Parameters
+        ----------
+        dt : float
+            Time step [s], > 0 (1 ms is the boards' rate).
+
+        Returns
+        -------
+        ndarray, shape (2,)
+            Total force applied to the EE over this step [N] (applied force plus contact).
+
+        """
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ValueError(f'dt must be finite and > 0, got {dt!r}')
+        with self._locked():
+            q = self.joint_positions
+            jac = self.kinematics.jacobian(q)
+            force = self.applied_force.copy()
+            if self._perturbing and self.perturber is not None:
+                ee = self.kinematics.fk(q)
+                ee_velocity = jac @ self.joint_velocities
+                self.contact_force = self.perturber.contact_force(
+                    self.time - self._perturb_start, ee, ee_velocity)
+                force += self.contact_force
+            else:
+                self.contact_force = np.zeros(2)
+            # Statics of the serial chain: tau_ext = J^T F.
+            torques = jac.T @ force
+            for board, physics, torque in zip(self.boards, self.physics, torques):
+                physics.external_torque = float(torque)
+                board.step(dt)
+            self.time += dt
+        return force
+
+    def run(self, duration: float, dt: float = DEFAULT_DT) -> None:
+        """
+        Step the arm for ``duration`` seconds.
+
+        Parameters
+        ----------
+        duration : float
+            Simulated time [s], >= 0.
+        dt : float
+            Step [s].
+
+        """
+        for _ in range(int(round(duration / dt))):
+            self.step(dt)
+
+    def physics_params(self) -> list[QbmovePhysicsParams]:
+        """Return a copy of every board's physical parameters."""
+        return [dataclasses.replace(p.params) for p in self.physics]
