@@ -18,7 +18,7 @@ Figures printed:
    default's median / mean time and success rate (norm <= 1e-3 N/m and position <= 1e-6 m).
 3. Trajectory shaping: solutions per second on a 200-point path (target >= 200/s).
 
-Usage: .venv/bin/python bench/shaping_bench.py [--repeats N] [--random N]
+Usage: .venv/bin/python bench/shaping_bench.py [--repeats N] [--random N] [--fd-random N]
 
 """
 
@@ -105,13 +105,13 @@ def bench_tables(arm: PlanarArm, repeats: int) -> None:
           f'{repeats} runs')
     print(f'{"case":6} {"article":>9} {"analytic":>10} {"t [ms]":>8} {"FD same":>10} '
           f'{"t [ms]":>8} {"FD public":>10} {"t [ms]":>8} {"it":>4} {"it FD":>5}')
-    t_an, t_fd, t_pub = [], [], []
+    t_an, t_fd, t_pub, t_loose, loose = [], [], [], [], []
     for name, pos, q0, kd, w, article in TABLE_CASES:
         position = np.array(pos)
         target = np.diag(kd)
         x0 = np.concatenate((q0, np.full(arm.n_joints, K0)))
         weights = np.array([w[0], w[1], 0.0], dtype=float)
-        times = {'an': [], 'fd': [], 'pub': []}
+        times = {'an': [], 'fd': [], 'pub': [], 'loose': []}
         for _ in range(repeats):
             start = time.perf_counter()
             res_an = shaping.shape_stiffness(arm, pos, kd, w, q0=q0, k0=[K0] * arm.n_joints,
@@ -121,16 +121,23 @@ def bench_tables(arm: PlanarArm, repeats: int) -> None:
             start = time.perf_counter()
             res_fd = _fd_solve(problem.fun, problem.con, x0, bounds, opts)
             times['fd'].append(time.perf_counter() - start)
+            start = time.perf_counter()
+            res_loose = _fd_solve(problem.fun, problem.con, x0, bounds,
+                                  {'maxiter': opts['maxiter'], 'ftol': 1e-6})
+            times['loose'].append(time.perf_counter() - start)
             public = _PublicApiObjective(arm, position, target, w)
             start = time.perf_counter()
             res_pub = _fd_solve(public.fun, public.con, x0, bounds, opts)
             times['pub'].append(time.perf_counter() - start)
         _, norm_fd = _evaluate(arm, res_fd.x, position, target, w)
         _, norm_pub = _evaluate(arm, res_pub.x, position, target, w)
+        err_loose, norm_loose = _evaluate(arm, res_loose.x, position, target, w)
         med = {key: statistics.median(v) for key, v in times.items()}
         t_an.append(med['an'])
         t_fd.append(med['fd'])
         t_pub.append(med['pub'])
+        t_loose.append(med['loose'])
+        loose.append((name, norm_loose, err_loose, med['loose'], res_loose.nit))
         print(f'{name:6} {article:9.1e} {res_an.norm:10.2e} {med["an"] * 1e3:8.2f} '
               f'{norm_fd:10.2e} {med["fd"] * 1e3:8.2f} {norm_pub:10.2e} '
               f'{med["pub"] * 1e3:8.2f} {res_an.n_iterations:4d} {res_fd.nit:5d}')
@@ -138,6 +145,12 @@ def bench_tables(arm: PlanarArm, repeats: int) -> None:
     print(f'median over the cases: analytic {m_an * 1e3:.2f} ms, FD same objective '
           f'{m_fd * 1e3:.2f} ms ({m_fd / m_an:.1f}x), FD public API {m_pub * 1e3:.2f} ms '
           f'({m_pub / m_an:.1f}x)')
+    m_loose = statistics.median(t_loose)
+    print(f'FD same objective with the scipy default ftol = 1e-6 (stops early, looser): median '
+          f'{m_loose * 1e3:.2f} ms ({m_loose / m_an:.1f}x the analytic solver); per case '
+          'norm [N/m] / position error [m] / ms / iterations:')
+    print('  ' + '; '.join(f'{n} {nm:.1e}/{pe:.0e}/{t * 1e3:.1f}/{it}'
+                           for n, nm, pe, t, it in loose))
     print()
 
 
@@ -157,7 +170,32 @@ def random_targets(arm: PlanarArm, count: int, seed: int):
     return targets
 
 
-def bench_random(arm: PlanarArm, count: int) -> None:
+def _fd_multistart(arm: PlanarArm, position, kd, q0, opts):
+    """Run the solver's multi-start loop (same seeds, same early stop) on plain FD SLSQP."""
+    problem = shaping._Problem(arm, position, np.diag(kd), np.array([1.0, 1.0, 0.0]))
+    bounds = _bounds(arm)
+    rng = np.random.default_rng(opts['seed'])
+    n = arm.n_joints
+    q_lo, q_hi = arm.joint_limits[:, 0], arm.joint_limits[:, 1]
+    k_lo, k_hi = arm.stiffness_limits[:, 0], arm.stiffness_limits[:, 1]
+    best = (math.inf, math.inf)
+    for start in range(opts['n_starts']):
+        if start == 0:
+            q_start, k_start = q0, np.full(n, K0)
+        else:
+            q_start = rng.uniform(q_lo, q_hi)
+            k_start = np.exp(rng.uniform(np.log(k_lo), np.log(k_hi)))
+        x0 = np.concatenate((shaping._singular_nudge(arm, q_start, k_start), k_start))
+        res = _fd_solve(problem.fun, problem.con, x0, bounds, opts)
+        err, norm = _evaluate(arm, res.x, position, np.diag(kd), (1.0, 1.0))
+        if err <= opts['position_tol'] and norm < best[1]:
+            best = (err, norm)
+        if err <= opts['position_tol'] and norm <= opts['objective_tol']:
+            break
+    return best, start + 1
+
+
+def bench_random(arm: PlanarArm, count: int, fd_count: int) -> None:
     targets = random_targets(arm, count, seed=2024)
     q0 = np.full(arm.n_joints, 0.5)
     opts = dict(shaping._DEFAULT_OPTIONS)
@@ -189,6 +227,19 @@ def bench_random(arm: PlanarArm, count: int) -> None:
           f'{statistics.median(times_single) * 1e3:.2f} ms')
     print(f'single start (FD baseline): solved {solved_fd}/{count}, median '
           f'{statistics.median(times_fd) * 1e3:.2f} ms')
+    fd_count = min(fd_count, count)
+    times_ms, solved_ms, starts_ms = [], 0, []
+    for position, kd in targets[:fd_count]:
+        start = time.perf_counter()
+        (err, norm), n_run = _fd_multistart(arm, position, kd, q0, opts)
+        times_ms.append(time.perf_counter() - start)
+        starts_ms.append(n_run)
+        solved_ms += err <= 1e-6 and norm <= 1e-3
+    print(f'multi-start, FD baseline (same seeds and early stop), first {fd_count} targets: '
+          f'solved {solved_ms}/{fd_count}, median {statistics.median(times_ms) * 1e3:.2f} ms, '
+          f'mean {statistics.mean(times_ms) * 1e3:.2f} ms, mean starts {np.mean(starts_ms):.2f}; '
+          f'analytic on the same targets: median {statistics.median(times[:fd_count]) * 1e3:.2f}'
+          f' ms, mean {statistics.mean(times[:fd_count]) * 1e3:.2f} ms')
     print()
 
 
@@ -216,10 +267,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip())
     parser.add_argument('--repeats', type=int, default=15)
     parser.add_argument('--random', type=int, default=200)
+    parser.add_argument('--fd-random', type=int, default=30,
+                        help='random targets for the (slow) FD multi-start baseline')
     args = parser.parse_args()
     arm = PlanarArm([0.1] * 4)
     bench_tables(arm, args.repeats)
-    bench_random(arm, args.random)
+    bench_random(arm, args.random, args.fd_random)
     bench_trajectory(arm)
 
 

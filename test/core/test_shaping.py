@@ -373,3 +373,22 @@ def test_trajectory_reports_unreachable_points_and_continues():
 def test_trajectory_bad_input_names_the_argument(positions, stiffnesses, match):
     with pytest.raises(ValueError, match=match):
         shape_trajectory(ARM, positions, stiffnesses)
+
+
+def test_trajectory_branch_guard_tries_more_starts_and_keeps_the_nearest():
+    # With a joint-step threshold below the path's natural step, every warm solution counts as
+    # a possible flip: more starts run, and the kept solution is still a continuous one
+    # (a solution on another branch is never the nearest to the previous point).
+    positions, stiffnesses = path(60)
+    positions, stiffnesses = positions[:6], stiffnesses[:6]
+    first = shape_stiffness(ARM, positions[0], stiffnesses[0],
+                            q0=(1.1472, 1.1272, -0.2472, 0.7154), k0=K0)
+    guarded = shape_trajectory(ARM, positions, stiffnesses, q0=first.q, k0=first.k,
+                               max_joint_step=1e-4, n_starts=6)
+    plain = shape_trajectory(ARM, positions, stiffnesses, q0=first.q, k0=first.k)
+    assert guarded.success and plain.success
+    # The first target is already met by the start (no step, no search).
+    assert guarded[0].n_starts == 1 and guarded[0].n_iterations == 0
+    assert all(p.n_starts == 6 for p in guarded[1:])
+    assert all(p.n_starts == 1 for p in plain)
+    assert guarded.max_joint_step < 0.05 and plain.max_joint_step < 0.05

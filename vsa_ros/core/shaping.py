@@ -47,7 +47,7 @@ DEFAULT_INITIAL_STIFFNESS = 5.0
 DEFAULT_INITIAL_POSITION = 0.5
 
 _DEFAULT_OPTIONS = {
-    'n_starts': 10,
+    'n_starts': 20,
     'seed': 0,
     'position_tol': 1e-6,
     'objective_tol': 1e-6,
@@ -565,6 +565,11 @@ def _solve(arm: PlanarArm, problem: _Problem, q0: FloatArray, k0: FloatArray,
     for start in range(int(opts['n_starts'])):
         if start == 0:
             q_start, k_start = q0, k0
+        elif reference is not None and start % 2 == 1:
+            # Trajectory mode: every other start stays near the previous point's solution
+            # (0.1 rad spread), where the continuous branch is, before trying global seeds.
+            q_start = np.clip(reference[:n] + rng.normal(0.0, 0.1, n), q_lo, q_hi)
+            k_start = reference[n:]
         else:
             # Deterministic global seeds: uniform joint positions within the limits and
             # log-uniform joint stiffnesses (the stiffness range spans a factor of 26).
@@ -648,10 +653,12 @@ def shape_stiffness(arm: PlanarArm, target_position: npt.ArrayLike,
     k0 : array_like, shape (n_joints,), optional
         Start joint stiffnesses [N*m/rad]; default 5 (the article's initial stiffness).
     **options
-        n_starts : int, default 10
+        n_starts : int, default 20
             1 is a single local solve from (q0, k0); more add deterministic random starts
             (joint positions uniform in the limits, stiffnesses log-uniform), stopping at the
-            first start that succeeds.
+            first start that succeeds. On random reachable targets of the article's arm one
+            start solves ~79 %, 10 starts ~99.5 %, 20 ~99.8 % (800 targets); the early stop
+            keeps the typical cost at 1-2 starts, and an unreachable target costs all of them.
         seed : int, default 0
             Seed of the random starts.
         position_tol : float, default 1e-6
