@@ -428,7 +428,7 @@ class PlanarArm:
         d_dq : ndarray, shape (n_joints, 2, 2)
             dC/dq_m [m/(N*rad)].
         d_dk : ndarray, shape (n_joints, 2, 2)
-            dC/dk_m [m*rad/(N^2*m)].
+            dC/dk_m [(m/N) / (N*m/rad)].
 
         """
         q = self._vector(q, 'q')
@@ -470,7 +470,7 @@ class PlanarArm:
         d_dq : ndarray, shape (n_joints, 2, 2)
             dK_c/dq_m [N/(m*rad)].
         d_dk : ndarray, shape (n_joints, 2, 2)
-            dK_c/dk_m [N*rad/(m*N*m)].
+            dK_c/dk_m [(N/m) / (N*m/rad)].
 
         Raises
         ------

@@ -8,8 +8,8 @@ joint stiffness limits are bounds.
 
 Beyond the article:
 
-- analytic gradients of the objective and of the constraint (the article used SLSQP's finite
-  differences), which makes a solve several times faster and converge tighter;
+- analytic gradients of the objective and of the constraint (without them SLSQP falls back to
+  finite differences), which makes a solve several times faster and converge much tighter;
 - a full 2x2 target, which also shapes the coupling k_c12 the article leaves free;
 - multi-start (deterministic seeds, early stop), since SLSQP only finds a local minimum;
 - an explicit report of what is unreachable (the position or the stiffness at that position);
@@ -239,7 +239,7 @@ def _target_stiffness(value: object) -> tuple[FloatArray, bool]:
 def _weights(value: object, full: bool) -> FloatArray:
     array = _finite_array(value, 'weights')
     if array.shape not in ((2,), (3,)):
-        raise ValueError('weights must be (A, B) or (A, B, C); got shape {array.shape}')
+        raise ValueError(f'weights must be (A, B) or (A, B, C); got shape {array.shape}')
     if not np.all(array >= 0.0) or not np.any(array > 0.0):
         raise ValueError('weights must be non-negative and not all zero')
     if array.shape == (2,):
@@ -600,14 +600,16 @@ def _solve(arm: PlanarArm, problem: _Problem, q0: FloatArray, k0: FloatArray,
     assert best is not None
     if best.position_error > position_tol:
         status = STATUS_POSITION_UNREACHABLE
-        message = (f'position not reachable within the joint limits: best position error '
-                   f'{best.position_error:.3g} m > position_tol {position_tol:.3g} m '
-                   f'after {n_run} start(s)')
+        message = (f'position not reachable: best position error {best.position_error:.3g} m '
+                   f'> position_tol {position_tol:.3g} m after {n_run} start(s); the target is '
+                   f'inside the workspace annulus, so the joint limits keep it out of reach '
+                   f'(or more starts are needed)')
     else:
         status = STATUS_STIFFNESS_UNREACHABLE
-        message = (f'stiffness not achievable at this position within the joint stiffness '
-                   f'limits: best norm {best.norm:.6g} N/m > objective_tol {objective_tol:.3g} '
-                   f'N/m after {n_run} start(s) (position reached)')
+        message = (f'stiffness not achievable at this position: position reached, but the '
+                   f'best norm {best.norm:.6g} N/m > objective_tol {objective_tol:.3g} N/m '
+                   f'after {n_run} start(s); the joint stiffness limits keep it out of reach '
+                   f'(or more starts are needed: a global optimum is not guaranteed)')
     return _result(arm, problem, best.x, status, message, n_run, n_iterations, elapsed, weights)
 
 
@@ -747,6 +749,15 @@ def shape_trajectory(arm: PlanarArm, positions: npt.ArrayLike, stiffnesses: npt.
     if targets.shape not in ((m, 2), (m, 2, 2)):
         raise ValueError(f'stiffnesses must have shape ({m}, 2) or ({m}, 2, 2); '
                          f'got shape {targets.shape}')
+    # Validate every target before solving any, so bad input costs nothing.
+    problems = []
+    for i in range(m):
+        try:
+            target, full = _target_stiffness(targets[i])
+        except ValueError as exc:
+            raise ValueError(f'stiffnesses[{i}]: {exc}') from None
+        weight_vec = _weights(weights, full)
+        problems.append((_Problem(arm, points[i], target, weight_vec), weight_vec))
     opts = _options(options)
     clock: Callable[[], float] = opts['clock']
     start_time = clock()
@@ -754,13 +765,7 @@ def shape_trajectory(arm: PlanarArm, positions: npt.ArrayLike, stiffnesses: npt.
     q_first = q_prev.copy()
     rng = np.random.default_rng(int(opts['seed']))
     results: list[ShapingResult] = []
-    for i in range(m):
-        try:
-            target, full = _target_stiffness(targets[i])
-        except ValueError as exc:
-            raise ValueError(f'stiffnesses[{i}]: {exc}') from None
-        weight_vec = _weights(weights, full)
-        problem = _Problem(arm, points[i], target, weight_vec)
+    for problem, weight_vec in problems:
         reference = np.concatenate((q_prev, k_prev))
         result = _solve(arm, problem, q_prev, k_prev, weight_vec, opts, rng,
                         reference=reference)
