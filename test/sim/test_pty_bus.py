@@ -1,0 +1,227 @@
+"""Simulated boards on real pseudo-terminals, reached with pyserial as a driver would."""
+
+import fcntl
+import math
+import os
+import struct
+import termios
+import threading
+import time
+
+import pytest
+import serial
+
+from vsa_ros.core import qbmove_protocol as qp
+from vsa_ros.sim.pty_bus import BYTE_TIME_2MBAUD, FaultConfig, PtyBus
+from vsa_ros.sim.qbmove_board import BoardConfig
+
+TIOCGEXCL = 0x80045440   # Linux: read the exclusive-mode flag of a tty
+
+
+def boards(*ids):
+    return [BoardConfig(device_id=i, watchdog_period=0, seed=i) for i in ids]
+
+
+def open_port(path: str, timeout: float = 0.2) -> serial.Serial:
+    return serial.Serial(path, 2_000_000, bytesize=8, parity='N', stopbits=1, timeout=timeout,
+                         exclusive=True)
+
+
+def request(ser: serial.Serial, data: bytes, reply_len: int) -> bytes:
+    ser.reset_input_buffer()
+    ser.write(data)
+    return ser.read(reply_len)
+
+
+def read_until_silence(ser: serial.Serial, silence: float = 0.05) -> bytes:
+    out = bytearray()
+    while True:
+        chunk = ser.read(4096) if ser.in_waiting else b''
+        if chunk:
+            out += chunk
+            continue
+        deadline = time.monotonic() + silence
+        while time.monotonic() < deadline and not ser.in_waiting:
+            time.sleep(0.002)
+        if not ser.in_waiting:
+            return bytes(out)
+
+
+@pytest.fixture
+def bus4():
+    with PtyBus([boards(1, 2, 3, 4)]) as bus:
+        yield bus
+
+
+def test_pyserial_pings_and_reads_measurements_of_four_boards(bus4):
+    port = bus4.ports[0]
+    assert os.path.islink(port.path)
+    assert os.readlink(port.path) == port.device_path
+    with open_port(port.path) as ser:
+        for device_id in (1, 2, 3, 4):
+            assert request(ser, qp.encode_ping(device_id), 6) == qp.encode_ping(device_id)
+            frame = qp.parse_frame(request(ser, qp.encode_get_measurements(device_id), 12))
+            assert frame.device_id == device_id
+            assert qp.decode_measurements(frame) == (0, 0, 0)
+        assert request(ser, qp.encode_ping(9), 6) == b''       # nobody has ID 9
+
+
+def test_commands_move_the_simulated_motors_in_real_time(bus4):
+    with open_port(bus4.ports[0].path) as ser:
+        ser.write(qp.encode_activate(3, True))
+        ser.write(qp.encode_set_inputs(3, 2000, -1000))
+        time.sleep(0.6)
+        frame = qp.parse_frame(request(ser, qp.encode_get_measurements(3), 12))
+        m1, m2, shaft = qp.decode_measurements(frame)
+        assert (m1, m2) == (2000, -1000)
+        assert abs(shaft - 500) <= 60          # (q1 + q2) / 2 within the friction band
+        other = qp.parse_frame(request(ser, qp.encode_get_measurements(1), 12))
+        assert qp.decode_measurements(other) == (0, 0, 0)
+        currents = qp.decode_currents(qp.parse_frame(request(ser, qp.encode_get_currents(3),
+                                                             10)))
+        assert currents.motor1 > 0 > currents.motor2
+    assert bus4.cycles >= 550
+
+
+def test_info_and_parameter_list_over_the_pty():
+    with PtyBus([boards(1)]) as bus, open_port(bus.ports[0].path) as ser:
+        ser.write(b'?\r\n')
+        time.sleep(0.05)
+        text = read_until_silence(ser)
+        assert qp.parse_info(text).device_id == 1
+        ser.write(qp.encode_get_param_list(1))
+        time.sleep(0.05)
+        raw = read_until_silence(ser)
+        assert len(raw) == 1155
+        assert qp.decode_param_list(raw).resolutions == (1, 1, 1)
+
+
+def test_unplug_and_replug_at_the_same_path(bus4):
+    port = bus4.ports[0]
+    path = port.path
+    with open_port(path) as ser:
+        ser.write(qp.encode_activate(2, True))
+        ser.write(qp.encode_set_inputs(2, 1500, 1500))
+        time.sleep(0.3)
+        old_device = port.device_path
+        port.unplug()
+        assert not os.path.lexists(path)
+        assert not port.plugged
+        with pytest.raises(serial.SerialException):
+            ser.write(qp.encode_ping(2))
+            ser.read(6)
+    with pytest.raises(serial.SerialException):
+        open_port(path)
+    port.replug()
+    assert port.plugged and os.path.islink(path)
+    assert os.readlink(path) == port.device_path
+    with open_port(path) as ser:
+        assert request(ser, qp.encode_ping(2), 6) == qp.encode_ping(2)
+        # The board kept its state; 3000 internal ticks fall between two 16-tick encoder
+        # steps, so the reading is within one quantum (8 wire ticks) of the reference.
+        frame = qp.parse_frame(request(ser, qp.encode_get_measurements(2), 12))
+        m1, m2, _ = qp.decode_measurements(frame)
+        assert abs(m1 - 1500) <= 8 and abs(m2 - 1500) <= 8
+    assert old_device  # a fresh pty was created (its name may be reused by the kernel)
+
+
+def test_corruption_rate_statistics():
+    rate = 0.02
+    faults = FaultConfig(corruption_rate=rate, corrupt_requests=False, seed=7)
+    n = 600
+    with PtyBus([boards(1)], faults=faults) as bus, open_port(bus.ports[0].path, 0.05) as ser:
+        parser = qp.FrameParser()
+        good = 0
+        for _ in range(n):
+            raw = request(ser, qp.encode_get_measurements(1), 12)
+            good += any(f.command == qp.Command.GET_MEASUREMENTS for f in parser.feed(raw))
+            parser.reset()
+        stats = bus.ports[0].stats
+    assert stats.bytes_out == 12 * n
+    observed = stats.bytes_corrupted_out / stats.bytes_out
+    sigma = math.sqrt(rate * (1 - rate) / stats.bytes_out)
+    assert abs(observed - rate) < 4 * sigma
+    # A reply survives when none of its 12 bytes is hit (ID hits pass the XOR, §1.1).
+    survive = (1 - rate) ** 11
+    assert abs(good / n - survive) < 4 * math.sqrt(survive * (1 - survive) / n) + 0.01
+
+
+def test_request_corruption_makes_the_board_ignore_requests():
+    faults = FaultConfig(corruption_rate=0.05, corrupt_requests=True, seed=3)
+    n = 150
+    with PtyBus([boards(1)], faults=faults) as bus, open_port(bus.ports[0].path, 0.02) as ser:
+        answered = sum(len(request(ser, qp.encode_get_measurements(1), 12)) == 12
+                       for _ in range(n))
+        stats = bus.ports[0].stats
+    assert stats.bytes_corrupted_in > 0
+    # About (1 - 0.05)^6 = 0.74 of the requests arrive intact; a corrupted LEN can also make
+    # the board swallow the next request, so somewhat fewer are answered.
+    assert 0.45 < answered / n < 0.9
+
+
+def test_dropped_replies_and_latency():
+    faults = FaultConfig(drop_rate=0.5, seed=11)
+    n = 100
+    with PtyBus([boards(1)], faults=faults) as bus, open_port(bus.ports[0].path, 0.02) as ser:
+        answered = sum(len(request(ser, qp.encode_ping(1), 6)) == 6 for _ in range(n))
+        # (a reply slower than the 20 ms timeout on a loaded machine also counts as missing)
+        assert n - answered - 3 <= bus.ports[0].stats.replies_dropped <= n - answered
+        assert 30 < answered < 70       # binomial(100, 0.5): +-4 sigma
+        bus.ports[0].faults.drop_rate = 0.0
+        bus.ports[0].faults.latency = 0.02
+        t0 = time.perf_counter()
+        assert request(ser, qp.encode_ping(1), 6) == qp.encode_ping(1)
+        assert time.perf_counter() - t0 >= 0.02
+
+
+def test_pacing_at_2_mbaud():
+    with PtyBus([boards(1)], pace=True) as bus, open_port(bus.ports[0].path) as ser:
+        times = []
+        for _ in range(30):
+            t0 = time.perf_counter()
+            assert len(request(ser, qp.encode_get_measurements(1), 12)) == 12
+            times.append(time.perf_counter() - t0)
+    # 6 request + 12 reply bytes on the wire at 5 us each.
+    assert min(times) >= 18 * BYTE_TIME_2MBAUD
+
+
+def test_exclusive_flag_is_cleared_when_the_client_closes(bus4):
+    path = bus4.ports[0].path
+    fd = os.open(path, os.O_RDWR | os.O_NOCTTY)
+    fcntl.ioctl(fd, termios.TIOCEXCL)            # what the qbAPI client does (§12)
+    flag = struct.unpack('i', fcntl.ioctl(fd, TIOCGEXCL, b'\x00' * 4))[0]
+    assert flag == 1
+    os.close(fd)
+    deadline = time.monotonic() + 1.0
+    while time.monotonic() < deadline:
+        probe = os.open(path, os.O_RDWR | os.O_NOCTTY)
+        flag = struct.unpack('i', fcntl.ioctl(probe, TIOCGEXCL, b'\x00' * 4))[0]
+        os.close(probe)
+        if not flag:
+            break
+        time.sleep(0.02)
+    assert flag == 0
+
+
+def test_two_ports_and_clean_shutdown():
+    threads_before = threading.active_count()
+    fds_before = len(os.listdir('/proc/self/fd'))
+    bus = PtyBus([boards(1, 2), boards(1, 5)])
+    with bus:
+        paths = [p.path for p in bus.ports]
+        with open_port(paths[0]) as a, open_port(paths[1]) as b:
+            assert request(a, qp.encode_ping(2), 6) == qp.encode_ping(2)
+            assert request(b, qp.encode_ping(5), 6) == qp.encode_ping(5)
+            assert request(a, qp.encode_ping(5), 6) == b''
+            assert request(b, qp.encode_ping(1), 6) == qp.encode_ping(1)
+        assert threading.active_count() == threads_before + 3
+    assert threading.active_count() == threads_before
+    assert len(os.listdir('/proc/self/fd')) == fds_before
+    assert not any(os.path.lexists(p) for p in paths)
+    assert not os.path.exists(bus.link_dir)
+    bus.stop()   # idempotent
+
+
+def test_duplicate_ids_on_one_port_are_refused():
+    with pytest.raises(ValueError):
+        PtyBus([boards(1, 1)])

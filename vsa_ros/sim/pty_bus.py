@@ -1,0 +1,598 @@
+"""
+Simulated qbmove boards on pseudo-terminals, with real-time physics and fault injection.
+
+A ``PtyBus`` owns any number of ``PtyPort``s; each port is one pseudo-terminal (``os.openpty``)
+with one or more ``QbmoveBoard``s on it (a chain of boards with distinct IDs, like an RS-485
+bus behind one FTDI).  A host opens ``port.path`` exactly like a USB serial port, e.g.
+``serial.Serial(port.path, 2_000_000, timeout=0.01)``.
+
+- ``port.path`` is a stable symlink to the current ``/dev/pts/N``, so ``unplug()`` (close the
+  pty: the host's reads fail as on a USB disconnect; the symlink disappears) and ``replug()`` (a
+  new pty, the same symlink path) happen "at the same port path".
+- The simulator keeps its own slave fd open, sets the line raw, and clears TIOCEXCL (TIOCNXCL)
+  whenever the last client closes (watched with inotify), because the official client opens
+  with TIOCEXCL and the flag outlives it on a pty (qbmove-protocol.md §12).
+- One reader thread per port feeds received bytes to every board on the port (each board runs
+  the firmware's receive state machine; boards answer in order) and writes their replies.
+- One physics thread steps every board at the firmware's 1 kHz in real time; when it falls
+  behind (loaded machine) it catches up in whole 1 ms cycles, at most ``max_catchup`` per
+  wake-up, and counts the cycles it had to skip beyond that in ``PtyBus.skipped_cycles``.
+- ``FaultConfig`` (per port, changeable at run time): byte corruption rate in both directions
+  (seeded), dropped replies, added reply latency; ``pace=True`` delays bytes as a 2 Mbaud wire
+  would (5 us per byte, §3.10), which a pty does not do by itself.
+
+Use as a context manager (``with PtyBus(...) as bus:``) or ``start()``/``stop()``; ``stop`` joins
+all threads and closes every fd it opened.
+
+Public API: ``FaultConfig``, ``PortStats``, ``PtyPort`` (``path``, ``device_path``, ``boards``,
+``board(id)``, ``faults``, ``stats``, ``unplug``, ``replug``, ``plugged``, ``lock``), ``PtyBus``
+(``add_port``, ``ports``, ``port``, ``boards``, ``start``, ``stop``, ``skipped_cycles``,
+``cycles``), ``BYTE_TIME_2MBAUD``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import dataclasses
+import errno
+import fcntl
+import os
+import random
+import select
+import shutil
+import struct
+import tempfile
+import termios
+import threading
+import time
+import tty
+from typing import Iterable, Sequence
+
+from vsa_ros.sim.qbmove_board import BoardConfig, CYCLE_TIME, QbmoveBoard
+
+__all__ = ['BYTE_TIME_2MBAUD', 'FaultConfig', 'PortStats', 'PtyBus', 'PtyPort']
+
+#: Wire time of one byte at 2 Mbaud, 8N1 (10 bits) [s].
+BYTE_TIME_2MBAUD = 10 / 2_000_000
+
+_IN_OPEN = 0x20
+_IN_CLOSE_WRITE = 0x08
+_IN_CLOSE_NOWRITE = 0x10
+
+
+@dataclasses.dataclass
+class FaultConfig:
+    """
+    Fault injection of one port; fields may be changed while running.
+
+    Attributes
+    ----------
+    corruption_rate : float
+        Probability per byte (0..1) that a byte is replaced by a different random byte.
+    corrupt_requests : bool
+        Also corrupt host-to-board bytes (the wire is noisy both ways).
+    drop_rate : float
+        Probability (0..1) that a board's reply is not sent at all.
+    latency : float
+        Extra delay [s] before each reply is written (USB/FTDI latency).
+    seed : int
+        Seed of the fault generator (reproducible statistics).
+
+    """
+
+    corruption_rate: float = 0.0
+    corrupt_requests: bool = True
+    drop_rate: float = 0.0
+    latency: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ('corruption_rate', 'drop_rate'):
+            value = getattr(self, name)
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f'{name} must be in [0, 1], got {value}')
+        if not 0.0 <= self.latency < 10.0:
+            raise ValueError(f'latency must be in [0, 10) s, got {self.latency}')
+
+
+@dataclasses.dataclass
+class PortStats:
+    """Counters of one port (bytes in = from the host)."""
+
+    bytes_in: int = 0
+    bytes_out: int = 0
+    replies: int = 0
+    replies_dropped: int = 0
+    bytes_corrupted_in: int = 0
+    bytes_corrupted_out: int = 0
+    bytes_overflowed: int = 0
+    clients_closed: int = 0
+
+
+class _Inotify:
+    """Minimal inotify (ctypes) to see clients open and close the pty slave."""
+
+    def __init__(self) -> None:
+        self._libc = ctypes.CDLL(None, use_errno=True)
+        self.fd = self._libc.inotify_init1(os.O_NONBLOCK | os.O_CLOEXEC)
+        if self.fd < 0:
+            raise OSError(ctypes.get_errno(), 'inotify_init1 failed')
+        self._wd = -1
+
+    def watch(self, path: str) -> None:
+        if self._wd >= 0:
+            self._libc.inotify_rm_watch(self.fd, self._wd)
+        self._wd = self._libc.inotify_add_watch(
+            self.fd, os.fsencode(path), _IN_OPEN | _IN_CLOSE_WRITE | _IN_CLOSE_NOWRITE)
+
+    def read_events(self) -> list[int]:
+        masks = []
+        try:
+            data = os.read(self.fd, 4096)
+        except BlockingIOError:
+            return masks
+        offset = 0
+        while offset + 16 <= len(data):
+            _wd, mask, _cookie, length = struct.unpack_from('iIII', data, offset)
+            masks.append(mask)
+            offset += 16 + length
+        return masks
+
+    def close(self) -> None:
+        os.close(self.fd)
+
+
+class PtyPort:
+    """
+    One pseudo-terminal carrying one or more simulated boards.
+
+    Created by ``PtyBus.add_port``; not meant to be built directly.
+
+    Attributes
+    ----------
+    path : str
+        Stable symlink path the host opens.
+    boards : list of QbmoveBoard
+        The boards on this port, in bus order.
+    faults : FaultConfig
+        Fault injection, changeable at run time.
+    stats : PortStats
+        Counters.
+    lock : threading.Lock
+        Held while boards are fed or stepped; hold it to inspect or change boards consistently.
+
+    """
+
+    def __init__(self, boards: Sequence[QbmoveBoard], path: str, pace: bool,
+                 faults: FaultConfig) -> None:
+        ids = [b.device_id for b in boards]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f'boards on one port must have distinct IDs, got {ids}')
+        self.boards = list(boards)
+        self.path = path
+        self.pace = pace
+        self.faults = faults
+        self.stats = PortStats()
+        self.lock = threading.Lock()
+        self._rng = random.Random(faults.seed)
+        self._master = -1
+        self._slave = -1
+        self.device_path = ''
+        self._plugged = False
+        self._unplug_requested = threading.Event()
+        self._unplug_done = threading.Event()
+        self._stop = threading.Event()
+        self._wake_r, self._wake_w = os.pipe()
+        os.set_blocking(self._wake_r, False)
+        os.set_blocking(self._wake_w, False)
+        self._inotify: _Inotify | None
+        try:
+            self._inotify = _Inotify()
+        except OSError:
+            self._inotify = None   # no TIOCNXCL-on-close; clients still work as root
+        self._open_clients = 0
+        self._rx_free = 0.0
+        self._thread: threading.Thread | None = None
+        self._open_pty()
+
+    # ------------------------------------------------------------------ pty handling
+
+    def _open_pty(self) -> None:
+        master, slave = os.openpty()
+        # Raw line: no echo, no CR/LF translation, 8 bits, whatever the client sets later.
+        tty.setraw(slave)
+        attrs = termios.tcgetattr(slave)
+        attrs[4] = attrs[5] = termios.B2000000
+        termios.tcsetattr(slave, termios.TCSANOW, attrs)
+        os.set_blocking(master, False)
+        self._master, self._slave = master, slave
+        self.device_path = os.ttyname(slave)
+        self._open_clients = 0
+        if self._inotify is not None:
+            self._inotify.watch(self.device_path)
+        # Atomically (re)point the stable symlink.
+        tmp = f'{self.path}.{os.getpid()}.tmp'
+        if os.path.lexists(tmp):
+            os.unlink(tmp)
+        os.symlink(self.device_path, tmp)
+        os.replace(tmp, self.path)
+        self._plugged = True
+
+    def _close_pty(self) -> None:
+        if os.path.lexists(self.path) and os.path.islink(self.path):
+            os.unlink(self.path)
+        for fd in (self._master, self._slave):
+            if fd >= 0:
+                os.close(fd)
+        self._master = self._slave = -1
+        self._plugged = False
+
+    @property
+    def plugged(self) -> bool:
+        """False between ``unplug()`` and ``replug()``."""
+        return self._plugged
+
+    def unplug(self, timeout: float = 2.0) -> None:
+        """
+        Disconnect: close the pty (the host sees EIO/hang-up) and remove the symlink.
+
+        Parameters
+        ----------
+        timeout : float
+            Longest wait [s] for the reader thread to let go of the pty.
+
+        """
+        if not self._plugged:
+            return
+        if self._thread is None or not self._thread.is_alive():
+            with self.lock:
+                self._close_pty()
+            return
+        self._unplug_done.clear()
+        self._unplug_requested.set()
+        self._wake()
+        if not self._unplug_done.wait(timeout):
+            raise TimeoutError('the port reader did not release the pty')
+
+    def replug(self) -> None:
+        """Connect again: a new pty behind the same ``path``; the boards keep their state."""
+        if self._plugged:
+            return
+        with self.lock:
+            self._open_pty()
+        self._wake()
+
+    def board(self, device_id: int) -> QbmoveBoard:
+        """Return the board that listens to ``device_id``."""
+        for board in self.boards:
+            if board.device_id == device_id:
+                return board
+        raise KeyError(f'no board with ID {device_id} on {self.path}')
+
+    # ------------------------------------------------------------------- threads
+
+    def _wake(self) -> None:
+        try:
+            os.write(self._wake_w, b'x')
+        except BlockingIOError:
+            pass
+
+    def _start(self) -> None:
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name=f'pty-{self.path}', daemon=True)
+        self._thread.start()
+
+    def _halt(self) -> None:
+        self._stop.set()
+        self._wake()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+
+    def _close(self) -> None:
+        with self.lock:
+            if self._plugged:
+                self._close_pty()
+        for fd in (self._wake_r, self._wake_w):
+            os.close(fd)
+        if self._inotify is not None:
+            self._inotify.close()
+
+    def _run(self) -> None:
+        _reduce_timer_slack()
+        while not self._stop.is_set():
+            if self._unplug_requested.is_set():
+                with self.lock:
+                    self._close_pty()
+                self._unplug_requested.clear()
+                self._unplug_done.set()
+            if not self._plugged:
+                select.select([self._wake_r], [], [], 0.05)
+                self._drain_wake()
+                continue
+            fds = [self._master, self._wake_r]
+            if self._inotify is not None:
+                fds.append(self._inotify.fd)
+            try:
+                readable, _, _ = select.select(fds, [], [], 0.05)
+            except OSError:
+                continue
+            if self._wake_r in readable:
+                self._drain_wake()
+            if self._inotify is not None and self._inotify.fd in readable:
+                self._client_events()
+            if self._master in readable and not self._unplug_requested.is_set():
+                try:
+                    data = os.read(self._master, 4096)
+                except (BlockingIOError, InterruptedError):
+                    continue
+                except OSError as exc:
+                    if exc.errno == errno.EIO:
+                        time.sleep(0.01)
+                        continue
+                    raise
+                if data:
+                    self._serve(data, time.perf_counter())
+
+    def _drain_wake(self) -> None:
+        try:
+            while os.read(self._wake_r, 512):
+                pass
+        except BlockingIOError:
+            pass
+
+    def _client_events(self) -> None:
+        for mask in self._inotify.read_events():  # type: ignore[union-attr]
+            if mask & _IN_OPEN:
+                self._open_clients += 1
+            if mask & (_IN_CLOSE_WRITE | _IN_CLOSE_NOWRITE):
+                self._open_clients = max(0, self._open_clients - 1)
+                self.stats.clients_closed += 1
+                if self._open_clients == 0 and self._slave >= 0:
+                    # The client's TIOCEXCL would lock the next non-root open out (§12).
+                    try:
+                        fcntl.ioctl(self._slave, termios.TIOCNXCL)
+                    except OSError:
+                        pass
+
+    def _corrupt(self, data: bytes, inbound: bool) -> bytes:
+        rate = self.faults.corruption_rate
+        if rate <= 0.0 or (inbound and not self.faults.corrupt_requests):
+            return data
+        rng = self._rng
+        out = bytearray(data)
+        hits = 0
+        for i in range(len(out)):
+            if rng.random() < rate:
+                out[i] ^= rng.randrange(1, 256)
+                hits += 1
+        if inbound:
+            self.stats.bytes_corrupted_in += hits
+        else:
+            self.stats.bytes_corrupted_out += hits
+        return bytes(out)
+
+    def _serve(self, data: bytes, t_arrival: float) -> None:
+        self.stats.bytes_in += len(data)
+        data = self._corrupt(data, inbound=True)
+        if self.pace:
+            # The request occupies the wire for len * 5 us; the board answers when its last
+            # byte is in.  Requests without a reply need no wait at all.
+            rx_done = max(t_arrival, self._rx_free) + len(data) * BYTE_TIME_2MBAUD
+            self._rx_free = rx_done
+        replies = []
+        with self.lock:
+            for board in self.boards:
+                reply = board.receive(data)
+                if reply:
+                    replies.append(reply)
+        for reply in replies:
+            self.stats.replies += 1
+            if self.faults.drop_rate > 0 and self._rng.random() < self.faults.drop_rate:
+                self.stats.replies_dropped += 1
+                continue
+            if self.faults.latency > 0:
+                time.sleep(self.faults.latency)
+            if self.pace:
+                # One sleep per reply, to when its last byte would have left the board.
+                tx_done = max(self._rx_free, time.perf_counter()) + len(reply) * BYTE_TIME_2MBAUD
+                self._rx_free = tx_done     # half duplex: RS-485 carries one direction at once
+                _sleep_until(tx_done)
+            self._send(self._corrupt(reply, inbound=False))
+
+    def _send(self, data: bytes) -> None:
+        view = memoryview(data)
+        while view and self._master >= 0:
+            try:
+                written = os.write(self._master, view)
+            except BlockingIOError:
+                # Nobody reads the slave and its buffer is full: the bytes are lost.
+                self.stats.bytes_overflowed += len(view)
+                return
+            except OSError as exc:
+                if exc.errno == errno.EIO:
+                    return
+                raise
+            self.stats.bytes_out += written
+            view = view[written:]
+
+    # ------------------------------------------------------------------- stepping
+
+    def _cycle(self) -> None:
+        with self.lock:
+            for board in self.boards:
+                board.cycle()
+
+
+def _reduce_timer_slack() -> None:
+    # Linux adds up to 50 us of slack to every sleep of a normal thread; pacing at 5 us/byte
+    # needs less.  Best effort (prctl PR_SET_TIMERSLACK = 29, in ns).
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(29, 1000, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+
+
+def _sleep_until(deadline: float) -> None:
+    delay = deadline - time.perf_counter()
+    if delay > 0:
+        time.sleep(delay)
+
+
+class PtyBus:
+    """
+    Simulated boards on pseudo-terminals, stepped in real time.
+
+    Parameters
+    ----------
+    ports : sequence of sequences of BoardConfig or QbmoveBoard, optional
+        One entry per port, each listing the boards on it; more can be added with
+        ``add_port`` before or after ``start``.
+    link_dir : str, optional
+        Directory for the stable symlinks (``<link_dir>/qbmove<N>``); default a private
+        temporary directory removed by ``stop``.
+    pace : bool
+        Pace bytes at 2 Mbaud on every port.
+    faults : FaultConfig, optional
+        Template for every port's faults (each port gets its own copy).
+    max_catchup : int
+        Most 1 ms cycles run per physics wake-up when behind (beyond: skipped, counted).
+
+    Examples
+    --------
+    >>> with PtyBus([[BoardConfig(device_id=1), BoardConfig(device_id=2)]]) as bus:
+    ...     path = bus.ports[0].path     # open it with pyserial at 2 000 000 baud
+
+    """
+
+    def __init__(self, ports: Iterable[Sequence[BoardConfig | QbmoveBoard]] = (),
+                 link_dir: str | None = None, pace: bool = False,
+                 faults: FaultConfig | None = None, max_catchup: int = 100) -> None:
+        if max_catchup < 1:
+            raise ValueError(f'max_catchup must be >= 1, got {max_catchup}')
+        self._own_dir = link_dir is None
+        self.link_dir = tempfile.mkdtemp(prefix='vsa_qbmove_') if link_dir is None else link_dir
+        os.makedirs(self.link_dir, exist_ok=True)
+        self.pace = pace
+        self._fault_template = faults if faults is not None else FaultConfig()
+        self.max_catchup = max_catchup
+        self.ports: list[PtyPort] = []
+        self.cycles = 0
+        self.skipped_cycles = 0
+        self._running = False
+        self._closed = False
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._ports_lock = threading.Lock()
+        try:
+            for boards in ports:
+                self.add_port(boards)
+        except BaseException:
+            self.stop()
+            raise
+
+    def add_port(self, boards: Sequence[BoardConfig | QbmoveBoard], name: str | None = None,
+                 pace: bool | None = None, faults: FaultConfig | None = None) -> PtyPort:
+        """
+        Create one more pty with the given boards.
+
+        Parameters
+        ----------
+        boards : sequence of BoardConfig or QbmoveBoard
+            Boards on this port (distinct IDs).
+        name : str, optional
+            Symlink name inside ``link_dir`` (default ``qbmove<N>``); an absolute path is used
+            as given.
+        pace : bool, optional
+            Override the bus-wide pacing.
+        faults : FaultConfig, optional
+            This port's faults (default: a copy of the bus template, seeded per port).
+
+        """
+        if self._closed:
+            raise RuntimeError('the bus is stopped')
+        made = [b if isinstance(b, QbmoveBoard) else QbmoveBoard(b) for b in boards]
+        if not made:
+            raise ValueError('boards must list at least one board')
+        index = len(self.ports)
+        name = name or f'qbmove{index}'
+        path = name if os.path.isabs(name) else os.path.join(self.link_dir, name)
+        if faults is None:
+            faults = dataclasses.replace(self._fault_template,
+                                         seed=self._fault_template.seed + index)
+        port = PtyPort(made, path, self.pace if pace is None else pace, faults)
+        with self._ports_lock:
+            self.ports.append(port)
+        if self._running:
+            port._start()
+        return port
+
+    def port(self, index: int = 0) -> PtyPort:
+        """Return port ``index``."""
+        return self.ports[index]
+
+    @property
+    def boards(self) -> list[QbmoveBoard]:
+        """All boards on all ports."""
+        return [b for p in self.ports for b in p.boards]
+
+    def start(self) -> PtyBus:
+        """Start the reader threads and the 1 kHz physics thread."""
+        if self._closed:
+            raise RuntimeError('the bus is stopped')
+        if self._running:
+            return self
+        self._running = True
+        self._stop.clear()
+        for port in self.ports:
+            port._start()
+        self._thread = threading.Thread(target=self._physics_loop, name='qbmove-physics',
+                                        daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop every thread, close every pty and remove the symlinks (idempotent)."""
+        if self._closed:
+            return
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+        for port in self.ports:
+            port._halt()
+            port._close()
+        self._running = False
+        self._closed = True
+        if self._own_dir:
+            shutil.rmtree(self.link_dir, ignore_errors=True)
+
+    def __enter__(self) -> PtyBus:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def _physics_loop(self) -> None:
+        t0 = time.perf_counter()
+        done = 0
+        while not self._stop.is_set():
+            now = time.perf_counter()
+            due = int((now - t0) / CYCLE_TIME) - done
+            if due <= 0:
+                # Sleep to the next cycle boundary.
+                time.sleep(max(0.0, t0 + (done + 1) * CYCLE_TIME - now))
+                continue
+            if due > self.max_catchup:
+                # Too far behind (machine overloaded): give up real time for the excess.
+                skipped = due - self.max_catchup
+                self.skipped_cycles += skipped
+                t0 += skipped * CYCLE_TIME
+                due = self.max_catchup
+            with self._ports_lock:
+                ports = list(self.ports)
+            for _ in range(due):
+                for port in ports:
+                    port._cycle()
+            done += due
+            self.cycles = done
