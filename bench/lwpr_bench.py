@@ -31,14 +31,19 @@ def cross(x):
 
 
 def per_call(fn, args, batches=9):
-    """Median over batches of the mean time per call [us]."""
+    """
+    Return the median and min over batches of the mean CPU time per call [us].
+
+    CPU time of this process (time.process_time) rather than wall time, because the 2 cores
+    are shared with other jobs and wall time then includes the time spent descheduled.
+    """
     times = []
     n = len(args)
     for _ in range(batches):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         for a in args:
             fn(*a)
-        times.append((time.perf_counter() - t0) / n * 1e6)
+        times.append((time.process_time() - t0) / n * 1e6)
     return statistics.median(times), min(times)
 
 
@@ -81,21 +86,27 @@ def main():
     print(f'predict_conf:  median {med:7.2f} us  (min {lo:.2f})')
     med, lo = per_call(model.predict_J, qry)
     print(f'predict_J:     median {med:7.2f} us  (min {lo:.2f})')
+    # Control-loop pattern: predict right after an update, so the cached local models of the
+    # RFs just updated are rebuilt inside predict.
+    both = [(xi, [yi]) for xi, yi in zip(x, y)]
+    med, lo = per_call(lambda xi, yi: (model.update(xi, yi), model.predict(xi)), both,
+                       batches=5)
+    print(f'update + predict pair: median {med:7.2f} us  (min {lo:.2f})')
     xb = rng.uniform(-1.0, 1.0, size=(10000, 2))
     model.predict_batch(xb)                      # builds the per-model cache once
     times = []
     for _ in range(9):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         model.predict_batch(xb)
-        times.append(time.perf_counter() - t0)
+        times.append(time.process_time() - t0)
     med = statistics.median(times)
     print(f'predict_batch: {10000 / med:,.0f} queries/s on 10 000 inputs '
           f'(median of 9; best {10000 / min(times):,.0f})   target >= 1,000,000')
     # Cold batch: the model changed just before (cache rebuilt inside the timed call).
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     model.update(x[0], [y[0]])
     model.predict_batch(xb)
-    cold = time.perf_counter() - t0
+    cold = time.process_time() - t0
     print(f'predict_batch after an update (cache rebuilt): {10000 / cold:,.0f} queries/s')
 
 

@@ -98,7 +98,7 @@ def _layout(n_in: int) -> tuple[dict[str, tuple[int, int, tuple[int, ...]]], int
         ('sum_w', (r,)), ('sum_e_cv2', (r,)), ('n_data', (r,)), ('lambda', (r,)), ('s', (r,)),
         ('beta_p', (r,)),
         ('sum_e2', ()), ('SSp', ()), ('w', ()), ('n_reg', ()),
-        ('trustworthy', ()), ('n_eff', ()),
+        ('trustworthy', ()), ('n_eff', ()), ('slope', (n,)), ('offset', ()), ('dirty', ()),
     ]
     out: dict[str, tuple[int, int, tuple[int, ...]]] = {}
     row = 0
@@ -109,7 +109,8 @@ def _layout(n_in: int) -> tuple[dict[str, tuple[int, int, tuple[int, ...]]], int
     return out, row
 
 
-# Fields stored in files; 'beta_p' and 'n_eff' are caches derived from the others.
+# Fields stored in files; 'beta_p', 'n_eff', 'slope', 'offset' and 'dirty' are caches derived
+# from the others.
 _SAVED_FIELDS = ('c', 'mean_x', 'var_x', 'D', 'M', 'alpha', 'b', 'h', 'U', 'P', 'SXresYres',
                  'SSXres', 'beta', 'SSs2', 'SSYres', 'H', 'r', 'sum_w', 'sum_e_cv2', 'n_data',
                  'lambda', 's', 'beta0', 'sum_e2', 'SSp', 'w', 'n_reg', 'trustworthy')
@@ -217,7 +218,7 @@ class LWPR:
         self._state = [np.zeros((self._n_rows, _GROW)) for _ in range(self._n_out)]
         self._k = [0] * self._n_out
         self._n_pruned = [0] * self._n_out
-        self._slope_cache: list[tuple[int, FloatArray, FloatArray] | None] = [None] * n_out
+        self._slope_cache: list[tuple[int, Any] | None] = [None] * n_out
         self._version = 0
         self._build_index()
 
@@ -396,6 +397,8 @@ class LWPR:
         self._r_ssp = row['SSp']
         self._r_se2 = row['sum_e2']
         self._r_neff = row['n_eff']
+        self._r_dirty = row['dirty']
+        self._s_so = slice(row['slope'], row['slope'] + n + 1)   # slope rows, then offset
         self._norm_in = p['norm_in']
         self._norm_out = p['norm_out']
         self._w_gen = p['w_gen']
@@ -609,6 +612,7 @@ class LWPR:
                 for n_reg, gidx, gw, gdw, gddw in groups:
                     block = st.take(gidx, axis=1)
                     ypk = self._update_block(block, n_reg, xy, gw, gdw, gddw)
+                    block[self._r_dirty] = 1.0
                     st[:, gidx] = block
                     trust = block[r_tr] > 0.0
                     wt = gw[trust]
@@ -969,6 +973,7 @@ class LWPR:
                 col[...] = self._fresh
                 col[row['beta0']] = yn
             col[self._sl['c']] = xn[:, 0]
+            col[self._r_dirty] = 1.0
             self._k[d] = k + 1
             return
         if w is None or k < 2 or p['w_prune'] >= 1.0:
@@ -994,7 +999,13 @@ class LWPR:
 
     def _predict_one(self, d: int, xn: FloatArray, cutoff: float, conf: bool,
                      jac: bool) -> tuple[float, float, FloatArray | None]:
-        """Prediction of output d at xn (N, 1); optionally confidence and dy/dxn (§2.8)."""
+        """
+        Prediction of output d at xn (N, 1); optionally confidence and dy/dxn (§2.8).
+
+        The plain prediction and the Jacobian use each RF's local linear model through its
+        cached slope, as the reference does once ``slopeReady`` is set (lwpr_aux_predict_one_T);
+        the confidence needs the projections themselves and computes them.
+        """
         k = self._k[d]
         st = self._state[d]
         n = self._n_in
@@ -1002,87 +1013,107 @@ class LWPR:
             return 0.0, 1e20, (np.zeros(n) if jac else None)
         q, dx = self._activations(st, k, xn)
         w = self._kernel(q)
-        sel = (w > cutoff) & (st[self._row['trustworthy'], :k] > 0.0)
-        idx = np.flatnonzero(sel)
+        idx = ((w > cutoff) & (st[self._r_trust, :k] > 0.0)).nonzero()[0]
         if idx.size == 0:
             return 0.0, 1e20, (np.zeros(n) if jac else None)
-        g = st.take(idx, axis=1)
         ws = w[idx]
+        sw = _ADD(ws)
+        if not conf:
+            self._ensure_slopes(st, idx)
+            so = st[self._s_so].take(idx, axis=1)           # rows: slope (n), offset
+            slope = so[:n]
+            yk = so[n] + _ADD(slope * xn, 0)
+            swy = _ADD(ws * yk)
+            y = float(swy / sw)
+            if not jac:
+                return y, 0.0, None
+            dxs = dx[:, idx]
+            if self._diag_q:
+                ddx = st[self._sl_Dd].take(idx, axis=1) * dxs
+            else:
+                dmat = st[self._sl['D']].take(idx, axis=1).reshape(n, n, idx.size)
+                ddx = _ADD(dmat * dxs[:, None, :], 0)
+            if self._gauss:
+                dwdq = -0.5 * ws
+            else:
+                dwdq = -0.5 * (1.0 - 0.25 * q[idx])
+            dwdx = 2.0 * dwdq * ddx                              # (n, kk)
+            sum_dwdx = _ADD(dwdx, 1)
+            acc = _ADD(yk * dwdx, 1) + _ADD(ws * slope, 1)
+            return y, 0.0, -y / sw * sum_dwdx + acc / sw
+        g = st.take(idx, axis=1)
         kk = idx.size
         row = self._row
         z = xn - g[self._sl['mean_x']]
         U = g[self._sl['U']].reshape(n, n, kk)
         P = g[self._sl['P']].reshape(n, n, kk)
         bp = g[row['beta_p']:row['beta_p'] + n]
-        n_eff = g[row['n_eff']]
-        r_max = int(n_eff.max())
+        n_eff = g[self._r_neff]
+        r_max = int(_MAX(n_eff))
         yk = g[row['beta0']].copy()
         s_list = []
         for r in range(r_max):
-            sr = (U[r] * z).sum(0)
+            sr = _ADD(U[r] * z, 0)
             s_list.append(sr)
             yk += sr * bp[r]
             if r < r_max - 1:
                 z = z - P[r] * sr
-        sw = ws.sum()
-        y = float((ws * yk).sum()) / sw
-        cf = 0.0
-        if conf:
-            SSs2 = g[row['SSs2']:row['SSs2'] + n]
-            sig = np.zeros(kk)
-            for r in range(r_max):
-                use = r < n_eff
-                sig += np.where(use, s_list[r] * s_list[r] / np.where(use, SSs2[r], 1.0), 0.0)
-            last = (n_eff - 1).astype(int)[None, :]
-            secv = np.take_along_axis(g[row['sum_e_cv2']:row['sum_e_cv2'] + n], last, 0)[0]
-            sumw = np.take_along_axis(g[row['sum_w']:row['sum_w'] + n], last, 0)[0]
-            sigma2 = secv / (sumw - g[row['SSp']]) * (1.0 + ws * sig)
-            swy = float((ws * yk).sum())
-            val = float((ws * sigma2).sum()) + float((ws * yk * yk).sum()) - swy * y
-            cf = math.sqrt(abs(val)) / sw
-        jv = None
-        if jac:
-            slope = self._slopes(g, kk)
-            dxs = dx[:, idx]
-            if self._diag_q:
-                ddx = g[self._sl_Dd] * dxs
-            else:
-                dmat = g[self._sl['D']].reshape(n, n, kk)
-                ddx = (dmat * dxs[:, None, :]).sum(0)
-            if self._gauss:
-                dwdq = -0.5 * ws
-            else:
-                dwdq = -0.5 * (1.0 - 0.25 * q[idx])
-            dwdx = 2.0 * dwdq * ddx                    # (n, kk)
-            sum_dwdx = dwdx.sum(1)
-            acc = (yk * dwdx).sum(1) + (ws * slope).sum(1)
-            jv = -y / sw * sum_dwdx + acc / sw
-        return y, cf, jv
+        swy = _ADD(ws * yk)
+        y = float(swy / sw)
+        SSs2 = g[row['SSs2']:row['SSs2'] + n]
+        sig = np.zeros(kk)
+        for r in range(r_max):
+            use = r < n_eff
+            sig += np.where(use, s_list[r] * s_list[r] / np.where(use, SSs2[r], 1.0), 0.0)
+        last = (n_eff - 1).astype(int)[None, :]
+        secv = np.take_along_axis(g[row['sum_e_cv2']:row['sum_e_cv2'] + n], last, 0)[0]
+        sumw = np.take_along_axis(g[row['sum_w']:row['sum_w'] + n], last, 0)[0]
+        sigma2 = secv / (sumw - g[self._r_ssp]) * (1.0 + ws * sig)
+        val = float(_ADD(ws * sigma2)) + float(_ADD(ws * yk * yk)) - float(swy) * y
+        return y, math.sqrt(abs(val)) / float(sw), None
+
+    def _ensure_slopes(self, st: FloatArray, idx: FloatArray) -> None:
+        """Recompute the cached local linear models of the RFs in idx that changed."""
+        stale = idx[st[self._r_dirty].take(idx) > 0.0]
+        if stale.size == 0:
+            return
+        g = st.take(stale, axis=1)
+        slope = self._slopes(g, stale.size)
+        off = g[self._row['beta0']] - _ADD(slope * g[self._sl['mean_x']], 0)
+        n = self._n_in
+        so = np.empty((n + 1, stale.size))
+        so[:n] = slope
+        so[n] = off
+        st[self._s_so, stale] = so
+        st[self._r_dirty, stale] = 0.0
 
     def _slopes(self, g: FloatArray, kk: int) -> FloatArray:
         """
         Return the slopes sum_r beta_r ds_r/dx of a block, shape (n, kk).
 
         ds_r/dx = a_r with a_r = u_r - sum_{j<r} (u_r . p_j) a_j, which is the recursion of
-        lwpr_aux_compute_projection_d written on row vectors.
+        lwpr_aux_compute_projection_d written on row vectors; beta_p holds the betas of the
+        projections predict uses (the young last one zeroed).
         """
         n = self._n_in
         U = g[self._sl['U']].reshape(n, n, kk)
         P = g[self._sl['P']].reshape(n, n, kk)
         bp = g[self._row['beta_p']:self._row['beta_p'] + n]
+        r_max = int(_MAX(g[self._r_nreg]))
         a_list: list[FloatArray] = []
-        slope = np.zeros((n, kk))
-        for r in range(n):
+        slope = bp[0] * U[0]
+        a_list.append(U[0])
+        for r in range(1, r_max):
             a = U[r].copy()
             for j in range(r):
-                a -= (U[r] * P[j]).sum(0) * a_list[j]
+                a -= _ADD(U[r] * P[j], 0) * a_list[j]
             a_list.append(a)
-            slope += bp[r] * a
+            slope = slope + bp[r] * a
         return slope
 
     def _xn_from(self, x: Any) -> FloatArray:
         x = self._check_x(x)
-        return (x / self._p['norm_in'])[:, None]
+        return (x / self._norm_in)[:, None]
 
     def predict(self, x: npt.ArrayLike, cutoff: float = 0.001) -> FloatArray:
         """
@@ -1105,19 +1136,29 @@ class LWPR:
         """
         xn = self._xn_from(x)
         c = self._check_cutoff(cutoff)
+        if self._n_out == 1:
+            return np.array([self._predict_one(0, xn, c, False, False)[0]]) * self._norm_out
         out = np.empty(self._n_out)
         for d in range(self._n_out):
             out[d] = self._predict_one(d, xn, c, False, False)[0]
-        return out * self._p['norm_out']
+        return out * self._norm_out
 
     def predict_conf(self, x: npt.ArrayLike,
                      cutoff: float = 0.001) -> tuple[FloatArray, FloatArray]:
         """
         Predict the outputs at x and their confidence (§2.8).
 
+        Parameters
+        ----------
+        x : array_like, shape (n_in,)
+            Query input.
+        cutoff : float, default 0.001
+            RFs with activation <= cutoff are ignored.
+
         Returns
         -------
         y : ndarray, shape (n_out,)
+            Prediction, computed through the PLS projections as lwpr_aux_predict_conf_one_T.
         conf : ndarray, shape (n_out,)
             A predictive standard deviation including the noise (not a 95 % bound); 1e20 where
             no RF contributes.
@@ -1129,17 +1170,25 @@ class LWPR:
         conf = np.empty(self._n_out)
         for d in range(self._n_out):
             y[d], conf[d], _ = self._predict_one(d, xn, c, True, False)
-        no = self._p['norm_out']
-        return y * no, conf * no
+        return y * self._norm_out, conf * self._norm_out
 
     def predict_J(self, x: npt.ArrayLike,
                   cutoff: float = 0.001) -> tuple[FloatArray, FloatArray]:
         """
         Predict the outputs at x and the Jacobian dy/dx of the prediction (§2.8).
 
+        Parameters
+        ----------
+        x : array_like, shape (n_in,)
+            Query input.
+        cutoff : float, default 0.001
+            RFs with activation <= cutoff are ignored (their activation's derivative too, as
+            in lwpr_aux_predict_one_J_T).
+
         Returns
         -------
         y : ndarray, shape (n_out,)
+            Prediction (the same value as :meth:`predict`).
         J : ndarray, shape (n_out, n_in)
             Derivative of the prediction with respect to the raw input (includes the
             norm_out / norm_in scaling).
@@ -1152,8 +1201,8 @@ class LWPR:
         for d in range(self._n_out):
             y[d], _, jv = self._predict_one(d, xn, c, False, True)
             jac[d] = jv
-        no = self._p['norm_out']
-        return y * no, jac * no[:, None] / self._p['norm_in'][None, :]
+        no = self._norm_out
+        return y * no, jac * no[:, None] / self._norm_in[None, :]
 
     def predict_batch(self, X: npt.ArrayLike, cutoff: float = 0.001) -> FloatArray:
         """
@@ -1162,13 +1211,15 @@ class LWPR:
         Parameters
         ----------
         X : array_like, shape (n_queries, n_in)
+            Query inputs, one per row.
         cutoff : float, default 0.001
+            RFs with activation <= cutoff are ignored.
 
         Returns
         -------
         ndarray, shape (n_queries, n_out)
-            Same values as calling :meth:`predict` on every row (to rounding: the local
-            models are evaluated through their slopes and the distances are expanded).
+            The values of :meth:`predict` on every row, to rounding (the distances are
+            expanded into matrix products).
 
         """
         a = np.asarray(X, dtype=float)
@@ -1179,9 +1230,9 @@ class LWPR:
         if not np.isfinite(a).all():
             raise ValueError('X must be finite (no NaN or infinity)')
         c = self._check_cutoff(cutoff)
-        xn = a / self._p['norm_in']
+        xn = a / self._norm_in
         out = np.zeros((a.shape[0], self._n_out))
-        chunk = 8192
+        chunk = 2048
         for d in range(self._n_out):
             cache = self._batch_cache(d)
             if cache is None:
@@ -1189,56 +1240,67 @@ class LWPR:
             for start in range(0, a.shape[0], chunk):
                 out[start:start + chunk, d] = self._batch_chunk(cache, xn[start:start + chunk],
                                                                 c)
-        return out * self._p['norm_out']
+        return out * self._norm_out
 
     def _batch_cache(self, d: int) -> tuple[FloatArray, ...] | None:
-        """Per-sub-model arrays for batch prediction, recomputed after each update."""
+        """Per-sub-model matrices for batch prediction, rebuilt after the model changed."""
         cached = self._slope_cache[d]
         if cached is not None and cached[0] == self._version:
-            return cached[1] if cached[1] is None else cached[1:]
+            return cached[1]
         st = self._state[d]
         k = self._k[d]
-        trust = np.flatnonzero(st[self._row['trustworthy'], :k] > 0.0)
+        trust = (st[self._r_trust, :k] > 0.0).nonzero()[0]
         if trust.size == 0:
-            self._slope_cache[d] = (self._version, None)  # type: ignore[assignment]
+            self._slope_cache[d] = (self._version, None)
             return None
+        self._ensure_slopes(st, trust)
         n = self._n_in
         g = st.take(trust, axis=1)
         kk = trust.size
         c = g[self._sl['c']]                                   # (n, kk)
-        D = g[self._sl['D']].reshape(n, n, kk)
-        slope = self._slopes(g, kk)
-        mean_x = g[self._sl['mean_x']]
-        offset = g[self._row['beta0']] - (slope * mean_x).sum(0)
-        # q = x^T D x - 2 x^T D c + c^T D c, as a matrix product over queries.
-        dq = D.reshape(n * n, kk)                               # row i*n+j: D_ij
-        dc = (D * c[None, :, :]).sum(1)                         # (D c)_i
-        cdc = (c * dc).sum(0)
-        res = (dq.T.copy(), (-2.0 * dc).T.copy(), cdc, slope.T.copy(), offset)
-        self._slope_cache[d] = (self._version,) + res  # type: ignore[assignment]
+        # Columns of the linear model: [1, offset, slope]; num = w @ that.
+        lin = np.empty((kk, n + 2))
+        lin[:, 0] = 1.0
+        lin[:, 1] = g[self._row['offset']]
+        lin[:, 2:] = g[self._sl['slope']].T
+        # q = x^T D x - 2 x^T D c + c^T D c, as matrix products over the queries.
+        if self._diag_q:
+            dd = g[self._sl_Dd]                                 # (n, kk)
+            quad = dd.copy()                                    # multiplies x_j^2
+            dc = dd * c
+        else:
+            D = g[self._sl['D']].reshape(n, n, kk)
+            quad = D.reshape(n * n, kk).copy()                  # multiplies x_i x_j
+            dc = _ADD(D * c[None, :, :], 1)                     # (D c)_i
+        lin_q = -2.0 * dc
+        cdc = _ADD(c * dc, 0)
+        res = (quad, lin_q, cdc, lin)
+        self._slope_cache[d] = (self._version, res)
         return res
 
     def _batch_chunk(self, cache: tuple[FloatArray, ...], xn: FloatArray,
                      cutoff: float) -> FloatArray:
-        dq, m2dc, cdc, slope, offset = cache
+        quad, lin_q, cdc, lin = cache
         n = self._n_in
         b = xn.shape[0]
-        xx = (xn[:, :, None] * xn[:, None, :]).reshape(b, n * n)
-        q = xx @ dq.T + xn @ m2dc.T
+        if self._diag_q:
+            q = (xn * xn) @ quad
+        else:
+            q = (xn[:, :, None] * xn[:, None, :]).reshape(b, n * n) @ quad
+        q += xn @ lin_q
         q += cdc
-        np.maximum(q, 0.0, out=q)
         if self._gauss:
             q *= -0.5
             w = np.exp(q, out=q)
         else:
-            t = 1.0 - 0.25 * q
+            t = np.multiply(q, -0.25, out=q)
+            t += 1.0
             np.maximum(t, 0.0, out=t)
             w = np.multiply(t, t, out=t)
-        w[w <= cutoff] = 0.0
-        yk = xn @ slope.T
-        yk += offset
-        sw = w.sum(1)
-        num = (w * yk).sum(1)
+        np.copyto(w, 0.0, where=w <= cutoff)
+        acc = w @ lin                                           # (b, n + 2)
+        sw = acc[:, 0]
+        num = acc[:, 1] + _ADD(acc[:, 2:] * xn, 1)
         out = np.zeros(b)
         np.divide(num, sw, out=out, where=sw > 0.0)
         return out
@@ -1387,7 +1449,7 @@ class LWPR:
         return model
 
     def _refresh_caches(self, d: int) -> None:
-        """Recompute the derived fields beta_p and n_eff of every RF of output d."""
+        """Recompute the derived fields of every RF of output d (after loading)."""
         st = self._state[d]
         k = self._k[d]
         n = self._n_in
@@ -1399,3 +1461,4 @@ class LWPR:
         st[row['n_eff'], :k] = n_eff
         bp = st[row['beta']:row['beta'] + n, :k] * (self._r_index < n_eff[None, :])
         st[row['beta_p']:row['beta_p'] + n, :k] = bp
+        st[self._r_dirty, :k] = 1.0
