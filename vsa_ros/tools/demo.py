@@ -176,6 +176,7 @@ class Child:
     process: subprocess.Popen
     log_path: Path
     started: float
+    essential: bool = True  # the pipeline cannot go on without it
 
     @property
     def pgid(self) -> int:
@@ -225,11 +226,22 @@ class ProcessSupervisor:
         self.children.append(child)
         return child
 
+    def start_module(self, name: str, module: str, arguments: Sequence[str] = ()) -> Child:
+        """Start ``python -m module`` of this interpreter as child ``name``."""
+        log_path = self.log_dir / f'{name}.log'
+        with open(log_path, 'wb') as log:
+            process = subprocess.Popen(
+                [sys.executable, '-m', module, *arguments], stdin=subprocess.DEVNULL,
+                stdout=log, stderr=subprocess.STDOUT, env=self.env, start_new_session=True)
+        child = Child(name, process, log_path, time.monotonic(), essential=False)
+        self.children.append(child)
+        return child
+
     def check_alive(self, step: str) -> None:
         """Raise DemoError for the first child that exited, with the end of its log."""
         for child in self.children:
             code = child.process.poll()
-            if code is not None:
+            if code is not None and child.essential:
                 raise DemoError(step, f'{child.name} exited with status {code}; end of '
                                 f'{child.log_path}:\n{child.log_tail()}')
 
@@ -766,6 +778,7 @@ class Settings:
     settle_window: float = 1.0
     perturb_duration: float = 12.0
     min_estimate_samples: int = 200
+    actuator_timeout: float = 120.0
 
     @classmethod
     def make(cls, quick: bool, seed: int) -> Settings:
@@ -810,8 +823,14 @@ class Pipeline:
     # -- helpers ---------------------------------------------------------------------------
 
     def _params(self, node: str, parameters: dict[str, Any]) -> list[str]:
+        # The package's parameter file first (when it has one), the demo's values on top.
+        arguments = ['--ros-args']
+        try:
+            arguments += ['--params-file', str(find_config(f'{node}.param.yaml'))]
+        except DemoError:
+            pass
         path = write_params_file(self.params_dir / f'{node}.yaml', node, parameters)
-        return ['--ros-args', '--params-file', str(path)]
+        return arguments + ['--params-file', str(path)]
 
     def _timed(self, step: str, function: Callable[[], Any]) -> Any:
         start = time.monotonic()
@@ -858,7 +877,9 @@ class Pipeline:
         self.supervisor.start('lwpr_controller', 'lwpr_controller', self._params(
             'lwpr_controller', {
                 'joint_names': list(JOINT_NAMES),
-                'model_path': str(self.model_path),
+                'model_path': str(self.model_dir) + os.sep,
+                'learning': False,
+                'save_period': 0.0,
             }))
         self.supervisor.start('stiffness_shaper', 'stiffness_shaper', self._params(
             'stiffness_shaper', {
@@ -875,9 +896,9 @@ class Pipeline:
                 'publish_rate': 5.0,
             }))
 
-    @property
-    def model_path(self) -> Path:
-        return self.model_dir / 'lwpr_model.npz'
+    def model_files(self) -> list[Path]:
+        # lwpr_controller_node.model_files: <model_path>/<joint>.lwpr
+        return [self.model_dir / f'{name}.lwpr' for name in JOINT_NAMES]
 
     def subscribe(self) -> None:
         """Subscribe the demo's node to everything it waits for or records."""
@@ -1143,10 +1164,10 @@ class Pipeline:
                     lambda: self.start_nodes(ports))
         self._timed('driver lifecycle: configure, activate', self.bring_up_driver)
         self._timed('wait for nodes', self.wait_for_nodes)
-        if self.model_path.is_file():
-            say(f'using the saved model {self.model_path} (no training)')
+        if all(path.is_file() for path in self.model_files()):
+            say(f'using the saved models in {self.model_dir} (no training)')
         else:
-            say(f'no model at {self.model_path}: training from the five patterns')
+            say(f'no model in {self.model_dir}: training from the five patterns')
             self.set_learning(True)
             self._timed('training', self.train)
             self.save_model()
@@ -1156,6 +1177,185 @@ class Pipeline:
         for case in cases:
             done.append(self._timed(f'case {case.name}', lambda case=case: self.run_case(case)))
         return done
+
+
+# --------------------------------------------------------------------------------------------
+# Actuator learning on one simulated board (Fig. 5 and 6), faster than real time, without ROS
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class ActuatorRun:
+    """Feed-forward tracking of one reference by one model: what the board did."""
+
+    time: np.ndarray
+    position: np.ndarray
+    stiffness: np.ndarray
+    position_rms: float
+    stiffness_rms: float
+
+
+class ActuatorBench:
+    """
+    One simulated qbmove (method.md's asymmetric, frictional actuator) with the controller's
+    learning path (`ObservedJoint`: stiffness observer, quasi-static gate, LWPR residual).
+
+    The physics is `QbmovePhysics` stepped at the firmware's 1 kHz; the learner sees the
+    encoders and currents at `sample_period` (the driver's 100 Hz), as in lwpr_controller.
+
+    Parameters
+    ----------
+    seed : int
+        Seed of the current noise.
+    asymmetry : float
+        Spring 1 is (1 + asymmetry) times stiffer than nominal (issue 4: 15 %).
+
+    """
+
+    def __init__(self, seed: int, asymmetry: float = 0.15, sample_period: float = 0.01) -> None:
+        from vsa_ros.core.qbmove_model import QbmoveModel
+        from vsa_ros.sim.qbmove_physics import QbmovePhysics, QbmovePhysicsParams, SpringParams
+
+        nominal = SpringParams()
+        params = QbmovePhysicsParams(springs=(SpringParams(k=nominal.k * (1.0 + asymmetry),
+                                                           a=nominal.a), nominal))
+        self.physics = QbmovePhysics(params, seed=seed)
+        self.physics.motors_enabled = True
+        self.prior = QbmoveModel()
+        self.joint = self._new_joint()
+        self.static = self._new_joint()
+        self.static.learner.learning_enabled = False
+        self.dt = 1.0e-3
+        self.every = max(1, int(round(sample_period / self.dt)))
+        self.t = 0.0
+
+    def _new_joint(self) -> Any:
+        from vsa_ros.core.joint_learner import GateConfig, JointLearner, ObservedJoint
+        from vsa_ros.core.stiffness_observer import StiffnessObserver, StiffnessObserverConfig
+
+        # The values of config/lwpr_controller.param.yaml (1 / 1.5 N*m/A is the simulated
+        # boards' current per spring torque).
+        observer = StiffnessObserver(StiffnessObserverConfig(torque_constant=1.0 / 1.5,
+                                                             prior=self.prior))
+        learner = JointLearner(prior=self.prior, gate=GateConfig(min_duration=0.1))
+        return ObservedJoint(learner, observer)
+
+    def train(self, step_deg: float, step_duration: float) -> int:
+        """Play the five training patterns as motor references, learning; return samples learned."""
+        from vsa_ros.core.training_patterns import training_sequence
+
+        sequence = training_sequence(step_duration=step_duration, step_deg=step_deg,
+                                     start_time=self.t)
+        self.joint.learner.learning_enabled = True
+        learned = 0
+        n_steps = int(round((sequence.end_time - self.t) / self.dt))
+        physics = self.physics
+        for i in range(n_steps):
+            q1, q2 = sequence.reference_at(self.t)
+            physics.set_motor_references(float(q1), float(q2))
+            physics.step(self.dt)
+            self.t += self.dt
+            if i % self.every == 0:
+                m = physics.motor_positions
+                c = physics.motor_currents
+                step = self.joint.step(self.t, float(m[0]), float(m[1]), physics.shaft_position,
+                                       float(c[0]), float(c[1]))
+                learned += int(step.result.learned)
+        self.joint.learner.learning_enabled = False
+        return learned
+
+    @staticmethod
+    def reference(duration: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Return a slow position and stiffness reference (t [s], x [rad], S [N*m/rad])."""
+        t = np.arange(0.0, duration, 0.01)
+        position = 0.6 * np.sin(2.0 * np.pi * t / 10.0)
+        stiffness = 6.0 + 3.5 * np.sin(2.0 * np.pi * t / 7.0 + 0.5)
+        return t, position, stiffness
+
+    def track(self, joint: Any, duration: float = 20.0) -> ActuatorRun:
+        """Feed-forward tracking of `reference` with `joint`'s model (no learning)."""
+        t_ref, x_ref, s_ref = self.reference(duration)
+        physics = self.physics
+        # Start from rest at the first reference, as a tracking experiment would.
+        command = joint.learner.predict(float(x_ref[0]), float(s_ref[0]))
+        physics.set_motor_references(command.motor1, command.motor2)
+        for _ in range(int(round(1.5 / self.dt))):
+            physics.step(self.dt)
+        self.t += 1.5
+        positions = np.empty_like(t_ref)
+        stiffnesses = np.empty_like(t_ref)
+        every = int(round(0.01 / self.dt))
+        for index in range(len(t_ref)):
+            command = joint.learner.predict(float(x_ref[index]), float(s_ref[index]))
+            physics.set_motor_references(command.motor1, command.motor2)
+            for _ in range(every):
+                physics.step(self.dt)
+            self.t += every * self.dt
+            positions[index] = physics.shaft_position
+            stiffnesses[index] = physics.stiffness
+        return ActuatorRun(t_ref, positions, stiffnesses,
+                           float(np.sqrt(np.mean((positions - x_ref) ** 2))),
+                           float(np.sqrt(np.mean((stiffnesses - s_ref) ** 2))))
+
+
+def actuator_experiment(output: Path, quick: bool, seed: int) -> dict[str, Any]:
+    """
+    Produce Fig. 5 and Fig. 6 on one simulated board; return their figures and file names.
+
+    Fig. 5: after learning from the training patterns, feed-forward tracking with the learned
+    model against the symmetric static model (eq. 4-5). Fig. 6: one spring 30 % stiffer, then
+    four incremental passes of the training patterns.
+
+    """
+    from vsa_ros.tools import demo_figures
+
+    step_deg, step_duration = (10.0, 0.45) if quick else (5.0, 0.45)
+    bench = ActuatorBench(seed)
+    started = time.monotonic()
+    learned = bench.train(step_deg, step_duration)
+    static = bench.track(bench.static)
+    lwpr = bench.track(bench.joint)
+    t_ref, x_ref, s_ref = bench.reference(20.0)
+    fig5 = demo_figures.plot_actuator_tracking(
+        output / 'fig5_actuator_tracking.png', t_ref, x_ref, s_ref,
+        {f'static model (position RMS {np.degrees(static.position_rms):.2f} deg, stiffness RMS '
+         f'{static.stiffness_rms:.2f} N m/rad)': (static.position, static.stiffness),
+         f'LWPR model (position RMS {np.degrees(lwpr.position_rms):.2f} deg, stiffness RMS '
+         f'{lwpr.stiffness_rms:.2f} N m/rad)': (lwpr.position, lwpr.stiffness)},
+        title='Feed-forward tracking, one board with a 15 % stiffer spring (cf. article Fig. 5)')
+    # Fig. 6: spring 2 gets 30 % stiffer (wear of the other spring than the asymmetry's).
+    spring = bench.physics.params.springs[1]
+    bench.physics.set_spring(1, k=spring.k * 1.3)
+    after = bench.track(bench.joint)
+    labels = ['before change', 'after change']
+    stiffness_rms = [lwpr.stiffness_rms, after.stiffness_rms]
+    position_rms = [lwpr.position_rms, after.position_rms]
+    for number in range(1, 5):
+        learned += bench.train(step_deg, step_duration)
+        run = bench.track(bench.joint)
+        labels.append(f'after pass {number}')
+        stiffness_rms.append(run.stiffness_rms)
+        position_rms.append(run.position_rms)
+    fig6 = demo_figures.plot_relearning(
+        output / 'fig6_relearning.png', labels, stiffness_rms, position_rms,
+        baseline=1.2 * lwpr.stiffness_rms,
+        title='Spring 2 made 30 % stiffer, then incremental learning passes (cf. article Fig. 6)')
+    return {
+        'source': 'one simulated board (vsa_ros.sim.qbmove_physics) with the controller\'s '
+                  'learning path (vsa_ros.core.joint_learner.ObservedJoint), stepped faster '
+                  'than real time without ROS',
+        'training_step_deg': step_deg,
+        'samples_learned': learned,
+        'static_position_rms': static.position_rms,
+        'static_stiffness_rms': static.stiffness_rms,
+        'lwpr_position_rms': lwpr.position_rms,
+        'lwpr_stiffness_rms': lwpr.stiffness_rms,
+        'relearning_labels': labels,
+        'relearning_stiffness_rms': stiffness_rms,
+        'relearning_position_rms': position_rms,
+        'compute_time': time.monotonic() - started,
+        'figures': {'fig5': str(fig5), 'fig6': str(fig6)},
+    }
 
 
 # --------------------------------------------------------------------------------------------
@@ -1180,6 +1380,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--seed', type=int, default=1, help='seed of the simulation (default 1)')
     parser.add_argument('--domain-id', type=int, default=None,
                         help='DDS domain of the demo (default: one picked from the process id)')
+    # Internal: the demo runs the Fig. 5/6 experiment in a child process of its own (niced) so
+    # it overlaps the real-time pipeline.
+    parser.add_argument('--actuator-experiment', metavar='JSON', default=None,
+                        help=argparse.SUPPRESS)
     return parser
 
 
@@ -1200,6 +1404,56 @@ def child_environment(log_dir: Path, domain_id: int) -> dict[str, str]:
     return env
 
 
+def pipeline_figures(output: Path, cases: Sequence[CaseResult]) -> dict[str, str]:
+    """Draw Fig. 10 (forces of the full-matrix case) and Fig. 11 (both cases); return paths."""
+    from vsa_ros.core.estimation import estimate_stiffness
+    from vsa_ros.core.kinematics import PlanarArm
+    from vsa_ros.tools import demo_figures
+
+    figures: dict[str, str] = {}
+    case = next((c for c in cases if c.full_matrix), cases[-1])
+    times, positions, forces = pair_by_stamp(case.perturbation.get('poses', np.zeros((0, 3))),
+                                             case.perturbation.get('wrenches', np.zeros((0, 3))))
+    if len(times) < 10:
+        raise DemoError('figures', f'only {len(times)} paired wrench/pose samples recorded in '
+                        f'case {case.name}: no Fig. 10')
+    # The same least squares as the estimator node (eq. 18 with a force offset), on the samples
+    # the demo recorded, so the re-estimated forces of eq. 21 can be drawn.
+    fit = estimate_stiffness(positions, forces)
+    figures['fig10'] = str(demo_figures.plot_forces(
+        output / 'fig10_forces.png', times - times[0], forces, fit.predict_forces(positions),
+        title=f'Measured and re-estimated forces, {case.label} (cf. article Fig. 10); '
+              f'K_c fit {format_matrix(fit.matrix).replace("  ", " ")} N/m'))
+    arm = PlanarArm(LINK_LENGTHS)
+    panels = []
+    for c in cases:
+        q = c.measured_joint_positions or c.joint_positions
+        matrices = {name: m for name, m in (('commanded', c.commanded), ('true', c.true),
+                                            ('estimated', c.estimated)) if m is not None}
+        panels.append({'title': f'{c.label}\nq = {np.round(q, 3).tolist()} rad',
+                       'points': arm.joint_positions(q), 'matrices': matrices})
+    figures['fig11'] = str(demo_figures.plot_arm_ellipses(output / 'fig11_arm_ellipses.png',
+                                                          panels))
+    return figures
+
+
+def run_actuator_experiment(args: argparse.Namespace) -> int:
+    """Child-process mode: run `actuator_experiment` and write its results as JSON."""
+    try:
+        os.nice(10)  # the real-time nodes come first
+    except OSError:
+        pass
+    try:
+        result = actuator_experiment(Path(args.output).resolve(), args.quick, args.seed)
+    except KeyboardInterrupt:
+        return 130
+    path = Path(args.actuator_experiment)
+    tmp = path.with_suffix('.tmp')
+    tmp.write_text(json.dumps(result, indent=2, default=_json_default), encoding='utf-8')
+    os.replace(tmp, path)
+    return 0
+
+
 def pick_domain_id() -> int:
     # Domains 0-101 are the test suite's; 120-229 keeps clear of them and of the ports' limit.
     return 120 + os.getpid() % 110
@@ -1208,6 +1462,8 @@ def pick_domain_id() -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the demo; return the exit status (0 ok, 1 a figure missed its bound, 2 a step failed)."""
     args = build_parser().parse_args(argv)
+    if args.actuator_experiment is not None:
+        return run_actuator_experiment(args)
     started = time.monotonic()
     output = Path(args.output).resolve()
     log_dir = output / 'logs'
@@ -1240,6 +1496,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         janitor = SharedMemoryJanitor()
         janitor.snapshot()
         supervisor = ProcessSupervisor(env, log_dir)
+        actuator_json = log_dir / 'actuator_experiment.json'
+        actuator_json.unlink(missing_ok=True)
+        actuator = supervisor.start_module(
+            'actuator_experiment', 'vsa_ros.tools.demo',
+            ['--actuator-experiment', str(actuator_json), '--output', str(output),
+             '--seed', str(args.seed), *(['--quick'] if args.quick else [])])
         client = DemoClient(domain_id)
         pipeline = Pipeline(settings, supervisor, client, output, model_dir)
         target = np.diag(ARTICLE_TARGET_STIFFNESS)
@@ -1248,6 +1510,20 @@ def main(argv: Sequence[str] | None = None) -> int:
                  CaseResult('full_matrix', 'full matrix (k12 -> 0)', True, target,
                             ARTICLE_TARGET_POSITION)]
         pipeline.execute(cases)
+        figures = pipeline_figures(output, cases)
+        say('waiting for the actuator experiment (Fig. 5, 6) ...')
+        try:
+            actuator.process.wait(settings.actuator_timeout)
+        except subprocess.TimeoutExpired:
+            raise DemoError('actuator experiment (Fig. 5, 6)', f'not finished within '
+                            f'{settings.actuator_timeout:.0f} s; see {actuator.log_path}')
+        if actuator.process.returncode != 0 or not actuator_json.is_file():
+            raise DemoError('actuator experiment (Fig. 5, 6)', f'exited with status '
+                            f'{actuator.process.returncode}; end of {actuator.log_path}:\n'
+                            f'{actuator.log_tail()}')
+        summary['actuator_experiment'] = json.loads(actuator_json.read_text(encoding='utf-8'))
+        figures.update(summary['actuator_experiment']['figures'])
+        summary['figures'] = {key: figures[key] for key in sorted(figures)}
         exit_code = EXIT_OK
     except DemoError as error:
         summary['failed_step'] = error.step
@@ -1264,6 +1540,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         leftovers = supervisor.stop_all() if supervisor is not None else []
         removed = janitor.clean() if janitor is not None else []
         summary['exit_codes'] = supervisor.exit_codes() if supervisor is not None else {}
+        summary['child_pids'] = ({c.name: c.process.pid for c in supervisor.children}
+                                 if supervisor is not None else {})
         summary['leftover_processes'] = leftovers
         summary['removed_shm_segments'] = removed
         if leftovers:
@@ -1280,9 +1558,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         checks = acceptance(cases)
         summary['checks'] = checks
         summary['cases'] = {case.name: case.to_json() for case in cases}
+        print('Fig. 5 and 6 come from one simulated board run with the controller\'s learning '
+              'code (ObservedJoint: observer, gate, LWPR) faster than real time, without ROS; '
+              'Fig. 10 and 11 and the table from the nodes over DDS.')
+        for name, path in summary.get('figures', {}).items():
+            print(f'  {name}: {path}')
+        for note in pipeline.notes if pipeline is not None else []:
+            say(f'note: {note}')
         for check in checks:
-            say(f'{"PASS" if check["passed"] else "FAIL"} {check["name"]}: '
-                f'{check["value"]} (bound {check["bound"]})')
+            value = check['value']
+            shown = f'{value:.4g}' if isinstance(value, float) else str(value)
+            say(f'{"PASS" if check["passed"] else "FAIL"} {check["name"]}: {shown} '
+                f'(bound {check["bound"]})')
         summary['ok'] = all(check['passed'] for check in checks)
         exit_code = EXIT_OK if summary['ok'] else EXIT_CHECK_FAILED
     summary['duration_s'] = time.monotonic() - started
