@@ -17,12 +17,14 @@ are read from the installed ``share/<package>/msg/<Type>.msg`` files found under
 
 from __future__ import annotations
 
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
+from functools import partial
 import os
 from pathlib import Path
 import shutil
 import sys
-from typing import Iterable, Iterator, Sequence
+from typing import Any, Callable, Iterable, Iterator, Sequence
 
 from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer, WriterError
 from rosbags.typesys import get_types_from_msg, get_typestore, Stores
@@ -181,12 +183,28 @@ class BagWriter:
             shutil.rmtree(self.temp_path)
         self._typestore = typestore
         plugin = StoragePlugin.SQLITE3 if storage == 'sqlite3' else StoragePlugin.MCAP
+        # sqlite3 objects may only be used by the thread that created them, and subscription
+        # callbacks may run on any executor thread: every storage call runs on one worker
+        # thread, which also keeps disk latency out of the callbacks.
+        self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix='bag-writer')
+        self._pending: Future[None] | None = None
         self._writer = Writer(self.temp_path, version=Writer.VERSION_LATEST,
                               storage_plugin=plugin)
-        self._writer.open()
+        self._run(self._writer.open)
         self._connections: dict[str, object] = {}
         self.counts: dict[str, int] = {}
         self.closed = False
+
+    def _run(self, function: Callable[..., Any], *args: Any) -> Any:
+        # Run on the worker thread and wait; raises what the call raised.
+        return self._worker.submit(function, *args).result()
+
+    def _check_pending(self) -> None:
+        if self._pending is not None and self._pending.done():
+            error = self._pending.exception()
+            self._pending = None
+            if error is not None:
+                raise BagError(f'writing to {self.temp_path} failed: {error}') from error
 
     @property
     def topics(self) -> dict[str, str]:
@@ -212,8 +230,9 @@ class BagWriter:
             known = [c.msgtype for c in self._connections.values()] + [msgtype]
             self._typestore = make_typestore(known)
         try:
-            self._connections[topic] = self._writer.add_connection(
-                topic, msgtype, typestore=self._typestore)
+            self._connections[topic] = self._run(
+                partial(self._writer.add_connection, topic, msgtype,
+                        typestore=self._typestore))
         except WriterError as error:
             raise BagError(str(error)) from error
         self.counts[topic] = 0
@@ -238,14 +257,20 @@ class BagWriter:
             connection = self._connections[topic]
         except KeyError:
             raise BagError(f'topic {topic} was not added') from None
-        self._writer.write(connection, int(timestamp), bytes(data))
+        self._check_pending()
+        self._pending = self._worker.submit(self._writer.write, connection, int(timestamp),
+                                            bytes(data))
         self.counts[topic] += 1
 
     def close(self) -> Path:
         """Finish the bag and move it to its final path; return that path."""
         if not self.closed:
             self.closed = True
-            self._writer.close()
+            try:
+                self._run(self._writer.close)  # after every queued write
+            finally:
+                self._worker.shutdown()
+            self._check_pending()
             os.replace(self.temp_path, self.path)
         return self.path
 
@@ -254,8 +279,11 @@ class BagWriter:
         if not self.closed:
             self.closed = True
             try:
-                self._writer.close()
+                self._run(self._writer.close)
+            except Exception:  # discarding anyway: a failing close changes nothing
+                pass
             finally:
+                self._worker.shutdown()
                 shutil.rmtree(self.temp_path, ignore_errors=True)
 
     def __enter__(self) -> BagWriter:

@@ -1,0 +1,152 @@
+"""
+vsa_bag_play: publish a rosbag2 bag's messages at their recorded timing, without ros2cli.
+
+Usage::
+
+    vsa_bag_play session1                 # as recorded
+    vsa_bag_play session1 --rate 4 --topics /joint_states
+
+The stored serialized bytes are published unchanged (``Publisher.publish(bytes)``), each at
+``start + (t - t_first) / rate`` on the monotonic clock, where t are the bag's receive stamps.
+Before the first message the player waits ``--delay`` seconds so subscribers can discover it.
+
+Exit codes: 0 played, 1 the bag could not be read, 2 usage.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import threading
+import time
+from typing import Any, Callable, Sequence
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from vsa_ros.io.bags import bag_topics, BagError, read_bag
+from vsa_ros.tools.bag_record import message_class
+
+
+class BagPlayer:
+    """
+    Publish a bag's messages on a node at the recorded timing.
+
+    Parameters
+    ----------
+    node : Node
+        The node that publishes.
+    path : str
+        Bag directory.
+    rate : float
+        Speed factor (> 0): 2 plays twice as fast.
+    topics : sequence of str, optional
+        Only these topics (all if None).
+    depth : int
+        Publisher queue depth.
+
+    """
+
+    def __init__(self, node: Node, path: str, rate: float = 1.0,
+                 topics: Sequence[str] | None = None, depth: int = 1000) -> None:
+        if not rate > 0.0:
+            raise ValueError(f'rate must be > 0, got {rate!r}')
+        self.node = node
+        self.path = path
+        self.rate = float(rate)
+        available = bag_topics(path)
+        if topics is not None:
+            missing = [t for t in topics if t not in available]
+            if missing:
+                raise BagError(f'bag {path} has no topic {missing}; it has {sorted(available)}')
+            available = {t: available[t] for t in topics}
+        self.topics = available
+        qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
+        self.publishers = {topic: node.create_publisher(message_class(msgtype), topic, qos)
+                           for topic, (msgtype, _) in available.items()}
+        self.published = 0
+
+    def play(self, stop: threading.Event | None = None,
+             clock: Callable[[], float] = time.monotonic,
+             sleep: Callable[[float], None] = time.sleep) -> int:
+        """
+        Publish every message at its time; return how many were published.
+
+        Parameters
+        ----------
+        stop : threading.Event, optional
+            Set it to stop early.
+        clock, sleep : callable
+            Monotonic clock [s] and sleep function.
+
+        """
+        start = None
+        first = None
+        for message in read_bag(self.path, list(self.topics)):
+            if (stop is not None and stop.is_set()) or not self.node.context.ok():
+                break  # asked to stop, or Ctrl-C shut the context down
+            if start is None:
+                start, first = clock(), message.timestamp
+            due = start + (message.timestamp - first) * 1e-9 / self.rate
+            while True:
+                remaining = due - clock()
+                if remaining <= 0.0:
+                    break
+                if stop is not None and stop.wait(min(remaining, 0.1)):
+                    return self.published
+                elif stop is None:
+                    sleep(remaining)
+            if not self.node.context.ok():
+                break
+            self.publishers[message.topic].publish(message.data)
+            self.published += 1
+        return self.published
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Return the command-line parser."""
+    parser = argparse.ArgumentParser(
+        prog='vsa_bag_play', description='Publish a rosbag2 bag at its recorded timing.')
+    parser.add_argument('bag', help='bag directory')
+    parser.add_argument('-r', '--rate', type=float, default=1.0,
+                        help='speed factor, > 0 (default 1: as recorded)')
+    parser.add_argument('--topics', nargs='+', default=None, help='only these topics')
+    parser.add_argument('--delay', type=float, default=1.0,
+                        help='seconds to wait before the first message, for discovery')
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Play a bag once."""
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    ros_args: list[Any] = []
+    if '--ros-args' in args_list:
+        index = args_list.index('--ros-args')
+        args_list, ros_args = args_list[:index], args_list[index:]
+    args = build_parser().parse_args(args_list)
+    if not args.rate > 0.0 or args.delay < 0.0:
+        print('vsa_bag_play: --rate must be > 0 and --delay >= 0', file=sys.stderr)
+        return 2
+    rclpy.init(args=['vsa_bag_play', *ros_args])
+    node = rclpy.create_node('vsa_bag_play')
+    status = 0
+    try:
+        player = BagPlayer(node, args.bag, rate=args.rate, topics=args.topics)
+        time.sleep(args.delay)
+        count = player.play()
+        print(f'vsa_bag_play: published {count} messages from {args.bag}')
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except BagError as error:
+        print(f'vsa_bag_play: {error}', file=sys.stderr)
+        status = 1
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
+if __name__ == '__main__':
+    sys.exit(main())
