@@ -392,3 +392,19 @@ def test_trajectory_branch_guard_tries_more_starts_and_keeps_the_nearest():
     assert all(p.n_starts == 6 for p in guarded[1:])
     assert all(p.n_starts == 1 for p in plain)
     assert guarded.max_joint_step < 0.05 and plain.max_joint_step < 0.05
+
+
+@pytest.mark.parametrize('lengths', [[0.2, 0.15], [0.2, 0.15, 0.1], [0.08] * 6])
+def test_other_arms_reach_targets_made_from_their_own_configurations(lengths):
+    arm = PlanarArm(lengths)
+    n = arm.n_joints
+    rng = np.random.default_rng(n)
+    for _ in range(5):
+        q = rng.uniform(-2.5, 2.5, n)
+        k = rng.uniform(1.0, 12.0, n)
+        position, stiffness = arm.fk(q), arm.cartesian_stiffness(q, k)
+        target = (stiffness[0, 0], stiffness[1, 1])
+        result = shape_stiffness(arm, position, target, q0=np.full(n, 0.5))
+        assert result.success, result.message
+        error, norm = check_solution(result, arm, position, target, (1.0, 1.0))
+        assert error <= 1e-6 and norm <= 1e-6
