@@ -35,7 +35,7 @@ from collections.abc import Sequence
 import contextlib
 import dataclasses
 import math
-from typing import Any, Iterator, Protocol
+from typing import Any, Callable, Iterator, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -43,9 +43,11 @@ import numpy.typing as npt
 from vsa_ros.core.kinematics import PlanarArm
 from vsa_ros.core.qbmove_model import QbmoveModel, SpringParameters
 from vsa_ros.sim.perturber import Perturber
+from vsa_ros.sim.qbmove_board import BoardConfig, CYCLE_TIME, QbmoveBoard
 from vsa_ros.sim.qbmove_physics import QbmovePhysics, QbmovePhysicsParams, SpringParams
 
-__all__ = ['DEFAULT_LINK_INERTIA', 'SimulatedArm', 'asymmetric_springs', 'motor_positions_for']
+__all__ = ['CoupledBoard', 'DEFAULT_LINK_INERTIA', 'SimulatedArm', 'asymmetric_springs',
+           'motor_positions_for']
 
 
 class _Steppable(Protocol):
@@ -107,6 +109,32 @@ def motor_positions_for(springs: tuple[SpringParams, SpringParams], position: fl
     return float(result.q1), float(result.q2)
 
 
+class CoupledBoard(QbmoveBoard):
+    """
+    A simulated qbmove board that runs a hook at the start of each 1 ms firmware cycle.
+
+    The hook lets `SimulatedArm` update the shaft loads at the boards' own rate when a pty bus
+    steps the boards in its physics thread (`SimulatedArm.attach_to_board_cycles`).
+
+    Parameters
+    ----------
+    config : BoardConfig, optional
+        As for `QbmoveBoard`.
+
+    """
+
+    def __init__(self, config: BoardConfig | None = None) -> None:
+        super().__init__(config)
+        self.cycle_hook: Callable[[], None] | None = None
+
+    def cycle(self) -> None:
+        """Run the hook (if any), then one firmware cycle and the physics."""
+        hook = self.cycle_hook
+        if hook is not None:
+            hook()
+        super().cycle()
+
+
 class SimulatedArm:
     """
     Planar arm whose joints are the shafts of simulated qbmoves.
@@ -146,6 +174,8 @@ class SimulatedArm:
         self.time = 0.0
         self.applied_force = np.zeros(2)
         self.contact_force = np.zeros(2)
+        self.total_force = np.zeros(2)
+        self._attached = False
         self._perturbing = False
         self._perturb_start = 0.0
 
@@ -225,7 +255,7 @@ class SimulatedArm:
         k = np.broadcast_to(np.asarray(joint_stiffness, dtype=float), (self.n_joints,))
         if not np.all(np.isfinite(k)) or not np.all(k > 0.0):
             raise ValueError('joint_stiffness must be finite and > 0 [N*m/rad]')
-        with self._locked():
+        with self.locked():
             for physics, position, stiffness in zip(self.physics, q, k):
                 q1, q2 = motor_positions_for(physics.params.springs, float(position),
                                              float(stiffness))
@@ -235,7 +265,8 @@ class SimulatedArm:
     # -- state ------------------------------------------------------------------------------
 
     @contextlib.contextmanager
-    def _locked(self) -> Iterator[None]:
+    def locked(self) -> Iterator[None]:
+        """Hold every lock in ``locks`` (in order) for a consistent view of the boards."""
         with contextlib.ExitStack() as stack:
             for lock in self.locks:
                 stack.enter_context(lock)
@@ -258,22 +289,22 @@ class SimulatedArm:
 
     def true_joint_stiffness(self) -> FloatArray:
         """Return each board's true spring stiffness (eq. 5) [N*m/rad], shape (n_joints,)."""
-        with self._locked():
+        with self.locked():
             return np.array([p.stiffness for p in self.physics])
 
     def ee_position(self) -> FloatArray:
         """Return the true EE position (eq. 7-8) [m], shape (2,)."""
-        with self._locked():
+        with self.locked():
             return self.kinematics.fk(self.joint_positions)
 
     def ee_orientation(self) -> float:
         """Return the true EE orientation (eq. 9) [rad]."""
-        with self._locked():
+        with self.locked():
             return self.kinematics.orientation(self.joint_positions)
 
     def ee_velocity(self) -> FloatArray:
         """Return the true EE velocity J(x) x' [m/s], shape (2,)."""
-        with self._locked():
+        with self.locked():
             return self.kinematics.jacobian(self.joint_positions) @ self.joint_velocities
 
     def true_cartesian_stiffness(self) -> FloatArray:
@@ -286,7 +317,7 @@ class SimulatedArm:
             K_c [N/m].
 
         """
-        with self._locked():
+        with self.locked():
             q = self.joint_positions
             k = np.array([p.stiffness for p in self.physics])
         return self.kinematics.cartesian_stiffness(q, k)
@@ -316,9 +347,44 @@ class SimulatedArm:
 
     # -- dynamics ---------------------------------------------------------------------------
 
+    def update_loads(self) -> FloatArray:
+        """
+        Set every shaft's external torque J(x)^T F from the present state (no time step).
+
+        F is the applied force plus, while perturbing, the perturber's contact force at
+        ``self.time``. Called at the start of each step (by `step`, or by the first joint's
+        `CoupledBoard` when a pty bus steps the boards).
+
+        Returns
+        -------
+        ndarray, shape (2,)
+            Total force applied to the EE [N].
+
+        """
+        q = np.array([p.shaft_position for p in self.physics])
+        jac = self.kinematics.jacobian(q)
+        force = self.applied_force.copy()
+        if self._perturbing and self.perturber is not None:
+            ee = self.kinematics.fk(q)
+            ee_velocity = jac @ np.array([p.shaft_velocity for p in self.physics])
+            self.contact_force = self.perturber.contact_force(
+                self.time - self._perturb_start, ee, ee_velocity)
+            force += self.contact_force
+        else:
+            self.contact_force = np.zeros(2)
+        # Statics of the serial chain: tau_ext = J^T F.
+        torques = jac.T @ force
+        for physics, torque in zip(self.physics, torques):
+            physics.external_torque = float(torque)
+        self.total_force = force
+        return force
+
     def step(self, dt: float = DEFAULT_DT) -> FloatArray:
         """
         Advance the coupled arm and boards by dt.
+
+        Boards (`QbmoveBoard`) run one firmware cycle per whole millisecond, so dt should be a
+        multiple of 1 ms for them; bare physics take any dt.
 
         Parameters
         ----------
@@ -330,28 +396,50 @@ class SimulatedArm:
         ndarray, shape (2,)
             Total force applied to the EE over this step [N] (applied force plus contact).
 
+        Raises
+        ------
+        RuntimeError
+            When the arm is attached to its boards' cycles (`attach_to_board_cycles`): then
+            whoever steps the boards steps the arm.
+
         """
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f'dt must be finite and > 0, got {dt!r}')
-        with self._locked():
-            q = self.joint_positions
-            jac = self.kinematics.jacobian(q)
-            force = self.applied_force.copy()
-            if self._perturbing and self.perturber is not None:
-                ee = self.kinematics.fk(q)
-                ee_velocity = jac @ self.joint_velocities
-                self.contact_force = self.perturber.contact_force(
-                    self.time - self._perturb_start, ee, ee_velocity)
-                force += self.contact_force
-            else:
-                self.contact_force = np.zeros(2)
-            # Statics of the serial chain: tau_ext = J^T F.
-            torques = jac.T @ force
-            for board, physics, torque in zip(self.boards, self.physics, torques):
-                physics.external_torque = float(torque)
+        if self._attached:
+            raise RuntimeError("the arm is attached to its boards' cycles: step the boards")
+        with self.locked():
+            force = self.update_loads()
+            for board in self.boards:
                 board.step(dt)
             self.time += dt
         return force
+
+    def attach_to_board_cycles(self) -> None:
+        """
+        Let the boards drive the arm: the first joint's board updates the loads every cycle.
+
+        For boards stepped elsewhere (a `PtyBus` physics thread steps every board at 1 kHz):
+        joint 0 must be a `CoupledBoard`; at the start of each of its 1 ms cycles the arm
+        updates every shaft's load (`update_loads`) and advances its time by 1 ms. The bus
+        holds each port's lock while it cycles that port's boards.
+
+        """
+        first = self.boards[0]
+        if not isinstance(first, CoupledBoard):
+            raise TypeError('attach_to_board_cycles needs a CoupledBoard as joint 0')
+        first.cycle_hook = self._on_board_cycle
+        self._attached = True
+
+    def detach_from_board_cycles(self) -> None:
+        """Undo `attach_to_board_cycles`."""
+        first = self.boards[0]
+        if isinstance(first, CoupledBoard):
+            first.cycle_hook = None
+        self._attached = False
+
+    def _on_board_cycle(self) -> None:
+        self.update_loads()
+        self.time += CYCLE_TIME
 
     def run(self, duration: float, dt: float = DEFAULT_DT) -> None:
         """

@@ -1,0 +1,214 @@
+"""
+In-process tests of vsa_sim: boards on ptys, true stiffness, perturbation, and the key check.
+
+The key check is the issue's: perturbing the simulated arm at a known configuration, the
+stiffness_estimator node's estimate is within 5 % of the simulator's true K_c.
+"""
+
+import contextlib
+import json
+import math
+import os
+import threading
+import time
+
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+import numpy as np
+import pytest
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+import serial
+from std_srvs.srv import SetBool
+from vsa_interfaces.msg import CartesianStiffness
+
+from vsa_ros.core import qbmove_protocol as proto
+from vsa_ros.nodes.stiffness_estimator_node import StiffnessEstimatorNode
+from vsa_ros.sim.vsa_sim_node import VsaSimNode
+
+# The article's initial configuration of case T2-4 (method.md, Table 2) [rad]; its EE is at the
+# case's desired point (0.2125, 0.2198) m.
+Q_T24 = np.array([0.3224, 0.0336, 0.3768, 1.3664])
+
+
+@contextlib.contextmanager
+def spinning(executor):
+    """Spin the executor in a thread; shut it down and join the thread afterwards."""
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        executor.shutdown(timeout_sec=2.0)
+        thread.join(timeout=5.0)
+        assert not thread.is_alive()
+
+
+def wait_for(predicate, timeout=10.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.01)
+    return predicate()
+
+
+def eq10_stiffness(q, k, link=0.1):
+    """Eq. 7-8 Jacobian in closed form, then eq. 10 K_c = (J K^-1 J^T)^-1."""
+    phi = np.cumsum(q)
+    jac = np.zeros((2, len(q)))
+    for i in range(len(q)):
+        jac[0, i] = -np.sum(link * np.sin(phi[i:]))
+        jac[1, i] = np.sum(link * np.cos(phi[i:]))
+    return np.linalg.inv(jac @ np.diag(1.0 / np.asarray(k)) @ jac.T)
+
+
+def relative_frobenius(reference, value):
+    return float(np.linalg.norm(value - reference) / np.linalg.norm(reference))
+
+
+def major_axis_angle(k):
+    return 0.5 * math.atan2(2.0 * k[0, 1], k[0, 0] - k[1, 1])
+
+
+def sim_threads():
+    return [t for t in threading.enumerate()
+            if t.name == 'qbmove-physics' or t.name.startswith('pty-')]
+
+
+def test_boards_on_ptys_answer_and_shut_down_cleanly(ros_context, tmp_path):
+    ports_file = tmp_path / 'out' / 'ports.json'
+    link_dir = tmp_path / 'links'
+    node = VsaSimNode(context=ros_context, parameter_overrides=[
+        Parameter('n_boards', value=3), Parameter('board_ids', value=[3, 7, 9]),
+        Parameter('link_dir', value=str(link_dir)),
+        Parameter('ports_file', value=str(ports_file))])
+    try:
+        content = json.loads(ports_file.read_text())
+        assert [p['board_ids'] for p in content['ports']] == [[3], [7], [9]]
+        assert content['link_lengths'] == [0.1, 0.1, 0.1]
+        for info in content['ports']:
+            assert os.path.dirname(info['path']) == str(link_dir)
+            assert os.path.realpath(info['path']) == info['device_path']
+            assert info['device_path'].startswith('/dev/pts/')
+        # The board behind the second port answers a PING with its own ID (protocol §2).
+        with serial.Serial(content['ports'][1]['path'], 2_000_000, timeout=0.5) as port:
+            port.write(proto.encode_ping(7))
+            parser = proto.FrameParser()
+            frames = []
+            deadline = time.monotonic() + 2.0
+            while not frames and time.monotonic() < deadline:
+                frames = parser.feed(port.read(64))
+            assert frames and proto.decode_ping(frames[0]) == 7
+        assert len(sim_threads()) == 4  # one physics thread, one reader per port
+    finally:
+        node.destroy_node()
+    assert sim_threads() == []
+    assert not ports_file.exists()
+    assert not any(os.path.lexists(p['path']) for p in content['ports'])
+
+
+def test_one_bus_and_parameter_refusal(ros_context):
+    node = VsaSimNode(context=ros_context, parameter_overrides=[
+        Parameter('n_boards', value=2), Parameter('one_bus', value=True)])
+    try:
+        assert [p['board_ids'] for p in node.ports_info] == [[1, 2]]
+    finally:
+        node.destroy_node()
+    for name, value in (('board_ids', [1, 1, 2, 3]), ('asymmetry', [0.1, 0.2]),
+                        ('initial_stiffness', [-1.0] * 4), ('force_bias', [0.1])):
+        with pytest.raises(ValueError, match=name):
+            VsaSimNode(context=ros_context,
+                       parameter_overrides=[Parameter(name, value=value)])
+    assert sim_threads() == []
+
+
+def test_true_stiffness_and_perturbation_topics(ros_context, ros_executor):
+    k = [6.0, 8.0, 10.0, 12.0]
+    sim = VsaSimNode(context=ros_context, parameter_overrides=[
+        Parameter('initial_stiffness', value=k), Parameter('publish_rate', value=100.0),
+        Parameter('true_stiffness_rate', value=20.0)])
+    io = Node('sim_test_io', context=ros_context)
+    truths, poses, wrenches = [], [], []
+    io.create_subscription(CartesianStiffness, 'true_stiffness', truths.append, 10)
+    io.create_subscription(PoseStamped, 'pose', poses.append, 1000)
+    io.create_subscription(WrenchStamped, 'wrench', wrenches.append, 1000)
+    client = io.create_client(SetBool, 'vsa_sim/perturb')
+    ros_executor.add_node(sim)
+    ros_executor.add_node(io)
+    with spinning(ros_executor):
+        assert wait_for(lambda: len(truths) >= 2)
+        truth = truths[-1]
+        assert truth.source == 'true'
+        np.testing.assert_allclose([[truth.k11, truth.k12], [truth.k12, truth.k22]],
+                                   eq10_stiffness(Q_T24, k), rtol=1e-6)
+        time.sleep(0.2)
+        assert poses == [] and wrenches == []  # nothing while not perturbing
+        assert client.wait_for_service(timeout_sec=5.0)
+        future = client.call_async(SetBool.Request(data=True))
+        assert wait_for(future.done) and future.result().success
+        assert wait_for(lambda: len(poses) >= 150, 10.0)
+        future = client.call_async(SetBool.Request(data=False))
+        assert wait_for(future.done) and future.result().success
+        time.sleep(0.1)
+        count = len(poses)
+        time.sleep(0.3)
+        assert len(poses) == count  # stopped
+    positions = np.array([[p.pose.position.x, p.pose.position.y] for p in poses])
+    centre = np.array([0.2125, 0.2198])  # fk(Q_T24), the article's T2-4 target
+    # The EE follows the perturber within 1 cm each way (the node's default amplitude) plus
+    # the contact's lag (a few N over 1e4 N/m).
+    assert np.max(np.abs(positions - centre)) < 0.0105
+    assert np.all(np.ptp(positions, axis=0) > 0.002)
+    # Pose and wrench of a sample share one stamp, so the estimator can pair them exactly.
+    pose_stamps = {(p.header.stamp.sec, p.header.stamp.nanosec) for p in poses}
+    wrench_stamps = {(w.header.stamp.sec, w.header.stamp.nanosec) for w in wrenches}
+    assert len(pose_stamps & wrench_stamps) >= 0.95 * len(poses)
+    forces = np.array([[w.wrench.force.x, w.wrench.force.y] for w in wrenches])
+    assert np.all(np.isfinite(forces)) and np.max(np.abs(forces)) < 20.0
+
+
+@pytest.mark.slow
+def test_estimate_within_5_percent_of_true_stiffness(ros_context, ros_executor):
+    # The issue's key test: the whole chain of simulated boards at a known configuration,
+    # perturbed at most 1 cm each way, estimated by the stiffness_estimator node.
+    k = [12.0, 12.0, 12.0, 12.0]
+    sim = VsaSimNode(context=ros_context, parameter_overrides=[
+        Parameter('initial_positions', value=list(Q_T24)),
+        Parameter('initial_stiffness', value=k), Parameter('seed', value=3)])
+    estimator = StiffnessEstimatorNode(context=ros_context, parameter_overrides=[
+        Parameter('window', value=0), Parameter('min_samples', value=200),
+        Parameter('publish_rate', value=2.0)])
+    io = Node('key_test_io', context=ros_context)
+    estimates, truths = [], []
+    io.create_subscription(CartesianStiffness, 'estimated_stiffness', estimates.append, 10)
+    io.create_subscription(CartesianStiffness, 'true_stiffness', truths.append, 100)
+    client = io.create_client(SetBool, 'vsa_sim/perturb')
+    for node in (sim, estimator, io):
+        ros_executor.add_node(node)
+    k_true = eq10_stiffness(Q_T24, k)  # unloaded equilibrium: joint stiffness as placed
+    with spinning(ros_executor):
+        assert client.wait_for_service(timeout_sec=5.0)
+        future = client.call_async(SetBool.Request(data=True))
+        assert wait_for(future.done) and future.result().success
+        start = len(truths)
+        time.sleep(7.0)
+        assert wait_for(lambda: estimates and estimates[-1].n_samples >= 600, 10.0)
+        final = estimates[-1]
+        during = truths[start:]
+    estimate = np.array([[final.k11, final.k12], [final.k12, final.k22]])
+    error = relative_frobenius(k_true, estimate)
+    angle = math.degrees(abs(major_axis_angle(estimate) - major_axis_angle(k_true)))
+    print(f'\nestimate {estimate.round(1).tolist()} N/m vs true {k_true.round(1).tolist()} N/m: '
+          f'{100 * error:.2f} % (Frobenius), orientation {angle:.2f} deg, '
+          f'{final.n_samples} samples, residual {final.residual_rms:.3f} N')
+    assert error < 0.05
+    assert angle < 3.0
+    assert final.orientation_error_deg != final.orientation_error_deg  # NaN: no commanded
+    # Also within 5 % of the simulator's true K_c averaged over the run (the springs stiffen
+    # slightly as the perturbation deflects them).
+    mean_true = np.mean([[[m.k11, m.k12], [m.k12, m.k22]] for m in during], axis=0)
+    assert relative_frobenius(mean_true, estimate) < 0.05
+    # The reported standard errors are positive and small next to the 5 % budget.
+    std = np.array([final.std_k11, final.std_k12, final.std_k22])
+    assert np.all(std > 0) and np.all(std < 0.01 * np.linalg.norm(k_true))
+    assert final.r_squared > 0.95

@@ -1,0 +1,366 @@
+"""
+vsa_sim: simulated hardware for the whole pipeline (architecture.md, nodes table).
+
+N simulated qbmove boards (vsa_ros/sim/qbmove_board.py) are served on pseudo-terminals
+(vsa_ros/sim/pty_bus.py) so qbmove_driver opens them like USB ports; their shafts are the joints
+of the planar arm (vsa_ros/sim/arm.py), and a perturbing robot with an F/T sensor
+(vsa_ros/sim/perturber.py) can push the end effector for the verification experiment
+(method.md eq. 16-21). The bus's physics thread steps every board at 1 kHz in real time; the first
+joint's board updates the arm's loads (J^T F) at the start of each of its cycles.
+
+Publishes
+    ``wrench`` (geometry_msgs/WrenchStamped, while perturbing): the F/T reading of the force the
+    perturber applies *to* the end effector, in ``frame_id`` (the arm's base frame) [N, N*m],
+    with the sensor's noise and constant bias;
+    ``pose`` (geometry_msgs/PoseStamped, while perturbing): the end effector's true pose, with
+    the same stamp as the wrench it goes with;
+    ``true_stiffness`` (vsa_interfaces/CartesianStiffness, source "true"): eq. 10 at the
+    boards' true shaft angles and spring stiffnesses, for verification.
+Services
+    ``~/perturb`` (std_srvs/SetBool): start (true) or stop (false) the perturbation. Starting
+    centres the random motion on the end effector's present position.
+Ports
+    The pty paths are logged, printed to stdout as one JSON line by ``main()``, and written to
+    ``ports_file`` (JSON) when set; the file is removed at shutdown.
+
+Joint angles are the boards' shaft angles in the firmware's internal frame (before the FW-ADV
+sign quirk the board applies on the wire).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import tempfile
+from typing import Any
+
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+import numpy as np
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+)
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_srvs.srv import SetBool
+from vsa_interfaces.msg import CartesianStiffness
+
+from vsa_ros.core.kinematics import SingularConfigurationError
+from vsa_ros.nodes.conversions import make_cartesian_stiffness, make_pose, make_wrench
+from vsa_ros.sim.arm import (
+    asymmetric_springs,
+    CoupledBoard,
+    DEFAULT_LINK_INERTIA,
+    motor_positions_for,
+    SimulatedArm,
+)
+from vsa_ros.sim.perturber import (
+    ARTICLE_AMPLITUDE,
+    ContactModel,
+    ForceTorqueSensor,
+    Perturber,
+    RandomPerturbation,
+)
+from vsa_ros.sim.pty_bus import PtyBus
+from vsa_ros.sim.qbmove_board import BoardConfig
+from vsa_ros.sim.qbmove_physics import QbmovePhysicsParams
+
+#: Default joint positions [rad] (the article's initial configuration of case T2-4) for 4 joints.
+DEFAULT_POSITIONS_4 = (0.3224, 0.0336, 0.3768, 1.3664)
+#: Default joint stiffness [N*m/rad], the article's initial joint stiffness (method.md).
+DEFAULT_STIFFNESS = 5.0
+
+
+def _range(low: float, high: float) -> dict[str, Any]:
+    return {'floating_point_range': [FloatingPointRange(from_value=low, to_value=high,
+                                                        step=0.0)]}
+
+
+def _int_range(low: int, high: int) -> dict[str, Any]:
+    return {'integer_range': [IntegerRange(from_value=low, to_value=high, step=1)]}
+
+
+class VsaSimNode(Node):
+    """
+    Simulated qbmove boards on ptys, the arm they form and the perturbing robot.
+
+    Parameters
+    ----------
+    **kwargs
+        Passed to rclpy's Node (``context=``, ``parameter_overrides=``, ...).
+
+    Raises
+    ------
+    ValueError
+        On an invalid parameter value, naming the parameter.
+
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('vsa_sim', **kwargs)
+        self._bus: PtyBus | None = None
+        self._ports_file = ''
+        p = self._declare_parameters()
+        self._params = p
+        n = p['n_boards']
+
+        boards = []
+        for i in range(n):
+            springs = asymmetric_springs(p['asymmetry'][i])
+            physics = QbmovePhysicsParams(springs=springs, shaft_inertia=p['link_inertia'])
+            motors = motor_positions_for(springs, p['initial_positions'][i],
+                                         p['initial_stiffness'][i])
+            boards.append(CoupledBoard(BoardConfig(
+                device_id=p['board_ids'][i], flavor=p['flavor'], motor_positions=motors,
+                physics=physics, seed=p['seed'] + i)))
+        self.arm = SimulatedArm(boards, [p['link_length']] * n)
+        self._sensor = ForceTorqueSensor(
+            force_noise_std=p['force_noise_std'], torque_noise_std=p['torque_noise_std'],
+            force_bias=p['force_bias'] or None, bias_std=p['bias_std'], seed=p['seed'])
+        self._contact = ContactModel(p['contact_stiffness'], p['contact_damping'])
+        self._perturbation_count = 0
+
+        link_dir = p['link_dir'] or None
+        if link_dir is not None:
+            os.makedirs(link_dir, exist_ok=True)
+        self._bus = PtyBus(link_dir=link_dir)
+        try:
+            groups = [boards] if p['one_bus'] else [[b] for b in boards]
+            self.ports_info = []
+            for index, group in enumerate(groups):
+                port = self._bus.add_port(group, name=f'qbmove{index}')
+                self.ports_info.append({'path': port.path, 'device_path': port.device_path,
+                                        'board_ids': [b.device_id for b in group]})
+            self.arm.locks = [port.lock for port in self._bus.ports]
+            self.arm.attach_to_board_cycles()
+            self._bus.start()
+            self._write_ports_file(p['ports_file'])
+        except BaseException:
+            # Never leave threads or ptys behind a failed construction.
+            self._bus.stop()
+            self._bus = None
+            raise
+        for info in self.ports_info:
+            self.get_logger().info(f'boards {info["board_ids"]} on {info["path"]} '
+                                   f'({info["device_path"]})')
+
+        self._wrench_pub = self.create_publisher(WrenchStamped, 'wrench', 100)
+        self._pose_pub = self.create_publisher(PoseStamped, 'pose', 100)
+        self._true_pub = self.create_publisher(CartesianStiffness, 'true_stiffness', 10)
+        self.create_service(SetBool, '~/perturb', self._on_perturb)
+        self.create_timer(1.0 / p['publish_rate'], self._on_sample)
+        self.create_timer(1.0 / p['true_stiffness_rate'], self._on_true_stiffness)
+        if p['perturb_on_start']:
+            self.start_perturbation()
+
+    # -- parameters -------------------------------------------------------------------------
+
+    def _declare_parameters(self) -> dict[str, Any]:
+        t = ParameterType
+        specs: list[tuple[str, Any, int, str, dict[str, Any]]] = [
+            ('n_boards', 4, t.PARAMETER_INTEGER, 'number of boards = arm joints',
+             _int_range(1, 16)),
+            ('board_ids', Parameter.Type.INTEGER_ARRAY, t.PARAMETER_INTEGER_ARRAY,
+             'device ID of each board, 1..255; unset: 1..n_boards', {}),
+            ('asymmetry', Parameter.Type.DOUBLE_ARRAY, t.PARAMETER_DOUBLE_ARRAY,
+             'per board, relative spring k difference: k(1 + a), k(1 - a); unset: 0', {}),
+            ('seed', 0, t.PARAMETER_INTEGER, 'seed of the noise, bias and perturbation',
+             _int_range(0, 2**31 - 1)),
+            ('flavor', 'ADV', t.PARAMETER_STRING, "board firmware: 'ADV' or 'MMP'", {}),
+            ('link_dir', '', t.PARAMETER_STRING,
+             'directory of the pty symlinks qbmove<N>; empty: a private temporary one', {}),
+            ('one_bus', False, t.PARAMETER_BOOL,
+             'all boards on one pty (an RS-485 chain) instead of one pty per board', {}),
+            ('ports_file', '', t.PARAMETER_STRING,
+             'write the pty paths to this JSON file; empty: do not', {}),
+            ('link_length', 0.1, t.PARAMETER_DOUBLE, 'length of every link [m]',
+             _range(1e-3, 10.0)),
+            ('link_inertia', DEFAULT_LINK_INERTIA, t.PARAMETER_DOUBLE,
+             'inertia lumped on each shaft [kg*m^2]', _range(1e-5, 10.0)),
+            ('initial_positions', Parameter.Type.DOUBLE_ARRAY, t.PARAMETER_DOUBLE_ARRAY,
+             'initial shaft angles [rad]; unset: the article T2-4 start (4 joints) or 0.3', {}),
+            ('initial_stiffness', Parameter.Type.DOUBLE_ARRAY, t.PARAMETER_DOUBLE_ARRAY,
+             'initial joint stiffness per board [N*m/rad]; unset: 5 (the article)', {}),
+            ('frame_id', 'base_link', t.PARAMETER_STRING, 'frame of wrench, pose, stiffness',
+             {}),
+            ('publish_rate', 200.0, t.PARAMETER_DOUBLE,
+             'wrench and pose rate while perturbing [Hz]', _range(1.0, 1000.0)),
+            ('true_stiffness_rate', 10.0, t.PARAMETER_DOUBLE, 'true_stiffness rate [Hz]',
+             _range(0.1, 1000.0)),
+            ('perturb_on_start', False, t.PARAMETER_BOOL, 'start perturbing at once', {}),
+            ('perturbation_amplitude', 0.01, t.PARAMETER_DOUBLE,
+             'largest excursion each way along X and Y [m]; the article: at most 0.015',
+             _range(1e-4, ARTICLE_AMPLITUDE)),
+            ('move_duration', 0.6, t.PARAMETER_DOUBLE,
+             'duration of one minimum-jerk move between random waypoints [s]',
+             _range(0.01, 100.0)),
+            ('dwell_duration', 0.2, t.PARAMETER_DOUBLE, 'hold at each waypoint [s]',
+             _range(0.0, 100.0)),
+            ('contact_stiffness', 1.0e4, t.PARAMETER_DOUBLE,
+             'perturber contact stiffness [N/m]', _range(10.0, 1.0e5)),
+            ('contact_damping', 10.0, t.PARAMETER_DOUBLE, 'perturber contact damping [N*s/m]',
+             _range(0.0, 1.0e3)),
+            ('force_noise_std', 0.05, t.PARAMETER_DOUBLE, 'F/T force noise per axis [N]',
+             _range(0.0, 10.0)),
+            ('torque_noise_std', 0.002, t.PARAMETER_DOUBLE, 'F/T torque noise per axis [N*m]',
+             _range(0.0, 1.0)),
+            ('force_bias', Parameter.Type.DOUBLE_ARRAY, t.PARAMETER_DOUBLE_ARRAY,
+             'F/T force bias (x, y, z) [N]; unset: drawn with bias_std', {}),
+            ('bias_std', 0.3, t.PARAMETER_DOUBLE, 'standard deviation of a drawn bias [N]',
+             _range(0.0, 10.0)),
+        ]
+        values: dict[str, Any] = {}
+        for name, default, type_, description, extra in specs:
+            descriptor = ParameterDescriptor(type=type_, description=description,
+                                             read_only=True, **extra)
+            values[name] = self.declare_parameter(name, default, descriptor).value
+        n = values['n_boards']
+
+        def per_board(name: str, default: list[Any]) -> list[Any]:
+            value = list(values[name] or [])
+            if not value:
+                return default
+            if len(value) != n:
+                raise ValueError(f'{name} must have n_boards = {n} values, got {len(value)}')
+            return value
+
+        values['board_ids'] = [int(v) for v in per_board('board_ids', list(range(1, n + 1)))]
+        ids = values['board_ids']
+        if not all(1 <= v <= 255 for v in ids) or len(set(ids)) != n:
+            raise ValueError(f'board_ids must be {n} distinct IDs in 1..255, got {ids}')
+        values['asymmetry'] = per_board('asymmetry', [0.0] * n)
+        if not all(math.isfinite(a) and -1.0 < a < 1.0 for a in values['asymmetry']):
+            raise ValueError(f'asymmetry must be in (-1, 1), got {values["asymmetry"]}')
+        default_q = list(DEFAULT_POSITIONS_4) if n == 4 else [0.3] * n
+        values['initial_positions'] = per_board('initial_positions', default_q)
+        if not all(math.isfinite(v) and abs(v) < math.pi for v in values['initial_positions']):
+            raise ValueError('initial_positions must be finite angles within +-pi [rad]')
+        values['initial_stiffness'] = per_board('initial_stiffness', [DEFAULT_STIFFNESS] * n)
+        if not all(math.isfinite(v) and v > 0 for v in values['initial_stiffness']):
+            raise ValueError('initial_stiffness must be positive [N*m/rad]')
+        if values['flavor'] not in ('ADV', 'MMP'):
+            raise ValueError(f"flavor must be 'ADV' or 'MMP', got {values['flavor']!r}")
+        bias = list(values['force_bias'] or [])
+        if bias and (len(bias) != 3 or not all(math.isfinite(v) for v in bias)):
+            raise ValueError(f'force_bias must be unset or 3 finite forces [N], got {bias}')
+        values['force_bias'] = bias
+        return values
+
+    def _write_ports_file(self, path: str) -> None:
+        if not path:
+            return
+        content = {'ports': self.ports_info, 'link_lengths': [self._params['link_length']] *
+                   self.arm.n_joints, 'frame_id': self._params['frame_id']}
+        directory = os.path.dirname(os.path.abspath(path))
+        os.makedirs(directory, exist_ok=True)
+        # Atomic: a reader polling for the file never sees it half written.
+        fd, tmp = tempfile.mkstemp(dir=directory, prefix='.vsa_sim_ports_')
+        with os.fdopen(fd, 'w') as stream:
+            json.dump(content, stream, indent=2)
+        os.replace(tmp, path)
+        self._ports_file = path
+
+    # -- perturbation -----------------------------------------------------------------------
+
+    @property
+    def perturbing(self) -> bool:
+        """Return whether the perturbation experiment runs."""
+        return self.arm.perturbing
+
+    def start_perturbation(self) -> None:
+        """Bring the perturber into contact, centred on the end effector's present position."""
+        p = self._params
+        with self.arm.locked():
+            centre = self.arm.kinematics.fk(self.arm.joint_positions)
+            motion = RandomPerturbation(
+                centre, amplitude=p['perturbation_amplitude'], move_duration=p['move_duration'],
+                dwell_duration=p['dwell_duration'], seed=p['seed'] + self._perturbation_count)
+            self._perturbation_count += 1
+            self.arm.perturber = Perturber(motion, self._contact, self._sensor)
+            self.arm.start_perturbation()
+        self.get_logger().info(f'perturbing around ({centre[0]:.4f}, {centre[1]:.4f}) m, '
+                               f'+-{p["perturbation_amplitude"]} m')
+
+    def stop_perturbation(self) -> None:
+        """Withdraw the perturber."""
+        with self.arm.locked():
+            self.arm.stop_perturbation()
+
+    def _on_perturb(self, request: SetBool.Request, response: SetBool.Response
+                    ) -> SetBool.Response:
+        if request.data:
+            if self.perturbing:
+                response.message = 'already perturbing'
+            else:
+                self.start_perturbation()
+                response.message = 'perturbation started'
+        else:
+            self.stop_perturbation()
+            response.message = 'perturbation stopped'
+        response.success = True
+        return response
+
+    # -- publishing -------------------------------------------------------------------------
+
+    def _on_sample(self) -> None:
+        if not self.perturbing:
+            return
+        with self.arm.locked():
+            q = self.arm.joint_positions
+            force = self.arm.contact_force.copy()
+        position = self.arm.kinematics.fk(q)
+        yaw = float(np.sum(q))
+        measured_force, measured_torque = self._sensor.measure(force)
+        stamp = self.get_clock().now().to_msg()
+        frame = self._params['frame_id']
+        self._pose_pub.publish(make_pose(stamp, frame, position, yaw))
+        self._wrench_pub.publish(make_wrench(stamp, frame, measured_force, measured_torque))
+
+    def _on_true_stiffness(self) -> None:
+        try:
+            matrix = self.arm.true_cartesian_stiffness()
+        except SingularConfigurationError as exc:
+            self.get_logger().warning(f'no true stiffness: {exc}', throttle_duration_sec=5.0)
+            return
+        self._true_pub.publish(make_cartesian_stiffness(
+            self.get_clock().now().to_msg(), self._params['frame_id'], matrix, 'true'))
+
+    # -- shutdown ---------------------------------------------------------------------------
+
+    def destroy_node(self) -> None:
+        """Stop the boards (threads, ptys, symlinks), remove the ports file, destroy the node."""
+        if self._bus is not None:
+            self._bus.stop()
+            self._bus = None
+        if self._ports_file and os.path.exists(self._ports_file):
+            os.unlink(self._ports_file)
+            self._ports_file = ''
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run vsa_sim until shutdown; print the pty paths as one JSON line on stdout."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = VsaSimNode()
+        # The user's (or a script's) way to find the ports: one JSON line on stdout.
+        sys.stdout.write(json.dumps({'ports': node.ports_info}) + '\n')
+        sys.stdout.flush()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
