@@ -1,7 +1,10 @@
 """Tests of the simulated VSA arm: statics through J^T F, true K_c, coupling with real boards."""
 
 import math
+import struct
+import zlib
 
+import matplotlib.image
 import numpy as np
 import pytest
 from scipy import optimize
@@ -11,6 +14,7 @@ from vsa_ros.sim.arm import asymmetric_springs, SimulatedArm
 from vsa_ros.sim.perturber import ContactModel, ForceTorqueSensor, Perturber, RandomPerturbation
 from vsa_ros.sim.qbmove_board import BoardConfig, QbmoveBoard
 from vsa_ros.sim.qbmove_physics import QbmovePhysicsParams
+from vsa_ros.tools import figures
 
 # The article's initial configuration of case T2-4 (method.md, Table 2) [rad].
 Q_T24 = np.array([0.3224, 0.0336, 0.3768, 1.3664])
@@ -202,3 +206,40 @@ def test_same_seed_same_run():
         arm.run(0.5)
         return arm.joint_positions
     np.testing.assert_array_equal(run(), run())
+
+
+def read_png_header(path):
+    """Return (width, height) from a PNG's IHDR after checking signature, CRC and IEND."""
+    data = open(path, 'rb').read()
+    assert data[:8] == b'\x89PNG\r\n\x1a\n'
+    length, kind = struct.unpack('>I4s', data[8:16])
+    assert kind == b'IHDR' and length == 13
+    (crc,) = struct.unpack('>I', data[16 + length:20 + length])
+    assert zlib.crc32(data[12:16 + length]) == crc
+    assert data[-12:] == b'\x00\x00\x00\x00IEND\xaeB`\x82'
+    return struct.unpack('>II', data[16:24])
+
+
+def test_fig10_forces_png_from_a_perturbation_run(tmp_path):
+    arm = SimulatedArm.create(joint_positions=Q_T24, joint_stiffness=12.0)
+    motion = RandomPerturbation(arm.ee_position(), amplitude=0.01, seed=0)
+    arm.perturber = Perturber(motion, ContactModel(), ForceTorqueSensor(seed=1))
+    record = arm.record_perturbation(2.0)
+    assert record.positions.shape == (400, 2) and record.forces.shape == (400, 2)
+    np.testing.assert_allclose(np.diff(record.times), 0.005, atol=1e-9)
+    estimate = estimate_stiffness(record.positions, record.forces)
+    path = figures.plot_forces(record.times, record.forces,
+                               estimate.predict_forces(record.positions),
+                               tmp_path / 'fig' / 'forces.png', title='Fig. 10',
+                               stiffness=estimate.matrix,
+                               reference=record.true_stiffness_start)
+    # 9 x 5.5 in at 120 dpi.
+    assert read_png_header(path) == (1080, 660)
+    image = matplotlib.image.imread(path)
+    assert image.shape[:2] == (660, 1080)
+    assert image[..., :3].std() > 0.05  # something is drawn, not a blank canvas
+    path = figures.plot_ellipses({'true': record.true_stiffness_start,
+                                  'estimated': estimate.matrix}, tmp_path / 'ellipses.png')
+    assert read_png_header(path) == (660, 660)
+    with pytest.raises(ValueError, match='estimated'):
+        figures.plot_forces(record.times, record.forces, record.forces[:-1], tmp_path / 'x.png')

@@ -46,8 +46,8 @@ from vsa_ros.sim.perturber import Perturber
 from vsa_ros.sim.qbmove_board import BoardConfig, CYCLE_TIME, QbmoveBoard
 from vsa_ros.sim.qbmove_physics import QbmovePhysics, QbmovePhysicsParams, SpringParams
 
-__all__ = ['CoupledBoard', 'DEFAULT_LINK_INERTIA', 'SimulatedArm', 'asymmetric_springs',
-           'motor_positions_for']
+__all__ = ['CoupledBoard', 'DEFAULT_LINK_INERTIA', 'PerturbationRecord', 'SimulatedArm',
+           'asymmetric_springs', 'motor_positions_for']
 
 
 class _Steppable(Protocol):
@@ -133,6 +133,39 @@ class CoupledBoard(QbmoveBoard):
         if hook is not None:
             hook()
         super().cycle()
+
+
+@dataclasses.dataclass(frozen=True)
+class PerturbationRecord:
+    """
+    Samples of one perturbation run (`SimulatedArm.record_perturbation`).
+
+    Attributes
+    ----------
+    times : ndarray, shape (N,)
+        Time since the perturbation started [s].
+    positions : ndarray, shape (N, 2)
+        EE positions [m].
+    forces : ndarray, shape (N, 2)
+        F/T readings of the force applied to the EE (noise and bias included) [N].
+    true_forces : ndarray, shape (N, 2)
+        True contact forces [N].
+    targets : ndarray, shape (N, 2)
+        Perturber targets [m].
+    true_stiffness : ndarray, shape (N, 2, 2)
+        True K_c (eq. 10 at the true spring states) at each sample [N/m].
+    true_stiffness_start : ndarray, shape (2, 2)
+        True K_c at the unloaded start [N/m].
+
+    """
+
+    times: FloatArray
+    positions: FloatArray
+    forces: FloatArray
+    true_forces: FloatArray
+    targets: FloatArray
+    true_stiffness: FloatArray
+    true_stiffness_start: FloatArray
 
 
 class SimulatedArm:
@@ -455,6 +488,53 @@ class SimulatedArm:
         """
         for _ in range(int(round(duration / dt))):
             self.step(dt)
+
+    def record_perturbation(self, duration: float, sample_period: float = 0.005,
+                            dt: float = DEFAULT_DT) -> PerturbationRecord:
+        """
+        Run the perturbation experiment for ``duration`` and record the F/T samples.
+
+        Starts the perturbation (the perturber must be set) unless it already runs, steps the
+        arm and samples the perturber's sensor every ``sample_period``.
+
+        Parameters
+        ----------
+        duration : float
+            Simulated time [s].
+        sample_period : float
+            Time between samples [s] (0.005 s: 200 Hz).
+        dt : float
+            Integration step [s].
+
+        Returns
+        -------
+        PerturbationRecord
+            The samples and the true K_c at the start.
+
+        """
+        if self.perturber is None:
+            raise ValueError('record_perturbation needs a perturber')
+        true_start = self.true_cartesian_stiffness()
+        if not self.perturbing:
+            self.start_perturbation()
+        every = max(1, int(round(sample_period / dt)))
+        samples = []
+        true_stiffness = []
+        for i in range(int(round(duration / dt))):
+            self.step(dt)
+            if i % every == every - 1:
+                samples.append(self.perturber.sample(
+                    self.perturbation_time, self.ee_position(), self.ee_orientation(),
+                    self.contact_force))
+                true_stiffness.append(self.true_cartesian_stiffness())
+        return PerturbationRecord(
+            times=np.array([s.time for s in samples]),
+            positions=np.array([s.ee_position for s in samples]),
+            forces=np.array([s.measured_force[:2] for s in samples]),
+            true_forces=np.array([s.force for s in samples]),
+            targets=np.array([s.target for s in samples]),
+            true_stiffness=np.array(true_stiffness),
+            true_stiffness_start=true_start)
 
     def physics_params(self) -> list[QbmovePhysicsParams]:
         """Return a copy of every board's physical parameters."""

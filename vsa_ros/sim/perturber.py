@@ -202,7 +202,8 @@ class ContactModel:
     The perturber is a stiff position-controlled robot: the force it applies to the EE is
     ``stiffness * (target - ee) + damping * (target_velocity - ee_velocity)``. The contact
     stiffness must be much larger than the arm's Cartesian stiffness so the EE follows the target
-    (the EE then deviates from the target by F / stiffness, about 0.2 mm for 4 N at 2e4 N/m).
+    (the EE then deviates from the target by F / stiffness, about 0.4 mm for 4 N at 1e4 N/m).
+    The defaults keep the coupled step of vsa_ros/sim/arm.py stable at 1 kHz (see there).
 
     Attributes
     ----------
@@ -213,8 +214,8 @@ class ContactModel:
 
     """
 
-    stiffness: float = 2.0e4
-    damping: float = 20.0
+    stiffness: float = 1.0e4
+    damping: float = 10.0
 
     def __post_init__(self) -> None:
         _positive(self.stiffness, 'stiffness')
