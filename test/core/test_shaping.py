@@ -58,6 +58,7 @@ def check_solution(result, arm, position, target, weights, coupling_weight=0.0):
     full_target = np.diag(target) if np.shape(target) == (2,) else np.asarray(target)
     norm = eq13_norm(stiffness, full_target, weights, coupling_weight)
     assert result.norm == pytest.approx(norm, rel=1e-6, abs=1e-12)
+    assert result.objective == result.norm
     assert result.position_error == pytest.approx(error, abs=1e-15)
     return error, norm
 

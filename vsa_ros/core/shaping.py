@@ -100,7 +100,8 @@ class ShapingResult:
     n_iterations : int
         SLSQP iterations summed over all starts.
     objective : float
-        The minimised function at the solution: the squared norm [(N/m)^2].
+        The objective f(omega) of eq. 13 at the solution [N/m], equal to `norm` (the name the
+        ShapeStiffness service uses). The solver internally minimises its square.
     target_position : ndarray, shape (2,)
         Requested (x, y) [m].
     target_stiffness : ndarray, shape (2, 2)
@@ -534,7 +535,7 @@ def _result(arm: PlanarArm, problem: _Problem, x: FloatArray, status: str, messa
         success=status == STATUS_OK, message=message, status=status, n_starts=n_starts,
         solve_time=solve_time,
         position_error=float(np.hypot(*(position - problem.position))),
-        n_iterations=n_iterations, objective=float(sq),
+        n_iterations=n_iterations, objective=math.sqrt(sq),
         target_position=problem.position.copy(), target_stiffness=problem.target.copy(),
         weights=weights.copy())
 
