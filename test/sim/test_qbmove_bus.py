@@ -1,0 +1,346 @@
+"""
+QbmoveBus and BusWorker against simulated qbmove boards on a real pseudo-terminal.
+
+Expected values come from qbmove-protocol.md (factory limits +-30000 internal ticks of 65536 per
+turn, §3.2; max stiffness 3000 << res, §3.4; activation refused beyond 26000 ticks, §2; symmetric
+springs balance at the motors' mean, method.md eq. 4) and from the simulator's true state, never
+from the code under test.  The boards default to FW-ADV, whose sign quirk (§3.5) makes the wire
+frame the negated internal frame of the physics.
+"""
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from vsa_ros.io.qbmove_bus import BusWorker, QbmoveBus
+from vsa_ros.sim.pty_bus import PtyBus
+from vsa_ros.sim.qbmove_board import BoardConfig
+
+RAD_PER_INTERNAL_TICK = 2 * math.pi / 65536
+# Encoder quantum: 16 internal ticks (12-bit sensor, §3.1).
+QUANTUM = 16 * RAD_PER_INTERNAL_TICK
+
+
+def wait_for(condition, timeout=5.0, period=0.005):
+    """Poll ``condition`` until it is truthy; return its last value."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = condition()
+        if value or time.monotonic() > deadline:
+            return value
+        time.sleep(period)
+
+
+def truth(port, board):
+    """Return (motor1, motor2, shaft) [rad] of the physics in the wire frame."""
+    with port.lock:
+        sign = -1.0 if board.config.sign_quirk else 1.0
+        motors = sign * np.asarray(board.physics.motor_positions, dtype=float)
+        return np.array([motors[0], motors[1], sign * board.physics.shaft_position])
+
+
+@pytest.fixture
+def sim():
+    with PtyBus([[BoardConfig(device_id=1), BoardConfig(device_id=2)]]) as bus:
+        yield bus
+
+
+@pytest.fixture
+def sim4():
+    with PtyBus([[BoardConfig(device_id=i, seed=i) for i in (1, 2, 3, 4)]]) as bus:
+        yield bus
+
+
+def make_bus(port, ids, **kwargs):
+    kwargs.setdefault('timeout', 0.02)   # generous on a loaded 2-core machine
+    bus = QbmoveBus(port.path, ids, **kwargs)
+    bus.open()
+    return bus
+
+
+def test_ping_answers_present_boards_and_counts_timeouts_of_absent_ones(sim):
+    port = sim.port()
+    bus = make_bus(port, [1, 2, 7], timeout=0.01, retries=2)
+    try:
+        assert bus.ping(1) and bus.ping(2)
+        assert not bus.ping(7)
+        counters = bus.counters()[7]
+        # Three attempts (retries=2), each one silent, one failed request.
+        assert counters['timeouts'] == 3
+        assert counters['retries'] == 2
+        assert counters['failures'] == 1
+        assert bus.counters()[1]['replies'] == 1
+    finally:
+        bus.close()
+
+
+def test_board_config_uses_resolution_for_limits_and_max_stiffness():
+    with PtyBus([[BoardConfig(device_id=3, resolutions=(2, 2, 2))]]) as sim:
+        bus = make_bus(sim.port(), [3])
+        try:
+            status = bus.read_board_config(3)
+            assert status.resolutions == (2, 2, 2)
+            limit = 30000 * RAD_PER_INTERNAL_TICK      # factory +-30000 internal (§3.2)
+            np.testing.assert_allclose(status.position_limits,
+                                       [-limit, limit, -limit, limit], atol=1e-9)
+            # memInit: max_stiffness = 3000 << res internal ticks (§3.4).
+            assert status.max_stiffness == pytest.approx((3000 << 2) * RAD_PER_INTERNAL_TICK)
+            assert status.firmware_version == 'QBADV v6.1.2'
+            assert 'ID: 3' in bus.get_info(3)
+            # At resolution 2 a wire tick is 4 internal ticks: readings still in rad.
+            assert bus.activate(3, True)
+            bus.set_inputs(3, 1.0, -0.5)
+            board = sim.port().board(3)
+            assert wait_for(lambda: np.allclose(truth(sim.port(), board)[:2], [1.0, -0.5],
+                                                atol=3e-3))
+            measured = bus.get_measurements(3)
+            np.testing.assert_allclose(measured[:2], truth(sim.port(), board)[:2],
+                                       atol=2 * QUANTUM)
+        finally:
+            bus.close()
+
+
+def test_activate_and_deactivate_are_verified_on_the_board(sim):
+    port = sim.port()
+    bus = make_bus(port, [1, 2])
+    try:
+        assert not port.board(1).motors_on
+        assert bus.activate(1, True)
+        assert port.board(1).motors_on and not port.board(2).motors_on
+        assert bus.get_activate(1) is True
+        assert bus.activate(1, False)
+        assert not port.board(1).motors_on
+    finally:
+        bus.close()
+
+
+def test_activation_refused_beyond_the_lost_rotation_limit():
+    # 2.6 rad = 149 deg > 26000/65536 turn = 142.8 deg (§2 notes): the firmware forces it off.
+    with PtyBus([[BoardConfig(device_id=1, motor_positions=(2.6, 0.0))]]) as sim:
+        bus = make_bus(sim.port(), [1])
+        try:
+            assert not bus.activate(1, True)
+            assert not sim.port().board(1).motors_on
+            worker = BusWorker(bus, rate=50.0)
+            failures = worker.set_motors(True)
+            assert failures[0].refused and '142.8' in failures[0].text
+            assert not worker.motors_wanted()[0]
+        finally:
+            bus.close()
+
+
+def test_set_inputs_moves_the_motors_and_measurements_match_the_truth(sim):
+    port = sim.port()
+    bus = make_bus(port, [1, 2])
+    board = port.board(1)
+    try:
+        assert bus.activate(1, True)
+        bus.set_inputs(1, 0.6, -0.4)
+        assert wait_for(lambda: np.allclose(truth(port, board)[:2], [0.6, -0.4], atol=2e-3))
+        measured = bus.get_measurements(1)
+        true = truth(port, board)
+        np.testing.assert_allclose(measured[:2], true[:2], atol=2 * QUANTUM)
+        assert measured[2] == pytest.approx(true[2], abs=0.02)
+        currents = bus.get_currents(1)
+        assert currents.shape == (2,) and np.all(np.isfinite(currents))
+        # Board 2 was never activated: it did not move.
+        np.testing.assert_allclose(truth(port, port.board(2))[:2], [0.0, 0.0], atol=1e-9)
+    finally:
+        bus.close()
+
+
+def test_shaft_follows_the_springs_to_the_motors_mean(sim):
+    port = sim.port()
+    bus = make_bus(port, [1])
+    try:
+        assert bus.activate(1, True)
+        bus.set_inputs(1, 0.5, 0.1)
+        # Symmetric springs balance at x = (q1 + q2) / 2 (method.md eq. 4); shaft friction
+        # leaves a small offset, bounded by f_c / stiffness (< 0.03 rad here).
+        assert wait_for(lambda: abs(truth(port, port.board(1))[2] - 0.3) < 0.03, timeout=5.0)
+        measured = bus.get_measurements(1)
+        assert measured[2] == pytest.approx(0.5 * (measured[0] + measured[1]), abs=0.03)
+        # The other direction: the shaft follows when the motors move together.
+        bus.set_inputs(1, -0.2, -0.6)
+        assert wait_for(lambda: abs(bus.get_measurements(1)[2] + 0.4) < 0.03, timeout=5.0)
+    finally:
+        bus.close()
+
+
+def test_four_boards_on_one_bus_follow_their_own_commands(sim4):
+    port = sim4.port()
+    bus = make_bus(port, [1, 2, 3, 4])
+    commands = np.array([[0.3, -0.3], [0.1, 0.5], [-0.4, -0.2], [0.0, 0.25]])
+    try:
+        for device_id in (1, 2, 3, 4):
+            assert bus.activate(device_id, True)
+
+        def settled():
+            result = bus.cycle(commands)
+            return result.ok.all() and np.allclose(result.positions[:, :2], commands,
+                                                   atol=3e-3)
+        assert wait_for(settled, timeout=5.0)
+        result = bus.cycle(commands)
+        assert result.positions.shape == (4, 3) and result.currents.shape == (4, 2)
+        assert np.all(np.isfinite(result.currents))
+        for k, device_id in enumerate((1, 2, 3, 4)):
+            true = truth(port, port.board(device_id))
+            np.testing.assert_allclose(result.positions[k, :2], true[:2], atol=2 * QUANTUM)
+            assert result.positions[k, 2] == pytest.approx(true[2], abs=0.02)
+        assert all(c['failures'] == 0 for c in bus.counters().values())
+    finally:
+        bus.close()
+
+
+def test_combined_read_uses_cmd_134_and_agrees_with_separate_reads(sim):
+    port = sim.port()
+    bus = make_bus(port, [1, 2], combined_read=True)
+    try:
+        assert bus.activate(1, True)
+        bus.set_inputs(1, 0.4, 0.2)
+        assert wait_for(lambda: np.allclose(truth(port, port.board(1))[:2], [0.4, 0.2],
+                                            atol=2e-3))
+        before = dict(port.board(1).counters)
+        result = bus.cycle()
+        after = port.board(1).counters
+        assert after['get_curr_meas'] == before['get_curr_meas'] + 1
+        assert after['get_meas'] == before['get_meas']
+        assert after['get_curr'] == before['get_curr']
+        assert result.ok.all() and np.all(np.isfinite(result.currents))
+        # Motors hold still; the shaft may still swing on its springs between the two reads.
+        separate = bus.get_measurements(1)
+        np.testing.assert_allclose(result.positions[0, :2], separate[:2], atol=2 * QUANTUM)
+        assert result.positions[0, 2] == pytest.approx(separate[2], abs=0.02)
+    finally:
+        bus.close()
+
+
+def test_default_cycle_reads_positions_and_currents_as_two_requests(sim):
+    port = sim.port()
+    bus = make_bus(port, [1])
+    try:
+        before = dict(port.board(1).counters)
+        result = bus.cycle(np.array([[0.0, 0.0]]))
+        after = port.board(1).counters
+        assert after['get_meas'] == before['get_meas'] + 1
+        assert after['get_curr'] == before['get_curr'] + 1
+        assert after['get_curr_meas'] == before['get_curr_meas']
+        assert after['set_inputs'] == before['set_inputs'] + 1
+        assert result.ok.all() and np.all(np.isfinite(result.currents))
+    finally:
+        bus.close()
+
+
+def test_one_percent_byte_corruption_is_survived_and_counted(sim4):
+    port = sim4.port()
+    bus = make_bus(port, [1, 2, 3, 4], timeout=0.01)
+    commands = np.array([[0.2, -0.2], [0.3, 0.1], [-0.1, -0.3], [0.05, 0.15]])
+    try:
+        for device_id in (1, 2, 3, 4):
+            assert bus.activate(device_id, True)
+        assert wait_for(lambda: np.allclose(bus.cycle(commands).positions[:, :2], commands,
+                                            atol=3e-3), timeout=5.0)
+        port.faults.corruption_rate = 0.01
+        ok = 0
+        n_cycles = 150
+        for _ in range(n_cycles):
+            result = bus.cycle(commands)
+            ok += int(result.ok.sum())
+            # A reading that passes validation is never garbage: the motors hold still.
+            good = result.ok
+            np.testing.assert_allclose(result.positions[good, :2], commands[good], atol=5e-3)
+        port.faults.corruption_rate = 0.0
+        assert port.stats.bytes_corrupted_in > 0 and port.stats.bytes_corrupted_out > 0
+        # Three attempts per request: nearly every board-cycle still gets its reading.
+        assert ok >= 0.95 * 4 * n_cycles
+        totals = {key: sum(c[key] for c in bus.counters().values())
+                  for key in ('checksum_errors', 'timeouts', 'malformed', 'retries')}
+        assert totals['retries'] > 0
+        assert totals['checksum_errors'] + totals['timeouts'] + totals['malformed'] > 0
+        # The motors still follow new commands.
+        commands = -commands
+        assert wait_for(lambda: np.allclose(bus.cycle(commands).positions[:, :2], commands,
+                                            atol=3e-3), timeout=5.0)
+    finally:
+        bus.close()
+
+
+def test_a_board_that_stops_answering_times_out_is_counted_and_probed_rarely(sim):
+    port = sim.port()
+    bus = make_bus(port, [1, 2], timeout=0.01, retries=2, reconnect_period=0.3)
+    try:
+        assert bus.cycle().ok.all()
+        silent = port.board(2)
+        with port.lock:
+            port.boards.remove(silent)        # board 2 loses power on the chain
+        for _ in range(3):                     # unresponsive after 3 failed requests
+            result = bus.cycle()
+            assert result.ok[0] and not result.ok[1]
+        counters = bus.counters()[2]
+        assert counters['failures'] == 3 and counters['timeouts'] == 9
+        assert not bus.boards[2].responding
+        # Now it is only probed once per reconnect period: the other board's cycles are fast.
+        durations = [bus.cycle().duration for _ in range(5)]
+        assert min(durations) < 0.01
+        assert bus.boards[1].responding
+        with port.lock:
+            port.boards.append(silent)
+        recovered = wait_for(lambda: bus.cycle().recovered, timeout=3.0)
+        assert recovered == (1,)
+        assert bus.cycle().ok.all()
+    finally:
+        bus.close()
+
+
+def test_unplug_and_replug_at_the_same_path_reconnects(sim):
+    port = sim.port()
+    bus = make_bus(port, [1, 2], reconnect_period=0.05)
+    try:
+        assert bus.cycle().ok.all()
+        port.unplug()
+        assert wait_for(lambda: not bus.cycle().port_open, timeout=2.0)
+        assert bus.disconnects == 1
+        assert not bus.cycle().ok.any()
+        port.replug()
+        assert wait_for(lambda: bus.cycle().ok.all(), timeout=3.0)
+        assert bus.reconnects == 1
+        assert bus.is_open
+    finally:
+        bus.close()
+
+
+def test_worker_holds_position_on_activation_and_reactivates_after_replug(sim):
+    port = sim.port()
+    bus = make_bus(port, [1], reconnect_period=0.05)
+    board = port.board(1)
+    with port.lock:
+        # Motors parked away from zero: activation must hold them there, not jump to 0.
+        board.physics.set_motor_positions(-0.3, -0.1)    # internal frame (ADV: negated)
+    worker = BusWorker(bus, rate=100.0)
+    worker.start()
+    try:
+        assert wait_for(lambda: worker.latest() is not None and worker.latest().ok.all())
+        assert worker.set_motors(True) == {}
+        np.testing.assert_allclose(worker.commands()[0], [0.3, 0.1], atol=2 * QUANTUM)
+        time.sleep(0.1)
+        np.testing.assert_allclose(truth(port, board)[:2], [0.3, 0.1], atol=3 * QUANTUM)
+        worker.set_commands([[0.5, 0.5]])
+        assert wait_for(lambda: np.allclose(truth(port, board)[:2], [0.5, 0.5], atol=3e-3))
+        # Unplugged, the traffic stops and the firmware watchdog switches the motors off (§3.7).
+        bus.set_watchdog(1, 0.1)
+        # 10 cs -> byte 5 -> (5 * 500) >> 10 = 2 counter ticks (§3.7); wait until it is in.
+        assert wait_for(lambda: board.watchdog_period == 2)
+        port.unplug()
+        assert wait_for(lambda: not worker.latest().port_open, timeout=2.0)
+        assert wait_for(lambda: not board.motors_on, timeout=2.0)
+        port.replug()
+        assert wait_for(lambda: worker.latest().ok.all(), timeout=3.0)
+        assert wait_for(lambda: board.motors_on, timeout=2.0)
+        worker.set_commands([[-0.2, 0.1]])
+        assert wait_for(lambda: np.allclose(truth(port, board)[:2], [-0.2, 0.1], atol=3e-3))
+        assert worker.cycles > 10
+    finally:
+        worker.stop()
+        bus.close()
