@@ -56,8 +56,18 @@ import vsa_ros
 
 #: The article's experiment (method.md, "Verification by perturbation"): commanded K_c.
 ARTICLE_TARGET_STIFFNESS = (77.0, 308.0)
-#: A reachable point for it on the 4 x 0.1 m arm (Table 1-2's first point).
-ARTICLE_TARGET_POSITION = (0.0241, 0.3564)
+#: Where the demo shapes it: a point of the 4 x 0.1 m arm where the full matrix (k12 = 0) is
+#: reachable with every joint stiffness well inside SHAPER_STIFFNESS_LIMITS and every joint
+#: within SHAPER_POSITION_LIMITS (found by a grid search with vsa_ros.core.shaping; the article
+#: does not give its point, and at Table 1-2's first point (0.0241, 0.3564) k11 = 77 N/m is out
+#: of reach with joint stiffnesses >= 3 N*m/rad).
+TARGET_POSITION = (0.075, 0.225)
+#: Joint limits given to the shaper [rad]: inside the training patterns' shaft range (+-90 deg),
+#: so the learned models are used where they saw data.
+SHAPER_POSITION_LIMITS = (-1.2, 1.2)
+#: Joint stiffness limits given to the shaper [N*m/rad]: the simulated boards' springs reach
+#: about 2.1-2.4 N*m/rad at zero preset (2 a^2 k of eq. 5), so 3 leaves a margin.
+SHAPER_STIFFNESS_LIMITS = (3.0, 13.0)
 #: The article's ellipse orientation error between commanded and estimated K_c [%].
 ARTICLE_ORIENTATION_ERROR_PERCENT = 2.8
 #: Acceptance bounds of the demo (issue 7): relative Frobenius errors.
@@ -67,6 +77,8 @@ REALISATION_TOLERANCE = 0.10
 LINK_LENGTHS = (0.1, 0.1, 0.1, 0.1)
 JOINT_NAMES = ('qbmove1', 'qbmove2', 'qbmove3', 'qbmove4')
 DEVICE_IDS = (1, 2, 3, 4)
+#: Relative spring asymmetry of each simulated board (vsa_sim's ``asymmetry``).
+BOARD_ASYMMETRY = (0.15, -0.10, 0.08, -0.12)
 
 EXIT_OK = 0
 EXIT_CHECK_FAILED = 1
@@ -848,9 +860,12 @@ class Pipeline:
         ports_file = self.output / 'logs' / 'sim_ports.json'
         ports_file.unlink(missing_ok=True)
         self.supervisor.start('vsa_sim', 'vsa_sim', self._params('vsa_sim', {
-            'device_ids': list(DEVICE_IDS),
-            'joint_names': list(JOINT_NAMES),
-            'link_lengths': list(LINK_LENGTHS),
+            'n_boards': len(DEVICE_IDS),
+            'board_ids': list(DEVICE_IDS),
+            # Every board its own asymmetric springs: k (1 + a) and k (1 - a).
+            'asymmetry': list(BOARD_ASYMMETRY),
+            'link_length': LINK_LENGTHS[0],
+            'one_bus': True,  # one RS-485 chain behind one port: one driver for all four
             'ports_file': str(ports_file),
             'seed': self.settings.seed,
         }))
@@ -861,11 +876,13 @@ class Pipeline:
                 raise DemoError(step, f'vsa_sim wrote no pty paths to {ports_file} within '
                                 f'{self.settings.startup_timeout:.0f} s')
             time.sleep(0.05)
-        time.sleep(0.05)  # the file is renamed into place; reading it right away is fine
         info = json.loads(ports_file.read_text(encoding='utf-8'))
         self.sim_info = info
-        ports = info.get('ports') or [info['port']]
-        return [str(p) for p in ports]
+        ports = [str(port['path']) for port in info.get('ports', [])]
+        if not ports:
+            raise DemoError(step, f'{ports_file} lists no port: {info}')
+        say(f'vsa_sim: boards {DEVICE_IDS} on {ports[0]}')
+        return ports
 
     def start_nodes(self, ports: Sequence[str]) -> None:
         """Start the driver, the controller, the shaper and the estimator (in parallel)."""
@@ -885,8 +902,8 @@ class Pipeline:
             'stiffness_shaper', {
                 'link_lengths': list(LINK_LENGTHS),
                 'joint_names': list(JOINT_NAMES),
-                'joint_position_limits': [-1.5, 1.5],
-                'joint_stiffness_limits': [2.5, 13.0],
+                'joint_position_limits': list(SHAPER_POSITION_LIMITS),
+                'joint_stiffness_limits': list(SHAPER_STIFFNESS_LIMITS),
                 'initial_positions': [0.5, 0.5, 0.5, 0.5],
             }))
         self.supervisor.start('stiffness_estimator', 'stiffness_estimator', self._params(
@@ -1506,9 +1523,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         pipeline = Pipeline(settings, supervisor, client, output, model_dir)
         target = np.diag(ARTICLE_TARGET_STIFFNESS)
         cases = [CaseResult('diagonal', 'diagonal objective (article)', False, target,
-                            ARTICLE_TARGET_POSITION),
+                            TARGET_POSITION),
                  CaseResult('full_matrix', 'full matrix (k12 -> 0)', True, target,
-                            ARTICLE_TARGET_POSITION)]
+                            TARGET_POSITION)]
         pipeline.execute(cases)
         figures = pipeline_figures(output, cases)
         say('waiting for the actuator experiment (Fig. 5, 6) ...')
