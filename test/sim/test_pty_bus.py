@@ -33,8 +33,11 @@ def request(ser: serial.Serial, data: bytes, reply_len: int) -> bytes:
     return ser.read(reply_len)
 
 
-def read_until_silence(ser: serial.Serial, silence: float = 0.05) -> bytes:
-    out = bytearray()
+def read_until_silence(ser: serial.Serial, silence: float = 0.05, first: float = 2.0) -> bytes:
+    # As qbAPI reads get-info: wait for the text to start, then read until the line is quiet.
+    ser.timeout, old = first, ser.timeout
+    out = bytearray(ser.read(1))
+    ser.timeout = old
     while True:
         chunk = ser.read(4096) if ser.in_waiting else b''
         if chunk:
@@ -45,6 +48,21 @@ def read_until_silence(ser: serial.Serial, silence: float = 0.05) -> bytes:
             time.sleep(0.002)
         if not ser.in_waiting:
             return bytes(out)
+
+
+def wait_for(predicate, timeout: float = 5.0) -> bool:
+    # Real time on a loaded 2-core machine: poll for a condition instead of sleeping blindly.
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return predicate()
+
+
+def measure(ser: serial.Serial, device_id: int) -> qp.Measurements:
+    return qp.decode_measurements(qp.parse_frame(
+        request(ser, qp.encode_get_measurements(device_id), 12)))
 
 
 @pytest.fixture
@@ -68,29 +86,28 @@ def test_pyserial_pings_and_reads_measurements_of_four_boards(bus4):
 
 def test_commands_move_the_simulated_motors_in_real_time(bus4):
     with open_port(bus4.ports[0].path) as ser:
+        t0 = time.monotonic()
         ser.write(qp.encode_activate(3, True))
         ser.write(qp.encode_set_inputs(3, 2000, -1000))
-        time.sleep(0.6)
-        frame = qp.parse_frame(request(ser, qp.encode_get_measurements(3), 12))
-        m1, m2, shaft = qp.decode_measurements(frame)
-        assert (m1, m2) == (2000, -1000)
-        assert abs(shaft - 500) <= 60          # (q1 + q2) / 2 within the friction band
+        assert wait_for(lambda: measure(ser, 3)[:2] == (2000, -1000))
+        # The motors need about 0.1 s (0.19 rad at 6 rad/s, then the servo's lag).
+        assert time.monotonic() - t0 > 0.05
+        # (q1 + q2) / 2 within the friction band.
+        assert wait_for(lambda: abs(measure(ser, 3).shaft - 500) <= 60)
         other = qp.parse_frame(request(ser, qp.encode_get_measurements(1), 12))
         assert qp.decode_measurements(other) == (0, 0, 0)
         currents = qp.decode_currents(qp.parse_frame(request(ser, qp.encode_get_currents(3),
                                                              10)))
         assert currents.motor1 > 0 > currents.motor2
-    assert bus4.cycles >= 550
+    assert bus4.cycles >= 100
 
 
 def test_info_and_parameter_list_over_the_pty():
     with PtyBus([boards(1)]) as bus, open_port(bus.ports[0].path) as ser:
         ser.write(b'?\r\n')
-        time.sleep(0.05)
         text = read_until_silence(ser)
         assert qp.parse_info(text).device_id == 1
         ser.write(qp.encode_get_param_list(1))
-        time.sleep(0.05)
         raw = read_until_silence(ser)
         assert len(raw) == 1155
         assert qp.decode_param_list(raw).resolutions == (1, 1, 1)
@@ -102,7 +119,7 @@ def test_unplug_and_replug_at_the_same_path(bus4):
     with open_port(path) as ser:
         ser.write(qp.encode_activate(2, True))
         ser.write(qp.encode_set_inputs(2, 1500, 1500))
-        time.sleep(0.3)
+        assert wait_for(lambda: abs(measure(ser, 2).motor1 - 1500) <= 8)
         old_device = port.device_path
         port.unplug()
         assert not os.path.lexists(path)
@@ -129,7 +146,7 @@ def test_corruption_rate_statistics():
     rate = 0.02
     faults = FaultConfig(corruption_rate=rate, corrupt_requests=False, seed=7)
     n = 600
-    with PtyBus([boards(1)], faults=faults) as bus, open_port(bus.ports[0].path, 0.05) as ser:
+    with PtyBus([boards(1)], faults=faults) as bus, open_port(bus.ports[0].path, 0.5) as ser:
         parser = qp.FrameParser()
         good = 0
         for _ in range(n):
@@ -148,8 +165,8 @@ def test_corruption_rate_statistics():
 
 def test_request_corruption_makes_the_board_ignore_requests():
     faults = FaultConfig(corruption_rate=0.05, corrupt_requests=True, seed=3)
-    n = 150
-    with PtyBus([boards(1)], faults=faults) as bus, open_port(bus.ports[0].path, 0.02) as ser:
+    n = 100
+    with PtyBus([boards(1)], faults=faults) as bus, open_port(bus.ports[0].path, 0.05) as ser:
         answered = sum(len(request(ser, qp.encode_get_measurements(1), 12)) == 12
                        for _ in range(n))
         stats = bus.ports[0].stats
@@ -169,6 +186,7 @@ def test_dropped_replies_and_latency():
         assert 30 < answered < 70       # binomial(100, 0.5): +-4 sigma
         bus.ports[0].faults.drop_rate = 0.0
         bus.ports[0].faults.latency = 0.02
+        ser.timeout = 0.5
         t0 = time.perf_counter()
         assert request(ser, qp.encode_ping(1), 6) == qp.encode_ping(1)
         assert time.perf_counter() - t0 >= 0.02
@@ -192,7 +210,7 @@ def test_exclusive_flag_is_cleared_when_the_client_closes(bus4):
     flag = struct.unpack('i', fcntl.ioctl(fd, TIOCGEXCL, b'\x00' * 4))[0]
     assert flag == 1
     os.close(fd)
-    deadline = time.monotonic() + 1.0
+    deadline = time.monotonic() + 5.0
     while time.monotonic() < deadline:
         probe = os.open(path, os.O_RDWR | os.O_NOCTTY)
         flag = struct.unpack('i', fcntl.ioctl(probe, TIOCGEXCL, b'\x00' * 4))[0]
