@@ -9,6 +9,9 @@ import contextlib
 import json
 import math
 import os
+import signal
+import subprocess
+import sys
 import threading
 import time
 
@@ -212,3 +215,53 @@ def test_estimate_within_5_percent_of_true_stiffness(ros_context, ros_executor):
     std = np.array([final.std_k11, final.std_k12, final.std_k22])
     assert np.all(std > 0) and np.all(std < 0.01 * np.linalg.norm(k_true))
     assert final.r_squared > 0.95
+
+
+def test_parameter_files_start_both_nodes(ros_context):
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    sim = VsaSimNode(context=ros_context, cli_args=[
+        '--ros-args', '--params-file', os.path.join(root, 'config', 'vsa_sim.param.yaml')])
+    estimator = StiffnessEstimatorNode(context=ros_context, cli_args=[
+        '--ros-args', '--params-file',
+        os.path.join(root, 'config', 'stiffness_estimator.param.yaml')])
+    try:
+        assert list(sim.get_parameter('initial_positions').value) == list(Q_T24)
+        assert sim.get_parameter('perturbation_amplitude').value == 0.01
+        assert [p['board_ids'] for p in sim.ports_info] == [[1], [2], [3], [4]]
+        np.testing.assert_allclose(sim.arm.true_joint_stiffness(), 5.0, rtol=1e-9)
+        assert estimator.get_parameter('pairing_tolerance').value == 0.002
+        assert estimator.get_parameter('loss').value == 'linear'
+        assert estimator._estimator.equilibrium is None
+    finally:
+        sim.destroy_node()
+        estimator.destroy_node()
+
+
+def test_executable_prints_ports_and_exits_cleanly_on_sigint(tmp_path):
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    ports_file = tmp_path / 'ports.json'
+    env = dict(os.environ, PYTHONPATH=root,
+               ROS_DOMAIN_ID=str(int(os.environ['VSA_TEST_DOMAIN_BASE']) + 9))
+    process = subprocess.Popen(
+        [sys.executable, '-m', 'vsa_ros.sim.vsa_sim_node', '--ros-args',
+         '-p', 'n_boards:=2', '-p', f'ports_file:={ports_file}',
+         '-p', 'perturb_on_start:=true'],
+        cwd=root, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = process.stdout.readline()
+        ports = json.loads(line)['ports']
+        assert [p['board_ids'] for p in ports] == [[1], [2]]
+        assert json.loads(ports_file.read_text())['ports'] == ports
+        assert all(os.path.islink(p['path']) for p in ports)
+        time.sleep(0.5)  # let it perturb and publish for a while
+        process.send_signal(signal.SIGINT)
+        _, stderr = process.communicate(timeout=15)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    # Exit code 0: executor and threads stopped before exit (an abort would be 134 and leave
+    # Fast DDS segments in /dev/shm, ros2-from-pip.md); ptys, symlinks and the file are gone.
+    assert process.returncode == 0, stderr
+    assert not ports_file.exists()
+    assert not any(os.path.lexists(p['path']) for p in ports)
