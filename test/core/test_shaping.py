@@ -409,3 +409,15 @@ def test_other_arms_reach_targets_made_from_their_own_configurations(lengths):
         assert result.success, result.message
         error, norm = check_solution(result, arm, position, target, (1.0, 1.0))
         assert error <= 1e-6 and norm <= 1e-6
+
+
+def test_target_on_the_workspace_boundary_reports_the_stiffness_as_unreachable():
+    # |p| = sum of the links: only the stretched (singular) arm reaches it, and there K_c is
+    # infinite along the arm, so the position is reachable but no finite stiffness target is.
+    result = shape_stiffness(ARM, (0.4, 0.0), (100.0, 100.0), q0=[0.5] * 4, n_starts=2)
+    assert not result.success
+    assert result.status == 'stiffness_unreachable'
+    assert 'position is reachable' in result.message
+    assert np.linalg.norm(ARM.fk(result.q) - [0.4, 0.0]) <= 1e-6
+    assert result.position_error <= 1e-6
+    assert result.norm > 1e3

@@ -600,6 +600,22 @@ def _solve(arm: PlanarArm, problem: _Problem, q0: FloatArray, k0: FloatArray,
                        elapsed, weights)
     assert best is not None
     if best.position_error > position_tol:
+        # Tell "the position is out of reach" from "the position is reachable, but not with
+        # anything near this stiffness": solve the position alone (eq. 14-15). On the
+        # workspace boundary, for one, only the singular stretched arm reaches the point, and
+        # there K_c is infinite, so the stiffness objective keeps SLSQP off it.
+        q_ik = _inverse_kinematics(arm, problem.position, best.x[:n], position_tol)
+        if q_ik is None and not np.array_equal(q0, best.x[:n]):
+            q_ik = _inverse_kinematics(arm, problem.position, q0, position_tol)
+        if q_ik is not None:
+            x = np.concatenate((q_ik, best.x[n:]))
+            message = (f'stiffness not achievable at this position: the position is reachable '
+                       f'(by inverse kinematics), but the shaping solver could not reach it '
+                       f'with the stiffness target after {n_run} start(s) (best position error '
+                       f'{best.position_error:.3g} m); near the workspace boundary the arm is '
+                       f'singular and K_c unbounded')
+            return _result(arm, problem, x, STATUS_STIFFNESS_UNREACHABLE, message, n_run,
+                           n_iterations, clock() - start_time, weights)
         status = STATUS_POSITION_UNREACHABLE
         message = (f'position not reachable: best position error {best.position_error:.3g} m '
                    f'> position_tol {position_tol:.3g} m after {n_run} start(s); the target is '
@@ -612,6 +628,41 @@ def _solve(arm: PlanarArm, problem: _Problem, q0: FloatArray, k0: FloatArray,
                    f'after {n_run} start(s); the joint stiffness limits keep it out of reach '
                    f'(or more starts are needed: a global optimum is not guaranteed)')
     return _result(arm, problem, best.x, status, message, n_run, n_iterations, elapsed, weights)
+
+
+def _inverse_kinematics(arm: PlanarArm, position: FloatArray, q_start: FloatArray,
+                        tol: float, max_iter: int = 200) -> FloatArray | None:
+    """
+    Return joint positions within the limits that reach `position` (eq. 7-8), or None.
+
+    Damped least squares (Levenberg-Marquardt on the position error), projected on the joint
+    limits; the damping grows when a step does not reduce the error, so it also converges onto
+    singular configurations such as the stretched arm.
+
+    """
+    lengths = np.asarray(arm.link_lengths)
+    lower, upper = arm.joint_limits[:, 0], arm.joint_limits[:, 1]
+    q = np.clip(np.asarray(q_start, dtype=float), lower, upper)
+    p, jac = _forward(lengths, q)
+    err = position - p
+    err_norm = float(np.hypot(*err))
+    damping = 1e-3 * arm.max_reach ** 2
+    for _ in range(max_iter):
+        if err_norm <= tol:
+            return q
+        step = jac.T @ np.linalg.solve(jac @ jac.T + damping * np.eye(2), err)
+        q_new = np.clip(q + step, lower, upper)
+        p_new, jac_new = _forward(lengths, q_new)
+        err_new = position - p_new
+        new_norm = float(np.hypot(*err_new))
+        if new_norm < err_norm:
+            q, jac, err, err_norm = q_new, jac_new, err_new, new_norm
+            damping = max(damping * 0.3, 1e-12 * arm.max_reach ** 2)
+        else:
+            damping *= 10.0
+            if damping > 1e6 * arm.max_reach ** 2:
+                break
+    return q if err_norm <= tol else None
 
 
 def _check_arm(arm: object) -> PlanarArm:
