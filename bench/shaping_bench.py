@@ -98,6 +98,14 @@ def _evaluate(arm: PlanarArm, x, position, target, weights):
     return float(np.hypot(*(p - position))), math.sqrt(a * err[0, 0] ** 2 + b * err[1, 1] ** 2)
 
 
+def _timed(times, key, func):
+    """Call func, append (wall, CPU) seconds to times[key], return its result."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    result = func()
+    times[key].append((time.perf_counter() - wall, time.process_time() - cpu))
+    return result
+
+
 def bench_tables(arm: PlanarArm, repeats: int) -> None:
     opts = dict(shaping._DEFAULT_OPTIONS)
     bounds = _bounds(arm)
@@ -105,7 +113,7 @@ def bench_tables(arm: PlanarArm, repeats: int) -> None:
           f'{repeats} runs')
     print(f'{"case":6} {"article":>9} {"analytic":>10} {"t [ms]":>8} {"FD same":>10} '
           f'{"t [ms]":>8} {"FD public":>10} {"t [ms]":>8} {"it":>4} {"it FD":>5}')
-    t_an, t_fd, t_pub, t_loose, loose = [], [], [], [], []
+    t_an, t_fd, t_pub, t_loose, loose, cpu_an, cpu_fd = [], [], [], [], [], [], []
     for name, pos, q0, kd, w, article in TABLE_CASES:
         position = np.array(pos)
         target = np.diag(kd)
@@ -113,26 +121,23 @@ def bench_tables(arm: PlanarArm, repeats: int) -> None:
         weights = np.array([w[0], w[1], 0.0], dtype=float)
         times = {'an': [], 'fd': [], 'pub': [], 'loose': []}
         for _ in range(repeats):
-            start = time.perf_counter()
-            res_an = shaping.shape_stiffness(arm, pos, kd, w, q0=q0, k0=[K0] * arm.n_joints,
-                                             n_starts=1)
-            times['an'].append(time.perf_counter() - start)
+            res_an = _timed(times, 'an', lambda: shaping.shape_stiffness(
+                arm, pos, kd, w, q0=q0, k0=[K0] * arm.n_joints, n_starts=1))
             problem = shaping._Problem(arm, position, target, weights)
-            start = time.perf_counter()
-            res_fd = _fd_solve(problem.fun, problem.con, x0, bounds, opts)
-            times['fd'].append(time.perf_counter() - start)
-            start = time.perf_counter()
-            res_loose = _fd_solve(problem.fun, problem.con, x0, bounds,
-                                  {'maxiter': opts['maxiter'], 'ftol': 1e-6})
-            times['loose'].append(time.perf_counter() - start)
+            res_fd = _timed(times, 'fd', lambda: _fd_solve(problem.fun, problem.con, x0,
+                                                           bounds, opts))
+            res_loose = _timed(times, 'loose', lambda: _fd_solve(
+                problem.fun, problem.con, x0, bounds, {'maxiter': opts['maxiter'],
+                                                       'ftol': 1e-6}))
             public = _PublicApiObjective(arm, position, target, w)
-            start = time.perf_counter()
-            res_pub = _fd_solve(public.fun, public.con, x0, bounds, opts)
-            times['pub'].append(time.perf_counter() - start)
+            res_pub = _timed(times, 'pub', lambda: _fd_solve(public.fun, public.con, x0,
+                                                             bounds, opts))
         _, norm_fd = _evaluate(arm, res_fd.x, position, target, w)
         _, norm_pub = _evaluate(arm, res_pub.x, position, target, w)
         err_loose, norm_loose = _evaluate(arm, res_loose.x, position, target, w)
-        med = {key: statistics.median(v) for key, v in times.items()}
+        med = {key: statistics.median(t[0] for t in v) for key, v in times.items()}
+        cpu_an.append(statistics.median(t[1] for t in times['an']))
+        cpu_fd.append(statistics.median(t[1] for t in times['fd']))
         t_an.append(med['an'])
         t_fd.append(med['fd'])
         t_pub.append(med['pub'])
@@ -145,6 +150,9 @@ def bench_tables(arm: PlanarArm, repeats: int) -> None:
     print(f'median over the cases: analytic {m_an * 1e3:.2f} ms, FD same objective '
           f'{m_fd * 1e3:.2f} ms ({m_fd / m_an:.1f}x), FD public API {m_pub * 1e3:.2f} ms '
           f'({m_pub / m_an:.1f}x)')
+    c_an, c_fd = statistics.median(cpu_an), statistics.median(cpu_fd)
+    print(f'CPU time (process_time, less sensitive to other load): analytic {c_an * 1e3:.2f} ms, '
+          f'FD same objective {c_fd * 1e3:.2f} ms ({c_fd / c_an:.1f}x)')
     m_loose = statistics.median(t_loose)
     print(f'FD same objective with the scipy default ftol = 1e-6 (stops early, looser): median '
           f'{m_loose * 1e3:.2f} ms ({m_loose / m_an:.1f}x the analytic solver); per case '
