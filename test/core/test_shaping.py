@@ -296,6 +296,9 @@ def test_result_converts_to_plain_types():
     ({'position_tol': -1.0}, ValueError, 'position_tol'),
     ({'objective_tol': float('nan')}, ValueError, 'objective_tol'),
     ({'tolerance': 1e-3}, TypeError, 'tolerance'),
+    ({'seed': 'abc'}, ValueError, 'seed'),
+    ({'maxiter': 0}, ValueError, 'maxiter'),
+    ({'clock': 3.0}, TypeError, 'clock'),
 ])
 def test_bad_input_names_the_argument(kwargs, error, match):
     call = {'target_position': (0.1, 0.2), 'target_stiffness': (100.0, 100.0)}

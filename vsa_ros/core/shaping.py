@@ -270,6 +270,9 @@ def _options(options: dict[str, object]) -> dict[str, object]:
     maxiter = merged['maxiter']
     if isinstance(maxiter, bool) or not isinstance(maxiter, (int, np.integer)) or maxiter < 1:
         raise ValueError('maxiter must be an integer >= 1')
+    seed = merged['seed']
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError('seed must be a non-negative integer')
     if not callable(merged['clock']):
         raise TypeError('clock must be a callable returning seconds')
     return merged
