@@ -213,3 +213,25 @@ def test_parameters_are_validated(ros_context):
         assert descriptor.read_only and descriptor.description
     finally:
         node.destroy_node()
+
+
+def test_reaction_wrench_is_negated_and_known_equilibrium_used(ros_context, ros_executor):
+    # A sensor reporting the end effector's reaction on the tool gives -F; with
+    # reaction_wrench the node negates it and still finds the positive spring K_TRUE.
+    harness = Harness(ros_context, ros_executor, reaction_wrench=True,
+                      equilibrium=list(EQUILIBRIUM))
+    rng = np.random.default_rng(5)
+    with spinning(ros_executor):
+        start = harness.now()
+        for i in range(200):
+            dx = rng.uniform(-0.015, 0.015, size=2)
+            reaction = -(K_TRUE @ dx + BIAS + rng.normal(0.0, 0.02, size=2))
+            harness.publish(start + 0.002 * i, EQUILIBRIUM + dx, reaction)
+            if i % 10 == 9:
+                time.sleep(0.01)
+        assert wait_for(lambda: any(m.n_samples == 200 for m in harness.estimates))
+    final = [m for m in harness.estimates if m.n_samples == 200][-1]
+    estimate = np.array([[final.k11, final.k12], [final.k12, final.k22]])
+    np.testing.assert_allclose(estimate, K_TRUE, atol=0.02 * 300.0)
+    # With the equilibrium known only the bias is fitted: it is recovered too.
+    np.testing.assert_allclose(harness.node.last_estimate.bias, BIAS, atol=0.02)
