@@ -1,0 +1,145 @@
+"""
+The launch files name only what exists: executables, files, launch arguments and parameters.
+
+`launch` and `launch_ros` are not installable from PyPI, so the files cannot be run here; they are
+kept declarative and read with `ast`. Each node they start is built in-process with the parameter
+file and the literal parameters the launch file gives, so a misspelt or wrongly typed parameter
+fails here as it would at `ros2 launch`.
+
+"""
+
+import ast
+import importlib
+import inspect
+from pathlib import Path
+
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+import yaml
+
+REPO = Path(__file__).resolve().parents[2]
+LAUNCH_FILES = sorted((REPO / 'launch').glob('*.launch.py'))
+
+
+def console_scripts():
+    tree = ast.parse((REPO / 'setup.py').read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Dict):
+            for key, value in zip(node.keys, node.values):
+                if isinstance(key, ast.Constant) and key.value == 'console_scripts':
+                    entries = [ast.literal_eval(item) for item in value.elts]
+                    pairs = (entry.split('=') for entry in entries)
+                    return {name.strip(): target.strip() for name, target in pairs}
+    raise AssertionError('setup.py has no console_scripts')
+
+
+def calls(tree, name):
+    return [node for node in ast.walk(tree) if isinstance(node, ast.Call)
+            and getattr(node.func, 'id', getattr(node.func, 'attr', None)) == name]
+
+
+def keyword(call, name):
+    return next((kw.value for kw in call.keywords if kw.arg == name), None)
+
+
+def share_paths(tree):
+    """Yield ('config', 'x.yaml') for every PathJoinSubstitution([share, folder, file])."""
+    for call in calls(tree, 'PathJoinSubstitution'):
+        parts = call.args[0].elts
+        literals = [p.value for p in parts if isinstance(p, ast.Constant)]
+        if len(literals) == 2:
+            yield tuple(literals)
+
+
+def started_nodes(tree):
+    """Yield (executable, parameter files, literal parameters, parameter names) per Node()."""
+    for call in calls(tree, 'Node'):
+        executable = ast.literal_eval(keyword(call, 'executable'))
+        files, literals, names = [], {}, set()
+        parameters = keyword(call, 'parameters')
+        for item in parameters.elts if parameters is not None else []:
+            if isinstance(item, ast.Dict):
+                for key, value in zip(item.keys, item.values):
+                    names.add(key.value)
+                    try:
+                        literals[key.value] = ast.literal_eval(value)
+                    except ValueError:  # a LaunchConfiguration: only the name can be checked
+                        pass
+            else:
+                files.extend(f for folder, f in share_paths(ast.Module([ast.Expr(item)], []))
+                             if folder == 'config')
+        yield executable, files, literals, names
+
+
+def node_class(entry_point):
+    module = importlib.import_module(entry_point.split(':')[0])
+    classes = [c for _, c in inspect.getmembers(module, inspect.isclass)
+               if issubclass(c, Node) and c.__module__ == module.__name__]
+    assert len(classes) == 1, f'{module.__name__} should define one node class'
+    return classes[0]
+
+
+def test_there_are_launch_files_for_simulation_and_hardware():
+    names = {path.name for path in LAUNCH_FILES}
+    assert {'vsa_sim.launch.py', 'vsa_hardware.launch.py'} <= names
+
+
+@pytest.mark.parametrize('path', LAUNCH_FILES, ids=lambda p: p.name)
+def test_named_files_and_executables_exist(path):
+    tree = ast.parse(path.read_text())
+    scripts = console_scripts()
+    for executable, _, _, _ in started_nodes(tree):
+        assert executable in scripts, f'{path.name}: no executable {executable}'
+    for folder, name in share_paths(tree):
+        assert (REPO / folder / name).is_file(), f'{path.name}: {folder}/{name} does not exist'
+
+
+@pytest.mark.parametrize('path', LAUNCH_FILES, ids=lambda p: p.name)
+def test_included_launch_arguments_are_declared(path):
+    tree = ast.parse(path.read_text())
+    for include in calls(tree, 'IncludeLaunchDescription'):
+        source = include.args[0]
+        included = [f for folder, f in share_paths(ast.Module([ast.Expr(source)], []))
+                    if folder == 'launch']
+        assert len(included) == 1
+        included_tree = ast.parse((REPO / 'launch' / included[0]).read_text())
+        declared = {ast.literal_eval(c.args[0])
+                    for c in calls(included_tree, 'DeclareLaunchArgument')}
+        given = keyword(include, 'launch_arguments').func.value  # {...}.items()
+        for key in given.keys:
+            assert key.value in declared, f'{path.name} passes {key.value} to {included[0]}'
+
+
+def node_parameters_from(yaml_file, node_name):
+    document = yaml.safe_load((REPO / 'config' / yaml_file).read_text())
+    assert node_name in document, f'{yaml_file} has no section for {node_name}'
+    return document[node_name]['ros__parameters']
+
+
+@pytest.mark.parametrize('path', LAUNCH_FILES, ids=lambda p: p.name)
+def test_every_parameter_is_declared_and_accepted(path, tmp_path):
+    tree = ast.parse(path.read_text())
+    scripts = console_scripts()
+    for executable, files, literals, names in started_nodes(tree):
+        cls = node_class(scripts[executable])
+        values = {}
+        for yaml_file in files:
+            values.update(node_parameters_from(yaml_file, executable))
+        values.update(literals)
+        if executable == 'vsa_sim':  # keep the simulator's ports out of shared folders
+            values['link_dir'] = str(tmp_path / 'ports')
+        context = Context()
+        rclpy.init(context=context)
+        node = None
+        try:
+            node = cls(context=context, parameter_overrides=[
+                Parameter(name, value=value) for name, value in values.items()])
+            for name in set(values) | names:
+                assert node.has_parameter(name), f'{path.name}: {executable} has no {name}'
+        finally:
+            if node is not None:
+                node.destroy_node()
+            context.try_shutdown()
