@@ -189,6 +189,7 @@ class Child:
     log_path: Path
     started: float
     essential: bool = True  # the pipeline cannot go on without it
+    stop_last: bool = False  # stopped after the others (the hardware they talk to)
 
     @property
     def pgid(self) -> int:
@@ -223,7 +224,8 @@ class ProcessSupervisor:
         self.log_dir = log_dir
         self.children: list[Child] = []
 
-    def start(self, name: str, executable: str, arguments: Sequence[str] = ()) -> Child:
+    def start(self, name: str, executable: str, arguments: Sequence[str] = (),
+              stop_last: bool = False) -> Child:
         """Start ``executable`` (a console script of this environment) as child ``name``."""
         path = find_executable(executable)
         log_path = self.log_dir / f'{name}.log'
@@ -234,7 +236,7 @@ class ProcessSupervisor:
                 stderr=subprocess.STDOUT, env=self.env, start_new_session=True)
         finally:
             log.close()  # the child holds its own descriptor
-        child = Child(name, process, log_path, time.monotonic())
+        child = Child(name, process, log_path, time.monotonic(), stop_last=stop_last)
         self.children.append(child)
         return child
 
@@ -261,19 +263,24 @@ class ProcessSupervisor:
         """
         SIGINT every child's group, wait, SIGKILL stragglers; return what was still left.
 
-        Children are stopped in reverse start order (the driver before the boards it talks to)
-        but signalled together so the whole shutdown takes one timeout at most.
+        Two waves: first every node that talks to the hardware (driver, controller, ...), then
+        the children started with ``stop_last`` (the simulated boards), so the driver never loses
+        its port while it shuts down. Each wave waits at most ``timeout``.
 
         """
-        for child in reversed(self.children):
-            if child.alive():
-                _signal_group(child.pgid, signal.SIGINT)
-        deadline = time.monotonic() + timeout
-        for child in reversed(self.children):
-            try:
-                child.process.wait(max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                say(f'{child.name} did not exit within {timeout:.0f} s of SIGINT: SIGKILL')
+        waves = [[c for c in self.children if not c.stop_last],
+                 [c for c in self.children if c.stop_last]]
+        for wave in waves:
+            for child in wave:
+                if child.alive():
+                    _signal_group(child.pgid, signal.SIGINT)
+            deadline = time.monotonic() + timeout
+            for child in wave:
+                try:
+                    child.process.wait(max(0.0, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    say(f'{child.name} did not exit within {timeout:.0f} s of SIGINT: SIGKILL')
+                    _signal_group(child.pgid, signal.SIGKILL)
         for child in self.children:
             # Also kill anything the child left in its group (the leader may be gone already).
             if child.alive() or _group_exists(child.pgid):
@@ -652,6 +659,8 @@ class CaseResult:
     joint_positions: list[float] = field(default_factory=list)
     joint_stiffnesses: list[float] = field(default_factory=list)
     measured_joint_positions: list[float] = field(default_factory=list)
+    observed_joint_stiffnesses: list[float] = field(default_factory=list)
+    clamped: list[bool] = field(default_factory=list)
     achieved_position: list[float] = field(default_factory=list)
     settled: bool = False
     settle_time: float = math.nan
@@ -697,6 +706,8 @@ class CaseResult:
             'joint_positions': self.joint_positions,
             'joint_stiffnesses': self.joint_stiffnesses,
             'measured_joint_positions': self.measured_joint_positions,
+            'observed_joint_stiffnesses': self.observed_joint_stiffnesses,
+            'clamped': self.clamped,
             'achieved_position': self.achieved_position,
             'settled': self.settled,
             'settle_time': self.settle_time,
@@ -868,7 +879,7 @@ class Pipeline:
             'one_bus': True,  # one RS-485 chain behind one port: one driver for all four
             'ports_file': str(ports_file),
             'seed': self.settings.seed,
-        }))
+        }), stop_last=True)
         deadline = time.monotonic() + self.settings.startup_timeout
         while not ports_file.is_file():
             self.supervisor.check_alive(step)
@@ -1046,6 +1057,8 @@ class Pipeline:
         state = self.vsa_state.message
         if state is not None:
             case.measured_joint_positions = [float(v) for v in state.position]
+            case.observed_joint_stiffnesses = [float(v) for v in state.stiffness]
+            case.clamped = [bool(v) for v in state.clamped]
         if not case.settled:
             self.notes.append(f'{case.name}: the arm had not settled after '
                               f'{s.settle_timeout:.0f} s; true K_c taken as it was')
@@ -1173,7 +1186,8 @@ class Pipeline:
 
     # -- the whole run ---------------------------------------------------------------------
 
-    def execute(self, cases: Sequence[CaseResult]) -> list[CaseResult]:
+    def execute(self, cases: Sequence[CaseResult],
+                before_cases: Callable[[], Any] | None = None) -> list[CaseResult]:
         """Run every step; raise DemoError naming the step that failed."""
         self.subscribe()
         ports = self._timed('start vsa_sim', self.start_simulator)
@@ -1190,6 +1204,9 @@ class Pipeline:
             self.save_model()
             self.trained = True
         self.set_learning(False)
+        if before_cases is not None:
+            # The perturbation cases need the CPU: the estimator drops samples that arrive late.
+            self._timed('wait for the actuator experiment (Fig. 5, 6)', before_cases)
         done = []
         for case in cases:
             done.append(self._timed(f'case {case.name}', lambda case=case: self.run_case(case)))
@@ -1526,14 +1543,16 @@ def main(argv: Sequence[str] | None = None) -> int:
                             TARGET_POSITION),
                  CaseResult('full_matrix', 'full matrix (k12 -> 0)', True, target,
                             TARGET_POSITION)]
-        pipeline.execute(cases)
+
+        def wait_for_actuator() -> None:
+            try:
+                actuator.process.wait(settings.actuator_timeout)
+            except subprocess.TimeoutExpired:
+                raise DemoError('actuator experiment (Fig. 5, 6)', f'not finished within '
+                                f'{settings.actuator_timeout:.0f} s; see {actuator.log_path}')
+
+        pipeline.execute(cases, before_cases=wait_for_actuator)
         figures = pipeline_figures(output, cases)
-        say('waiting for the actuator experiment (Fig. 5, 6) ...')
-        try:
-            actuator.process.wait(settings.actuator_timeout)
-        except subprocess.TimeoutExpired:
-            raise DemoError('actuator experiment (Fig. 5, 6)', f'not finished within '
-                            f'{settings.actuator_timeout:.0f} s; see {actuator.log_path}')
         if actuator.process.returncode != 0 or not actuator_json.is_file():
             raise DemoError('actuator experiment (Fig. 5, 6)', f'exited with status '
                             f'{actuator.process.returncode}; end of {actuator.log_path}:\n'
