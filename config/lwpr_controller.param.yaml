@@ -12,6 +12,7 @@ lwpr_controller:
     torque_constant: 0.6667      # [N*m/A] spring-side torque constant of motor 1 (observer scale)
     torque_constant_ratio: 1.0   # motor 2 / motor 1
     estimate_torque_ratio: false # identify the ratio from the unloaded torque balance
+    observer_bin_memory: 10      # samples per observer deflection bin: short, so wear is followed
     # Directory of <joint>.lwpr files (created on the first save) or, for one joint, the file.
     # Each model has its observer's tables beside it (<file>.observer.npz). Empty: no files.
     model_path: ''

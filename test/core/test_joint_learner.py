@@ -187,6 +187,9 @@ def test_learning_from_training_patterns_tracks_an_asymmetric_actuator():
 def test_rms_error_falls_with_learning():
     actuator = asymmetric_actuator()
     references = training_pattern(1)
+    # Without co-contraction eq. (5) is flat in the preset (dS/dp = 0), so the inverse is
+    # singular there and motor errors say little: score the co-contracted sub-patterns.
+    references = references[references[:, 0] - references[:, 1] > 0.1]
     x = actuator.equilibrium(references[:, 0], references[:, 1])
     s = actuator.stiffness(x, references[:, 0], references[:, 1])
     learner = JointLearner()

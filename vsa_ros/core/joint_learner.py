@@ -33,8 +33,13 @@ Default LWPR settings (``DEFAULT_LWPR_PARAMS``) for these units:
   15 % asymmetric actuator (test/core/test_joint_learner.py).
 - ``norm_out = (0.05, 0.05)`` rad: the expected size of the residuals (a 15 % stiffer spring
   moves the motors by a few hundredths of a radian).
-- ``init_lambda = 0.995, final_lambda = 0.998``: a short memory (a few hundred updates per field)
-  so the model follows a spring that changes (Fig. 6) within a few passes of the training patterns.
+- ``init_lambda = final_lambda = 0.98``: a short memory (about 50 updates per field) so the
+  model follows a spring that changes (the issue's Fig. 6: one spring 30 % softer) within two or
+  three passes of the training patterns on the simulated board
+  (test/sim/test_actuator_learning.py); 0.99 needed four passes and 0.998 did not recover in
+  four. To keep a long hold from flooding the fields around one point with copies of one sample
+  (and forgetting their slopes), at most ``max_samples_per_rest`` samples of one rest period
+  are learned.
 
 Quasi-static gate
 -----------------
@@ -95,9 +100,9 @@ DEFAULT_LWPR_PARAMS: dict[str, Any] = {
     'diag_only': True,
     'update_D': True,
     'meta': False,
-    'init_lambda': 0.995,
+    'init_lambda': 0.98,
     'tau_lambda': 0.99,
-    'final_lambda': 0.998,
+    'final_lambda': 0.98,
     'penalty': 1e-4,
 }
 
@@ -262,7 +267,8 @@ class LearnResult:
         Whether the model was updated.
     reason : str
         ``'learned'``, ``'not quasi-static'``, ``'learning disabled'``, ``'non-finite
-        measurement'``, ``'opposite branch'``, ``'stiffness out of range'``.
+        measurement'``, ``'opposite branch'``, ``'stiffness out of range'``, ``'rest period
+        sampled enough'``, ``'observer not identified'``.
     error : float
         RMS motor prediction error of the model on this sample before the update [rad]
         (NaN if it was not evaluated).
@@ -303,6 +309,9 @@ class JointLearner:
         Observed stiffnesses outside (low, high) [N*m/rad] are not learned (observer outliers).
     branch_tolerance : float
         Samples with q1 - q2 below ``-branch_tolerance`` [rad] are not learned (see module doc).
+    max_samples_per_rest : int
+        Samples learned per rest period at most (the gate open without interruption); 0 for no
+        limit. 20 is one training-pattern hold at the driver's 100 Hz.
 
     """
 
@@ -310,7 +319,7 @@ class JointLearner:
                  gate: GateConfig | None = None,
                  lwpr_params: Mapping[str, Any] | None = None,
                  stiffness_bounds: tuple[float, float] = (0.05, 50.0),
-                 branch_tolerance: float = 0.02) -> None:
+                 branch_tolerance: float = 0.02, max_samples_per_rest: int = 20) -> None:
         self.prior = QbmoveModel() if prior is None else prior
         if not isinstance(self.prior, QbmoveModel):
             raise TypeError(f'prior must be QbmoveModel, got {type(prior).__name__}')
@@ -330,6 +339,12 @@ class JointLearner:
                              f'{stiffness_bounds!r}')
         self.stiffness_bounds = (low, high)
         self.branch_tolerance = _positive(branch_tolerance, 'branch_tolerance', allow_zero=True)
+        if isinstance(max_samples_per_rest, bool) or not isinstance(
+                max_samples_per_rest, (int, np.integer)) or max_samples_per_rest < 0:
+            raise ValueError(f'max_samples_per_rest must be an int >= 0, got '
+                             f'{max_samples_per_rest!r}')
+        self.max_samples_per_rest = int(max_samples_per_rest)
+        self._rest_learned = 0
         self.learning_enabled = True
         self.stats = LearnerStats()
 
@@ -489,9 +504,14 @@ class JointLearner:
         if quasi_static is None:
             quasi_static = self.gate.update(t, shaft, motor1, motor2)
         if not quasi_static:
+            self._rest_learned = 0
             return self._reject('not quasi-static')
         self.stats.quasi_static += 1
-        return self.learn(shaft, stiffness, motor1, motor2)
+        if self.max_samples_per_rest and self._rest_learned >= self.max_samples_per_rest:
+            return self._reject('rest period sampled enough')
+        result = self.learn(shaft, stiffness, motor1, motor2)
+        self._rest_learned += result.learned
+        return result
 
     def rms_error(self, shafts: npt.ArrayLike, stiffnesses: npt.ArrayLike,
                   motors1: npt.ArrayLike, motors2: npt.ArrayLike) -> float:

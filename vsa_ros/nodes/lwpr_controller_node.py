@@ -132,7 +132,8 @@ class LwprControllerNode(Node):
             observer = StiffnessObserver(StiffnessObserverConfig(
                 torque_constant=p['torque_constant'],
                 torque_constant_ratio=p['torque_constant_ratio'],
-                estimate_torque_ratio=p['estimate_torque_ratio'], prior=prior))
+                estimate_torque_ratio=p['estimate_torque_ratio'], prior=prior,
+                bin_memory=p['observer_bin_memory']))
             learner = JointLearner(prior=prior, model=self._load_model(name), gate=gate)
             self._load_observer(name, observer)
             self.joints[name] = ObservedJoint(learner, observer,
@@ -178,6 +179,9 @@ class LwprControllerNode(Node):
              {'floating_point_range': _float_range(1e-3, 1e3)}),
             ('estimate_torque_ratio', False,
              'identify the torque constant ratio from the unloaded torque balance', {}),
+            ('observer_bin_memory', 10,
+             'samples a deflection bin of the stiffness observer averages over (forgetting)',
+             {}),
             ('model_path', '', 'directory of <joint>.lwpr model files, or the file of a single '
              'joint; empty: models are not loaded or saved', {}),
             ('save_period', 60.0, 'seconds between periodic saves (only after learning); 0 off',
@@ -227,6 +231,9 @@ class LwprControllerNode(Node):
             raise ValueError(f'joint_names must be unique and non-empty, got {list(names)}')
         if values['torque_constant'] is None:
             raise ValueError('torque_constant is required (spring-side N*m/A of motor 1)')
+        if values['observer_bin_memory'] < 1:
+            raise ValueError(f'observer_bin_memory must be >= 1, got '
+                             f'{values["observer_bin_memory"]}')
         if values['queue_depth'] < 1:
             raise ValueError(f'queue_depth must be >= 1, got {values["queue_depth"]}')
         return values

@@ -67,6 +67,8 @@ class BagPlayer:
         self.publishers = {topic: node.create_publisher(message_class(msgtype), topic, qos)
                            for topic, (msgtype, _) in available.items()}
         self.published = 0
+        #: Time of each publish after the first [s] on the player's clock.
+        self.publish_times: list[float] = []
 
     def play(self, stop: threading.Event | None = None,
              clock: Callable[[], float] = time.monotonic,
@@ -101,6 +103,7 @@ class BagPlayer:
             if not self.node.context.ok():
                 break
             self.publishers[message.topic].publish(message.data)
+            self.publish_times.append(clock() - start)
             self.published += 1
         return self.published
 

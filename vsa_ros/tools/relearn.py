@@ -176,7 +176,7 @@ def relearn(bag: str, model_path: str, output: str | None = None, joint: str | N
             torque_constant_ratio: float = 1.0, gate: GateConfig | None = None,
             holdout_every: int = 5, passes: int = 1, new: bool = False,
             require_identified: bool = True, prior: QbmoveModel | None = None,
-            progress: bool = False) -> RelearnSummary:
+            observer_bin_memory: int = 10, progress: bool = False) -> RelearnSummary:
     """
     Update a saved model from a bag (see the module docstring); return the summary.
 
@@ -205,7 +205,7 @@ def relearn(bag: str, model_path: str, output: str | None = None, joint: str | N
                            EXIT_MODEL)
     observer = StiffnessObserver(StiffnessObserverConfig(
         torque_constant=torque_constant, torque_constant_ratio=torque_constant_ratio,
-        prior=prior))
+        prior=prior, bin_memory=observer_bin_memory))
     try:
         load_observer_state(model_path, observer)
     except ValueError as error:
@@ -271,6 +271,14 @@ def relearn(bag: str, model_path: str, output: str | None = None, joint: str | N
     learner.learning_enabled = True
     used = 0
     order = np.flatnonzero(train)
+    cap = learner.max_samples_per_rest
+    if cap:
+        # The online cap per rest period (joint_learner.py), applied to the bag's periods.
+        rank = np.zeros(len(segment), dtype=int)
+        for value in np.unique(segment):
+            where = np.flatnonzero(segment == value)
+            rank[where] = np.arange(where.size)
+        order = order[rank[order] < cap]
     for _ in range(passes):
         for i in tqdm(order, desc='learning', unit='sample', disable=not progress):
             result = learner.learn(rows[i, 3], stiffness[i], rows[i, 1], rows[i, 2])
@@ -339,6 +347,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--new', action='store_true', help='start a model if --model is absent')
     parser.add_argument('--no-require-identified', action='store_true',
                         help='learn even if the observer cannot identify the springs')
+    parser.add_argument('--observer-bin-memory', type=int, default=10,
+                        help='samples per deflection bin of the stiffness observer')
     parser.add_argument('--max-shaft-speed', type=float, default=0.05, help='[rad/s]')
     parser.add_argument('--max-motor-speed', type=float, default=0.05, help='[rad/s]')
     parser.add_argument('--min-duration', type=float, default=0.1, help='[s]')
@@ -371,10 +381,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             torque_constant_ratio=args.torque_constant_ratio, gate=gate,
             holdout_every=args.holdout_every, passes=args.passes, new=args.new,
             require_identified=not args.no_require_identified, prior=prior,
-            progress=not args.quiet)
+            observer_bin_memory=args.observer_bin_memory, progress=not args.quiet)
     except RelearnError as error:
         print(f'vsa_relearn: {error}; {args.model} left unchanged', file=sys.stderr)
         return error.code
+    except ValueError as error:  # configuration refused by the core (e.g. bin memory)
+        print(f'vsa_relearn: {error}; {args.model} left unchanged', file=sys.stderr)
+        return EXIT_USAGE
     print(format_summary(summary))
     return EXIT_OK
 
