@@ -49,6 +49,9 @@ _W_UPDATE = 0.001          # activation needed to update an RF
 _INIT_SMALL = 1e-10        # initial sum_w and n_data of a projection
 _GROW = 16                 # the reference grows its RF pointer arrays by 16
 
+_add = np.add
+_sub = np.subtract
+_mul = np.multiply
 _ADD = np.add.reduce
 _MAX = np.maximum.reduce
 _AND = np.logical_and.reduce
@@ -93,12 +96,13 @@ def _layout(n_in: int) -> tuple[dict[str, tuple[int, int, tuple[int, ...]]], int
     shapes: list[tuple[str, tuple[int, ...]]] = [
         ('c', (n,)), ('mean_x', (n,)), ('beta0', ()), ('var_x', (n,)),
         ('D', (n, n)), ('M', (n, n)), ('alpha', (n, n)), ('b', (n, n)), ('h', (n, n)),
-        ('U', (r, n)), ('P', (r, n)), ('SXresYres', (r, n)), ('SSXres', (r, n)),
+        # SSXres/SXresYres and SSs2/SSYres are adjacent: each pair is updated as one array.
+        ('U', (r, n)), ('P', (r, n)), ('SSXres', (r, n)), ('SXresYres', (r, n)),
         ('beta', (r,)), ('SSs2', (r,)), ('SSYres', (r,)), ('H', (r,)), ('r', (r,)),
         ('sum_w', (r,)), ('sum_e_cv2', (r,)), ('n_data', (r,)), ('lambda', (r,)), ('s', (r,)),
-        ('beta_p', (r,)),
-        ('sum_e2', ()), ('SSp', ()), ('w', ()), ('n_reg', ()),
-        ('trustworthy', ()), ('n_eff', ()), ('slope', (n,)), ('offset', ()), ('dirty', ()),
+        ('sum_e2', ()), ('SSp', ()), ('n_reg', ()), ('trustworthy', ()),
+        # Caches of the local linear model (slope, offset), stale when dirty = 1.
+        ('slope', (n,)), ('offset', ()), ('dirty', ()),
     ]
     out: dict[str, tuple[int, int, tuple[int, ...]]] = {}
     row = 0
@@ -109,11 +113,10 @@ def _layout(n_in: int) -> tuple[dict[str, tuple[int, int, tuple[int, ...]]], int
     return out, row
 
 
-# Fields stored in files; 'beta_p', 'n_eff', 'slope', 'offset' and 'dirty' are caches derived
-# from the others.
+# Fields stored in files; 'slope', 'offset' and 'dirty' are caches derived from the others.
 _SAVED_FIELDS = ('c', 'mean_x', 'var_x', 'D', 'M', 'alpha', 'b', 'h', 'U', 'P', 'SXresYres',
                  'SSXres', 'beta', 'SSs2', 'SSYres', 'H', 'r', 'sum_w', 'sum_e_cv2', 'n_data',
-                 'lambda', 's', 'beta0', 'sum_e2', 'SSp', 'w', 'n_reg', 'trustworthy')
+                 'lambda', 's', 'beta0', 'sum_e2', 'SSp', 'n_reg', 'trustworthy')
 
 
 def _cholesky_upper(a: FloatArray) -> FloatArray | None:
@@ -378,25 +381,19 @@ class LWPR:
         self._xy = np.empty((n + 1, 1))
         row = self._row
         self._rs = {}
-        self._rs_bp = {}
-        self._rs_H = {}
-        self._rs_r = {}
         for R in range(1, n + 1):
             self._rs[R] = tuple(slice(row[f], row[f] + R) for f in (
-                'lambda', 'sum_w', 'n_data', 's', 'beta', 'SSs2', 'SSYres', 'sum_e_cv2')) + tuple(
-                slice(row[f], row[f] + R * n) for f in ('U', 'P', 'SXresYres', 'SSXres'))
-            self._rs_bp[R] = slice(row['beta_p'], row['beta_p'] + R)
-            self._rs_H[R] = slice(row['H'], row['H'] + R)
-            self._rs_r[R] = slice(row['r'], row['r'] + R)
+                'lambda', 'sum_w', 'n_data', 's', 'beta', 'sum_e_cv2', 'H', 'r')) + tuple(
+                slice(row[f], row[f] + R * n) for f in ('U', 'P')) + (
+                slice(row['SSs2'], row['SSs2'] + 2 * n),
+                slice(row['SSXres'], row['SSXres'] + 2 * n * n))
         self._s_mb = slice(row['mean_x'], row['mean_x'] + n + 1)
         self._s_var = self._sl['var_x']
         self._s_c = self._sl['c']
-        self._r_w = row['w']
         self._r_nreg = row['n_reg']
         self._r_trust = row['trustworthy']
         self._r_ssp = row['SSp']
         self._r_se2 = row['sum_e2']
-        self._r_neff = row['n_eff']
         self._r_dirty = row['dirty']
         self._s_so = slice(row['slope'], row['slope'] + n + 1)   # slope rows, then offset
         self._norm_in = p['norm_in']
@@ -448,8 +445,6 @@ class LWPR:
         alpha = col[self._sl['alpha']].reshape(n, n)
         b = col[self._sl['b']].reshape(n, n)
         b[...] = np.where(self._triu[:, :, 0], np.log(alpha + 1e-10), 0.0)
-        # n_eff: the single projection of a new RF is young, so n_reg - 1 are used (§2.8).
-        col[self._row['n_eff']] = n_reg - 1
 
     def _field(self, block: FloatArray, name: str) -> FloatArray:
         a, b, shape = self._layout[name]
@@ -588,7 +583,6 @@ class LWPR:
                 w = t * t
             i_max = int(w.argmax())
             w_max = float(w[i_max])
-            st[self._r_w, :k] = 0.0
             idx = (w > _W_UPDATE).nonzero()[0]
             if idx.size:
                 wa = w[idx]
@@ -632,16 +626,15 @@ class LWPR:
 
         Implements update_means, update_regression, update_distance_metric,
         check_add_projection and the n_data/lambda step of lwpr_aux_update_one_T (§2.3-2.6),
-        with every expression in the C code's association order.  Returns the per-RF fits
-        yp_k, shape (k,).
+        with every expression in the C code's association order.  Results are written with
+        the ufuncs' ``out`` argument and statistics with the same recursion are updated as one
+        stacked array, because with a handful of RFs the cost is the number of numpy calls.
+        Returns the per-RF fits yp_k, shape (k,).
         """
         n = self._n_in
         kk = g.shape[1]
-        (s_lam, s_sw, s_nd, s_s, s_beta, s_ss2, s_ssy, s_secv, s_U, s_P, s_SXY,
-         s_SSX) = self._rs[R]
+        (s_lam, s_sw, s_nd, s_s, s_beta, s_secv, s_H, s_r, s_U, s_P, s_ss, s_sx) = self._rs[R]
         two_n = self._two_n
-        g[self._r_w] = w
-
         lam = g[s_lam]
         sum_w = g[s_sw]
         n_data = g[s_nd]
@@ -653,65 +646,69 @@ class LWPR:
         swl = sum_w[0] * lam0
         inv = 1.0 / (swl + w)
         mb = g[self._s_mb]
-        mb[...] = (swl * mb + w * xy) * inv
+        _mul(_add(swl * mb, w * xy), inv, mb)
         dmz = xy - mb
         xmz = dmz[:n]
         ymz = dmz[n]
         var_x = g[self._s_var]
-        var_x[...] = (swl * var_x + w * xmz * xmz) * inv
+        _mul(_add(swl * var_x, w * xmz * xmz), inv, var_x)
 
-        # --- update_regression (§2.4), step (1): project with the current U, P
+        # --- update_regression (§2.4), step (1): project with the current U, P.
+        # buf rows: s (R) | ymz | e_cv (R), so buf[:2R] = [s; ytarget], buf[R+1:] = e_cv.
         U = g[s_U].reshape(R, n, kk)
         P = g[s_P].reshape(R, n, kk)
-        s = g[s_s]
+        buf = np.empty((2 * R + 1, kk))
         xres = np.empty((R, n, kk))
         xres[0] = xmz
-        s[0] = _ADD(U[0] * xmz, 0)
+        _ADD(U[0] * xmz, 0, None, buf[0])
         for r in range(1, R):
-            np.subtract(xres[r - 1], P[r - 1] * s[r - 1], out=xres[r])
-            s[r] = _ADD(U[r] * xres[r], 0)
+            _sub(xres[r - 1], P[r - 1] * buf[r - 1], xres[r])
+            _ADD(U[r] * xres[r], 0, None, buf[r])
         beta = g[s_beta]
-        bs = beta * s
-        # tgt[0] = ymz, tgt[r + 1] = e_cv_r; the PLS target of direction r is tgt[r].
-        tgt = np.empty((R + 1, kk))
-        tgt[0] = ymz
+        bs = beta * buf[:R]
+        buf[R] = ymz
         acc = bs[0]
-        tgt[1] = ymz - acc
+        _sub(ymz, acc, buf[R + 1])
         for r in range(1, R):
             acc = bs[r] + acc
-            tgt[r + 1] = ymz - acc
-        e_cv = tgt[1:]
-        ytarget = tgt[:R]
-        sum_w[...] = sum_w * lam + w
-        lam_slow = 0.9 + 0.1 * lam
-        sxy = g[s_SXY].reshape(R, n, kk)
-        sxy[...] = sxy * lam_slow[:, None, :] + (w * ytarget)[:, None, :] * xres
+            _sub(ymz, acc, buf[R + 1 + r])
+        e_cv = buf[R + 1:]
+        sv = buf[:2 * R].reshape(2, R, kk)          # [s; ytarget]
+        _add(sum_w * lam, w, sum_w)
+        wsv = w * sv                                # [w s; w ytarget]
+        wsj = wsv[0]
+        # [SSs2; SSYres] = lambda [SSs2; SSYres] + [s; ytarget] w s
+        ss = g[s_ss].reshape(2, -1, kk)[:, :R]
+        _add(lam * ss, sv * wsj, ss)
+        # [SSXres; SXresYres] = [lambda; lambda_slow] [..] + [w s; w ytarget] xres, with
+        # lambda_slow = 0.9 + 0.1 lambda for U's statistics.
+        lm = np.empty((2, R, kk))
+        lm[0] = lam
+        _add(0.1 * lam, 0.9, lm[1])
+        sx = g[s_sx].reshape(2, -1, n, kk)[:, :R]
+        _add(lm[:, :, None, :] * sx, wsv[:, :, None, :] * xres, sx)
+        sxy = sx[1]
         unorm = _ADD(sxy * sxy, 1)
         ok_u = unorm > 1e-24
         if _AND(ok_u.ravel()):
-            U[...] = sxy * (1.0 / np.sqrt(unorm))[:, None, :]
+            _mul(sxy, (1.0 / np.sqrt(unorm))[:, None, :], U)
         else:
             safe = np.where(ok_u, unorm, 1.0)
             U[...] = np.where(ok_u[:, None, :], sxy * (1.0 / np.sqrt(safe))[:, None, :], U)
-        wsj = w * s
-        ss2 = g[s_ss2]
-        ss2[...] = lam * ss2 + s * wsj
-        ssy = g[s_ssy]
-        ssy[...] = lam * ssy + ytarget * wsj
-        ssx = g[s_SSX].reshape(R, n, kk)
-        ssx[...] = lam[:, None, :] * ssx + wsj[:, None, :] * xres
+        ss2 = ss[0]
         inv_s = 1.0 / ss2
-        beta[...] = ssy * inv_s
-        P[...] = ssx * inv_s[:, None, :]
-        r_ssp = self._r_ssp
-        g[r_ssp] = lam[R - 1] * g[r_ssp] + _ADD(wsj * wsj * inv_s, 0)
+        _mul(ss[1], inv_s, beta)
+        _mul(sx[0], inv_s[:, None, :], P)
+        ssp = g[self._r_ssp]
+        _add(lam[R - 1] * ssp, _ADD(wsj * wsj * inv_s, 0), ssp)
 
         # step (3): re-project with the new U, P
+        s = g[s_s]
+        _ADD(U[0] * xmz, 0, None, s[0])
         z = xmz
-        s[0] = _ADD(U[0] * z, 0)
         for r in range(1, R):
             z = z - P[r - 1] * s[r - 1]
-            s[r] = _ADD(U[r] * z, 0)
+            _ADD(U[r] * z, 0, None, s[r])
         bs = beta * s
         part = bs[0]                       # sum over the first R - 1 directions (R >= 2)
         for r in range(1, R - 1):
@@ -731,17 +728,18 @@ class LWPR:
             ecv_r = e_cv[R - 1]
         e = ymz - ypred
         gate = nd0 * (1.0 - lam0) > 0.1    # also derivOk[0] of the distance metric
-        r_se2 = self._r_se2
+        se2 = g[self._r_se2]
         secv = g[s_secv]
         all_gate = _AND(gate)
         if all_gate:
-            g[r_se2] = g[r_se2] * lam[R - 1] + w * e * e
-            secv[...] = secv * lam + w * e_cv * e_cv
+            _add(se2 * lam[R - 1], w * e * e, se2)
+            _add(secv * lam, w * e_cv * e_cv, secv)
         elif _OR(gate):
-            g[r_se2] = np.where(gate, g[r_se2] * lam[R - 1] + w * e * e, g[r_se2])
+            se2[...] = np.where(gate, se2 * lam[R - 1] + w * e * e, se2)
             secv[...] = np.where(gate, secv * lam + w * e_cv * e_cv, secv)
         ypk = ypred + mb[n]
-        g[self._r_trust][nd0 > two_n] = 1.0
+        tr = g[self._r_trust]
+        np.maximum(tr, nd0 > two_n, out=tr)
 
         # --- update_distance_metric (§2.5)
         if self._update_D:
@@ -757,8 +755,9 @@ class LWPR:
         added = None
         if R < n:
             p = self._p
-            mse_r = secv[R - 1] / sum_w[R - 1] + 1e-10
-            mse_r1 = secv[R - 2] / sum_w[R - 2] + 1e-10
+            sw_ = g[s_sw]
+            mse_r = secv[R - 1] / sw_[R - 1] + 1e-10
+            mse_r1 = secv[R - 2] / sw_[R - 2] + 1e-10
             added = ((mse_r < p['add_threshold'] * mse_r1) & (ndR > 0.99 * nd0)
                      & (ndR * (1.0 - lam[R - 1]) > 0.5))
             if _OR(added):
@@ -768,32 +767,19 @@ class LWPR:
                 g[row['P'] + R * n + R, added] = 1.0
                 g[row['sum_w'] + R, added] = _INIT_SMALL
                 g[self._r_nreg, added] = R + 1
-                g[r_ssp, added] = 0.0
+                g[self._r_ssp, added] = 0.0
             else:
                 added = None
 
         # --- n_data and lambda (§2.3), for every projection incl. one just added
-        n_data[...] = n_data * lam + 1.0
-        lam[...] = self._tau * lam + self._lam_c
+        _add(n_data * lam, 1.0, n_data)
+        _add(self._tau * lam, self._lam_c, lam)
         if added is not None:
             # A new projection starts with n_data = 0 (lwpr_mem_realloc_rf zeroes it).
             row = self._row
             g[row['n_data'] + R, added] = 1.0
             g[row['lambda'] + R, added] = self._tau * self._p['init_lambda'] + self._lam_c
-
-        # --- prediction caches: number of projections predict uses (R' of §2.8), and the
-        # betas with the unused (young) last direction zeroed.
-        bp = g[self._rs_bp[R]]
-        bp[...] = beta
-        young_now = ndR <= two_n
-        if added is None and not _OR(young_now):
-            g[self._r_neff] = R
-        else:
-            n_eff = R - young_now.astype(float)
-            if added is not None:
-                n_eff = np.where(added, float(R), n_eff)
-            g[self._r_neff] = n_eff
-            bp[R - 1] = np.where(n_eff >= R, beta[R - 1], 0.0)
+        g[self._r_dirty] = 1.0
         return ypk
 
     def _update_dm(self, g: FloatArray, R: int, xy: FloatArray, w: FloatArray,
@@ -807,14 +793,13 @@ class LWPR:
         """
         n = self._n_in
         kk = g.shape[1]
-        (s_lam, s_sw, s_nd, s_s, s_beta, s_ss2, s_ssy, s_secv, s_U, s_P, s_SXY,
-         s_SSX) = self._rs[R]
+        (s_lam, s_sw, s_nd, s_s, s_beta, s_secv, s_H, s_r, s_U, s_P, s_ss, s_sx) = self._rs[R]
         meta = self._meta
         s = g[s_s]
-        SSs2 = g[s_ss2]
+        SSs2 = g[s_ss][:R]
         lam = g[s_lam]
-        H = g[self._rs_H[R]]
-        rr = g[self._rs_r[R]]
+        H = g[s_H]
+        rr = g[s_r]
         secv = g[s_secv]
 
         if self._fixed_r:
@@ -826,7 +811,6 @@ class LWPR:
             ok = n_data * (1.0 - lam[0]) > 0.1
             if _AND(ok.ravel()):
                 ok = None
-        e2 = e * e
         ecv2 = e_cv * e_cv
         ss = s * s / SSs2
         Ps = s / SSs2
@@ -841,8 +825,8 @@ class LWPR:
             big = g[s_nd.start + R - 1] > self._two_n
             E = secv[R - 1] if _AND(big) else np.where(big, secv[R - 1], secv[R - 2])
         T = g[self._r_se2] / (E + 1e-10)
-        T = T * T
-        T = T * T
+        _mul(T, T, T)
+        _mul(T, T, T)
         np.minimum(T, 1.0, out=T)
         Pse = e * Ps
         terms = 2.0 * Pse * H + 2.0 * Ps * Ps * rr
@@ -855,6 +839,7 @@ class LWPR:
         dx = xy[:n] - g[self._s_c]
 
         if meta:
+            e2 = e * e
             sPse = _ADD(s * Pse, 0)
             ddj1 = 2.0 * (e2 * h / w - ecv2 / W) + E / (W * W)
             t4 = 4.0 * (Pse / W + Ps * sPse) * H
@@ -884,8 +869,8 @@ class LWPR:
                 ad[...] = np.where(lim, ad * 0.5, ad)
                 Md[...] = np.where(lim, Md, Md - delta)
             else:
-                Md -= delta
-            Dd[...] = Md * Md
+                _sub(Md, delta, Md)
+            _mul(Md, Md, Dd)
         else:
             M = g[self._sl['M']].reshape(n, n, kk)
             D = g[self._sl['D']].reshape(n, n, kk)
@@ -903,7 +888,7 @@ class LWPR:
                 msq = M * M
                 aux1 = np.empty((n, n, kk))
                 for m in range(n):
-                    aux1[:, m] = _ADD(msq * self._coef[m], 1)
+                    _ADD(msq * self._coef[m], 1, None, aux1[:, m])
                 ddiag = g[self._sl_Dd]                          # (n, k): D_mm
                 ddJ2 = (2.0 * pen2) * (ddiag[None, :, :] + aux1)
                 ddJdMdM = wW * ddJ2 + ddwdMdM * dj1 + dwdM * dwdM * ddj1
@@ -919,19 +904,17 @@ class LWPR:
                 A[...] = np.where(lim, A * 0.5, A)
                 M[...] = np.where(lim, M, M - delta)
             else:
-                M -= delta
-            D[...] = _ADD(M[:, :, None, :] * M[:, None, :, :], 0)
+                _sub(M, delta, M)
+            _ADD(M[:, :, None, :] * M[:, None, :, :], 0, None, D)
 
         # Memory terms of the LOO gradient, for the projections that pass derivOk.
         omh = 1.0 - h
-        Hn = lam * H + (w / omh) * s * e_cv * T
-        rn = lam * rr + (w * w * ecv2 / omh) * s * s * T
         if ok is None:
-            H[...] = Hn
-            rr[...] = rn
+            _add(lam * H, (w / omh) * s * e_cv * T, H)
+            _add(lam * rr, (w * w * ecv2 / omh) * s * s * T, rr)
         else:
-            H[...] = np.where(ok, Hn, H)
-            rr[...] = np.where(ok, rn, rr)
+            H[...] = np.where(ok, lam * H + (w / omh) * s * e_cv * T, H)
+            rr[...] = np.where(ok, lam * rr + (w * w * ecv2 / omh) * s * s * T, rr)
 
     def _idbd(self, b: FloatArray, alpha: FloatArray, hm: FloatArray, dJdM: FloatArray,
               ddJdMdM: FloatArray, T: FloatArray) -> None:
@@ -1047,8 +1030,7 @@ class LWPR:
         z = xn - g[self._sl['mean_x']]
         U = g[self._sl['U']].reshape(n, n, kk)
         P = g[self._sl['P']].reshape(n, n, kk)
-        bp = g[row['beta_p']:row['beta_p'] + n]
-        n_eff = g[self._r_neff]
+        n_eff, bp = self._used_projections(g)
         r_max = int(_MAX(n_eff))
         yk = g[row['beta0']].copy()
         s_list = []
@@ -1087,19 +1069,39 @@ class LWPR:
         st[self._s_so, stale] = so
         st[self._r_dirty, stale] = 0.0
 
+    def _used_projections(self, g: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """
+        Return (R', beta') of a block: projections used by predict and their betas.
+
+        R' = R - 1 while the last projection is young (n_data_R <= 2N), else R; beta' has the
+        unused directions zeroed (lwpr_aux_predict_one_T, §2.8).
+        """
+        n = self._n_in
+        kk = g.shape[1]
+        n_reg = g[self._r_nreg]
+        r_nd = self._row['n_data']
+        if self._fixed_r:
+            nd_last = g[r_nd + n - 1]
+        else:
+            nd_last = g[r_nd:r_nd + n].T[np.arange(kk), n_reg.astype(int) - 1]
+        n_eff = n_reg - (nd_last <= self._two_n)
+        r_b = self._row['beta']
+        bp = g[r_b:r_b + n] * (self._r_index < n_eff)
+        return n_eff, bp
+
     def _slopes(self, g: FloatArray, kk: int) -> FloatArray:
         """
         Return the slopes sum_r beta_r ds_r/dx of a block, shape (n, kk).
 
         ds_r/dx = a_r with a_r = u_r - sum_{j<r} (u_r . p_j) a_j, which is the recursion of
-        lwpr_aux_compute_projection_d written on row vectors; beta_p holds the betas of the
-        projections predict uses (the young last one zeroed).
+        lwpr_aux_compute_projection_d written on row vectors, over the projections predict
+        uses (the young last one left out).
         """
         n = self._n_in
         U = g[self._sl['U']].reshape(n, n, kk)
         P = g[self._sl['P']].reshape(n, n, kk)
-        bp = g[self._row['beta_p']:self._row['beta_p'] + n]
-        r_max = int(_MAX(g[self._r_nreg]))
+        n_eff, bp = self._used_projections(g)
+        r_max = int(_MAX(n_eff))
         a_list: list[FloatArray] = []
         slope = bp[0] * U[0]
         a_list.append(U[0])
@@ -1449,16 +1451,5 @@ class LWPR:
         return model
 
     def _refresh_caches(self, d: int) -> None:
-        """Recompute the derived fields of every RF of output d (after loading)."""
-        st = self._state[d]
-        k = self._k[d]
-        n = self._n_in
-        row = self._row
-        n_reg = st[row['n_reg'], :k].astype(int)
-        cols = np.arange(k)
-        nd_last = st[row['n_data'] + n_reg - 1, cols] if k else np.zeros(0)
-        n_eff = n_reg - (nd_last <= self._two_n)
-        st[row['n_eff'], :k] = n_eff
-        bp = st[row['beta']:row['beta'] + n, :k] * (self._r_index < n_eff[None, :])
-        st[row['beta_p']:row['beta_p'] + n, :k] = bp
-        st[self._r_dirty, :k] = 1.0
+        """Mark the cached local models of every RF of output d stale (after loading)."""
+        self._state[d][self._r_dirty, :self._k[d]] = 1.0
