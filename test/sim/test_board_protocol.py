@@ -367,3 +367,31 @@ def test_step_carries_fractions_of_a_cycle(board):
     assert board.step(0.0004) == 0
     assert board.step(0.0004) == 1
     assert board.time == pytest.approx(0.001)
+
+
+def test_power_up_with_startup_activation_drives_to_zero():
+    start = (0.3, -0.2)
+    board = QbmoveBoard(BoardConfig(startup_activation=True, motor_positions=start,
+                                    watchdog_period=0))
+    assert board.motors_on
+    assert board.receive(qp.encode_get_activate(1)) == h('3A 3A 01 03 81 03 82')
+    board.step(1.0)
+    assert measurements(board)[:2] == (0, 0)
+
+
+def test_power_cycle_keeps_stored_and_loses_unsaved_parameters(board):
+    board.receive(qp.encode_set_param(1, qp.Param.CURRENT_LIMIT, 1100))
+    board.receive(qp.encode_store_params(1))
+    board.receive(qp.encode_set_param(1, qp.Param.CURRENT_LIMIT, 900))   # never stored
+    board.receive(qp.encode_activate(1, True))
+    board.power_cycle()
+    assert not board.motors_on
+    assert qp.parse_info(board.info_text()).current_limit == 1100
+
+
+def test_receive_replies_keeps_replies_apart(board):
+    replies = board.receive_replies(qp.encode_ping(1) + b'?\r\n' + qp.encode_get_activate(1))
+    assert replies[0] == h('3A 3A 01 02 00 00')
+    assert replies[1].startswith(b'\r\nFirmware version:')
+    assert replies[2] == h('3A 3A 01 03 81 00 81')
+    assert len(replies) == 3

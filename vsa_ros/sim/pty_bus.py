@@ -72,7 +72,7 @@ class FaultConfig:
     corrupt_requests : bool
         Also corrupt host-to-board bytes (the wire is noisy both ways).
     drop_rate : float
-        Probability (0..1) that a board's reply is not sent at all.
+        Probability (0..1) that a reply (one frame, ACK or info text) is not sent at all.
     latency : float
         Extra delay [s] before each reply is written (USB/FTDI latency).
     seed : int
@@ -380,12 +380,10 @@ class PtyPort:
             # byte is in.  Requests without a reply need no wait at all.
             rx_done = max(t_arrival, self._rx_free) + len(data) * BYTE_TIME_2MBAUD
             self._rx_free = rx_done
-        replies = []
+        replies: list[bytes] = []
         with self.lock:
             for board in self.boards:
-                reply = board.receive(data)
-                if reply:
-                    replies.append(reply)
+                replies += board.receive_replies(data)
         for reply in replies:
             self.stats.replies += 1
             if self.faults.drop_rate > 0 and self._rng.random() < self.faults.drop_rate:
@@ -594,5 +592,9 @@ class PtyBus:
             for _ in range(due):
                 for port in ports:
                     port._cycle()
-            done += due
-            self.cycles = done
+                done += 1
+                self.cycles = done
+                if due > 1:
+                    # Catching up: hand the GIL to the port readers between cycles, or a
+                    # burst of cycles would delay replies by up to the 5 ms switch interval.
+                    time.sleep(0)

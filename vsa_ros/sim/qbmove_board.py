@@ -33,7 +33,8 @@ Not reproduced: the limit of 6 packets per service call (bytes are processed at 
 momentary PWM stop of STORE, the bootloader itself (the board goes deaf), baud-rate switching
 (recorded in ``baudrate`` only), v7 behaviour.
 
-Public API: ``BoardConfig``, ``QbmoveBoard`` (``receive``, ``step``, ``cycle``, ``physics``,
+Public API: ``BoardConfig``, ``QbmoveBoard`` (``receive``, ``receive_replies``, ``step``,
+``cycle``, ``power_cycle``, ``info_text``, ``param_list_body``, ``physics``,
 ``device_id``, ``motors_on``, ``time``, ``counters``), ``CYCLE_TIME``,
 ``WATCHDOG_TICK_SECONDS``.
 """
@@ -127,6 +128,8 @@ class BoardConfig:
         ``PWM Limit`` printed by get-info.
     debug_value : int
         ``debug:`` value printed by get-info (a cycle timer on hardware).
+    startup_activation : bool
+        Param 4 in the factory memory: motors on at power-up (towards reference 0).
     physics : QbmovePhysicsParams or None
         Physical parameters; None: defaults.
     seed : int
@@ -146,6 +149,7 @@ class BoardConfig:
     voltage_mv: int = 24000
     pwm_limit: int = 100
     debug_value: int = 0
+    startup_activation: bool = False
     physics: QbmovePhysicsParams | None = None
     seed: int = 0
 
@@ -213,6 +217,7 @@ def _factory_memory(config: BoardConfig) -> _Memory:
     mem.k_p_dl, mem.k_i_dl, mem.k_d_dl = _fixed(-0.3), 0, _fixed(-0.02)
     mem.k_p_c_dl, mem.k_i_c_dl, mem.k_d_c_dl = _fixed(0.8), 0, _fixed(0.05)
     mem.watchdog_period = config.watchdog_period
+    mem.activ = 0x03 if config.startup_activation else 0
     mem.res = list(config.resolutions)
     mem.max_stiffness = 3000 << mem.res[0]
     return mem
@@ -276,7 +281,7 @@ class QbmoveBoard:
         self._packet_buffer = bytearray(128)
         self._rx_buffer = bytearray(128)
         self._rx_length = 0
-        self._out = bytearray()
+        self._out: list[bytes] = []   # one entry per reply the firmware writes
         # Timing, watchdog, calibration, misc.
         self.time = 0.0
         self._cycles = 0
@@ -293,14 +298,35 @@ class QbmoveBoard:
              'get_vel', 'get_activ', 'get_inputs', 'get_info', 'set_param', 'get_param', 'ping',
              'store_param', 'store_default', 'restore', 'init', 'bootloader', 'calibrate',
              'get_counts'), 0)
+        self._power_up()
+
+    def _power_up(self) -> None:
+        # As FW-ADV main.c: references 0, g_refNew = g_ref, onoff = startup activation (written
+        # to the drivers without the +-26000 guard), watchdog on iff its period != 0.
         self._read_encoders()
         self._meas_old_pos = list(self._meas_pos)
-        # At power-up the references hold the motors where they are.
-        self._ref_pos = [self._meas_pos[0], self._meas_pos[1]]
-        self._ref_new_pos = list(self._ref_pos)
-        self._ref_old_pos = list(self._ref_pos)
-        if self._c_mem.activ:
-            self._activate(0x03)
+        self._ref_pos = [0, 0]
+        self._ref_new_pos = [0, 0]
+        self._ref_old_pos = [0, 0]
+        self._ref_onoff = self._ref_new_onoff = self._c_mem.activ
+        self.physics.motors_enabled = bool(self._c_mem.activ)
+        self._watchdog_enabled = self._g_mem.watchdog_period > 0
+        self._watchdog_fired = False
+        self._cycles_since_rx = 0
+        self._state = _WAIT_START
+        self._rx_queue = [0, 0, 0]
+
+    def power_cycle(self) -> None:
+        """
+        Switch the board off and on: RAM reloads from the EEPROM user page (memRecall).
+
+        The physics (motor and shaft angles) carries on; unsaved parameters are lost.
+        """
+        self._g_mem = copy.deepcopy(self._eeprom[0])
+        self._c_mem = copy.deepcopy(self._g_mem)
+        self._calibrating = self._deaf = False
+        self._out.clear()
+        self._power_up()
 
     # ------------------------------------------------------------------ public accessors
 
@@ -359,18 +385,28 @@ class QbmoveBoard:
             Reply bytes, in order (empty when nothing is answered).
 
         """
-        if not data:
-            return b''
-        if self._deaf or self._calibrating:
-            return b''
+        return b''.join(self.receive_replies(data))
+
+    def receive_replies(self, data: bytes | bytearray) -> list[bytes]:
+        """
+        Like ``receive``, but return each reply (frame, ACK or info text) separately.
+
+        Parameters
+        ----------
+        data : bytes-like
+            Bytes from the host (any split).
+
+        """
+        if not data or self._deaf or self._calibrating:
+            return []
         # Any received byte refreshes the watchdog (§3.7).
         self._cycles_since_rx = 0
         for byte in data:
             self._rx_byte(byte)
             if self._deaf or self._calibrating:
                 break
-        out = bytes(self._out)
-        self._out.clear()
+        out = self._out
+        self._out = []
         return out
 
     def _rx_byte(self, rx: int) -> None:
@@ -416,8 +452,7 @@ class QbmoveBoard:
     def _write(self, body: bytes | bytearray, device_id: int | None = None) -> None:
         """CommWrite: ``:: g_mem.id (uint8)len body``."""
         dev = self._g_mem.id if device_id is None else device_id
-        self._out += bytes((0x3A, 0x3A, dev & 0xFF, len(body) & 0xFF))
-        self._out += body
+        self._out.append(bytes((0x3A, 0x3A, dev & 0xFF, len(body) & 0xFF)) + bytes(body))
 
     def _ack(self, value: int, device_id: int | None = None) -> None:
         self._write(bytes((value, value)), device_id)
@@ -610,7 +645,7 @@ class QbmoveBoard:
 
     def _info_get(self, info_type: int) -> None:
         if info_type == 0:
-            self._out += self.info_text().encode('ascii')
+            self._out.append(self.info_text().encode('ascii'))
 
     def _cmd_set_zeros(self) -> None:
         mem = self._g_mem
