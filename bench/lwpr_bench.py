@@ -25,6 +25,7 @@ from vsa_ros.core.lwpr import LWPR  # noqa: E402
 
 
 def cross(x):
+    """Cross function of lwpr-reference.md §3.1."""
     x1, x2 = x[..., 0], x[..., 1]
     return np.maximum.reduce([np.exp(-10.0 * x1 ** 2), np.exp(-50.0 * x2 ** 2),
                               1.25 * np.exp(-5.0 * (x1 ** 2 + x2 ** 2))])
@@ -48,16 +49,17 @@ def per_call(fn, args, batches=9):
 
 
 def main():
+    """Train, time and print."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--full', action='store_true', help='P2 settings (full D, meta)')
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
     if args.full:
-        params = dict(init_D=25.0 * np.eye(2), init_alpha=250.0, w_gen=0.2, diag_only=False,
-                      meta=True, meta_rate=250.0)
+        params = {'init_D': 25.0 * np.eye(2), 'init_alpha': 250.0, 'w_gen': 0.2,
+                  'diag_only': False, 'meta': True, 'meta_rate': 250.0}
     else:
-        params = dict(init_D=50.0 * np.eye(2), init_alpha=250.0, w_gen=0.2)
+        params = {'init_D': 50.0 * np.eye(2), 'init_alpha': 250.0, 'w_gen': 0.2}
     model = LWPR(2, 1, **params)
     t0 = time.perf_counter()
     for _ in range(20):

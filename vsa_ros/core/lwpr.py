@@ -341,12 +341,12 @@ class LWPR:
 
     @property
     def num_rfs(self) -> list[int]:
-        """Number of receptive fields, one count per output."""
+        """Return the number of receptive fields, one count per output."""
         return list(self._k)
 
     @property
     def n_pruned(self) -> list[int]:
-        """Number of pruned receptive fields, one count per output."""
+        """Return the number of pruned receptive fields, one count per output."""
         return list(self._n_pruned)
 
     # ------------------------------------------------------------------ state helpers
