@@ -801,7 +801,7 @@ class Settings:
     settle_window: float = 1.0
     perturb_duration: float = 12.0
     min_estimate_samples: int = 200
-    actuator_timeout: float = 120.0
+    actuator_timeout: float = 300.0
 
     @classmethod
     def make(cls, quick: bool, seed: int) -> Settings:
@@ -1282,19 +1282,20 @@ class ActuatorBench:
                                      start_time=self.t)
         self.joint.learner.learning_enabled = True
         learned = 0
-        n_steps = int(round((sequence.end_time - self.t) / self.dt))
+        period = self.every * self.dt
+        n_samples = int(round((sequence.end_time - self.t) / period))
         physics = self.physics
-        for i in range(n_steps):
+        for _ in range(n_samples):
             q1, q2 = sequence.reference_at(self.t)
             physics.set_motor_references(float(q1), float(q2))
-            physics.step(self.dt)
-            self.t += self.dt
-            if i % self.every == 0:
-                m = physics.motor_positions
-                c = physics.motor_currents
-                step = self.joint.step(self.t, float(m[0]), float(m[1]), physics.shaft_position,
-                                       float(c[0]), float(c[1]))
-                learned += int(step.result.learned)
+            # One call per sample: the physics sub-steps itself (<= 1 ms, stiffness-sized).
+            physics.step(period)
+            self.t += period
+            m = physics.motor_positions
+            c = physics.motor_currents
+            step = self.joint.step(self.t, float(m[0]), float(m[1]), physics.shaft_position,
+                                   float(c[0]), float(c[1]))
+            learned += int(step.result.learned)
         self.joint.learner.learning_enabled = False
         return learned
 
@@ -1313,18 +1314,16 @@ class ActuatorBench:
         # Start from rest at the first reference, as a tracking experiment would.
         command = joint.learner.predict(float(x_ref[0]), float(s_ref[0]))
         physics.set_motor_references(command.motor1, command.motor2)
-        for _ in range(int(round(1.5 / self.dt))):
-            physics.step(self.dt)
+        physics.step(1.5)
         self.t += 1.5
         positions = np.empty_like(t_ref)
         stiffnesses = np.empty_like(t_ref)
-        every = int(round(0.01 / self.dt))
+        period = float(t_ref[1] - t_ref[0])
         for index in range(len(t_ref)):
             command = joint.learner.predict(float(x_ref[index]), float(s_ref[index]))
             physics.set_motor_references(command.motor1, command.motor2)
-            for _ in range(every):
-                physics.step(self.dt)
-            self.t += every * self.dt
+            physics.step(period)
+            self.t += period
             positions[index] = physics.shaft_position
             stiffnesses[index] = physics.stiffness
         return ActuatorRun(t_ref, positions, stiffnesses,
@@ -1414,8 +1413,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--seed', type=int, default=1, help='seed of the simulation (default 1)')
     parser.add_argument('--domain-id', type=int, default=None,
                         help='DDS domain of the demo (default: one picked from the process id)')
-    # Internal: the demo runs the Fig. 5/6 experiment in a child process of its own (niced) so
-    # it overlaps the real-time pipeline.
+    # Internal: the demo runs the Fig. 5/6 experiment in a child process of its own, so it
+    # overlaps the start-up and the training of the real-time pipeline.
     parser.add_argument('--actuator-experiment', metavar='JSON', default=None,
                         help=argparse.SUPPRESS)
     return parser
@@ -1473,10 +1472,6 @@ def pipeline_figures(output: Path, cases: Sequence[CaseResult]) -> dict[str, str
 
 def run_actuator_experiment(args: argparse.Namespace) -> int:
     """Child-process mode: run `actuator_experiment` and write its results as JSON."""
-    try:
-        os.nice(10)  # the real-time nodes come first
-    except OSError:
-        pass
     try:
         result = actuator_experiment(Path(args.output).resolve(), args.quick, args.seed)
     except KeyboardInterrupt:
