@@ -1,0 +1,172 @@
+"""
+The issue's Fig. 5 / Fig. 6 results on a simulated board, against the simulator's true state.
+
+A QbmovePhysics board (asymmetric springs, shaft friction and stiction, motor servos, noisy
+filtered currents, 12-bit encoders) is stepped directly at the driver's 100 Hz; the controller's
+learning path (``ObservedJoint``: quasi-static gate, stiffness observer from encoders and currents
+only, LWPR residual on the static prior) sees only what the driver would publish. Tracking errors
+are measured against the simulator's true shaft position and true joint stiffness (eq. 5 with
+its real springs), which the learner never sees.
+"""
+
+import copy
+import math
+
+import numpy as np
+import pytest
+
+from vsa_ros.core.joint_learner import JointLearner, ObservedJoint, save_joint
+from vsa_ros.core.lwpr import LWPR
+from vsa_ros.core.stiffness_observer import StiffnessObserver, StiffnessObserverConfig
+from vsa_ros.core.training_patterns import training_sequence
+from vsa_ros.io.bags import BagWriter, make_typestore
+from vsa_ros.sim.qbmove_physics import (
+    encoder_ticks, QbmovePhysics, QbmovePhysicsParams, RAD_PER_INTERNAL_TICK, SpringParams)
+from vsa_ros.tools import relearn
+
+DT = 0.01  # the driver's 100 Hz
+K = 0.0223
+#: Patterns 1-5 with 10 deg steps held 0.4 s (68 s per pass) to keep the test short.
+PATTERNS = {'step_duration': 0.4, 'step_deg': 10.0}
+JS = 'sensor_msgs/msg/JointState'
+
+
+class Rig:
+    """One simulated board and the controller's learning path for it."""
+
+    def __init__(self, asymmetry=0.15, seed=1):
+        self.board = QbmovePhysics(QbmovePhysicsParams(
+            springs=(SpringParams(), SpringParams(k=K * (1 + asymmetry)))), seed=seed)
+        self.board.motors_enabled = True
+        self.joint = ObservedJoint(JointLearner(), StiffnessObserver(
+            StiffnessObserverConfig(torque_constant=1 / 1.5, bin_memory=10)))
+        self.t = 0.0
+
+    def measure(self):
+        """Return what the driver publishes: (t, q1, q2, x) from 12-bit encoders, currents."""
+        quantum = RAD_PER_INTERNAL_TICK
+        q = self.board.motor_positions
+        current = self.board.motor_currents
+        return (self.t, encoder_ticks(q[0]) * quantum, encoder_ticks(q[1]) * quantum,
+                encoder_ticks(self.board.shaft_position) * quantum, current[0], current[1])
+
+    def train(self, learn=True, record=None):
+        """Play the training patterns once as motor references; return samples learned."""
+        sequence = training_sequence(**PATTERNS)
+        start = self.t
+        learned = 0
+        while self.t - start < sequence.end_time - 1e-9:
+            q1, q2 = sequence.reference_at(self.t - start)
+            self.board.set_motor_references(float(q1), float(q2))
+            self.board.step(DT)
+            self.t += DT
+            sample = self.measure()
+            if record is not None:
+                record.append(sample)
+            if learn:
+                learned += self.joint.step(*sample).result.learned
+        return learned
+
+    def track(self, learner, duration=20.0):
+        """Feed-forward tracking of a slow (position, stiffness) reference; RMS errors."""
+        start = self.t
+        errors = []
+        while self.t - start < duration:
+            tau = self.t - start
+            x_ref = 0.8 * math.sin(2 * math.pi * tau / 20.0)
+            s_ref = 4.0 + 3.0 * math.sin(2 * math.pi * tau / 13.0)
+            command = learner.predict(x_ref, s_ref)
+            self.board.set_motor_references(command.motor1, command.motor2)
+            self.board.step(DT)
+            self.t += DT
+            if tau > 1.0:  # after the first transient
+                errors.append((self.board.shaft_position - x_ref, self.board.stiffness - s_ref))
+        errors = np.array(errors)
+        return tuple(float(v) for v in np.sqrt(np.mean(errors ** 2, axis=0)))
+
+
+@pytest.fixture(scope='module')
+def trained():
+    """Return a rig after two passes of the training patterns with online learning."""
+    rig = Rig()
+    rig.train()
+    rig.train()
+    return rig
+
+
+@pytest.mark.slow
+def test_fig5_learned_feed_forward_beats_the_static_model_on_an_asymmetric_board(trained):
+    rig = copy.deepcopy(trained)
+    assert rig.joint.learner.stats.learned > 200
+    static = JointLearner()  # eq. (4)-(5), symmetric nominal springs
+    position_static, stiffness_static = rig.track(static)
+    position_learned, stiffness_learned = rig.track(rig.joint.learner)
+    print(f'\nFig. 5: position RMS static {position_static * 1e3:.2f} mrad, learned '
+          f'{position_learned * 1e3:.2f} mrad; stiffness RMS static {stiffness_static:.3f}, '
+          f'learned {stiffness_learned:.3f} N*m/rad')
+    assert position_learned <= 1.2 * position_static
+    assert stiffness_learned <= 0.5 * stiffness_static
+    # The 15 % stiffer spring is what the static model misses (eq. 5 with nominal springs).
+    assert stiffness_static > 0.2
+
+
+@pytest.mark.slow
+def test_fig6_incremental_learning_recovers_after_a_spring_changes(trained):
+    rig = copy.deepcopy(trained)
+    _, before = rig.track(rig.joint.learner)
+    rig.board.set_spring(1, k=rig.board.params.springs[1].k * 0.7)  # 30 % softer spring 2
+    _, changed = rig.track(rig.joint.learner)
+    after = []
+    for _ in range(4):
+        rig.train()
+        after.append(rig.track(rig.joint.learner)[1])
+        if after[-1] <= 1.2 * before:
+            break
+    print(f'\nFig. 6: stiffness RMS before {before:.3f}, after the change {changed:.3f}, after '
+          f'each learning pass {[round(e, 3) for e in after]} N*m/rad')
+    assert changed > 2.0 * before
+    assert after[-1] <= 1.2 * before
+    assert len(after) <= 4
+
+
+def serialized(rows):
+    store = make_typestore([JS])
+    types = store.types
+    payloads = []
+    for t, q1, q2, x, i1, i2 in rows:
+        sec = int(math.floor(t))
+        msg = types[JS](
+            header=types['std_msgs/msg/Header'](
+                stamp=types['builtin_interfaces/msg/Time'](
+                    sec=sec, nanosec=min(int(round((t - sec) * 1e9)), 999999999)),
+                frame_id=''),
+            name=['j1_motor1', 'j1_motor2', 'j1_shaft'],
+            position=np.array([q1, q2, x]), velocity=np.array([], dtype=np.float64),
+            effort=np.array([i1, i2, np.nan]))
+        payloads.append(bytes(store.serialize_cdr(msg, JS)))
+    return payloads
+
+
+@pytest.mark.slow
+def test_bag_replay_relearn_recovers_after_a_spring_changes(trained, tmp_path):
+    rig = copy.deepcopy(trained)
+    _, before = rig.track(rig.joint.learner)
+    model = tmp_path / 'j1.lwpr'
+    save_joint(model, rig.joint)
+    rig.board.set_spring(1, k=rig.board.params.springs[1].k * 0.7)
+    rows = []
+    for _ in range(2):  # recorded, not learned online
+        rig.train(learn=False, record=rows)
+    _, changed = rig.track(rig.joint.learner)
+    bag = tmp_path / 'after_change'
+    with BagWriter(bag) as writer:
+        writer.add_topic('/joint_states', JS)
+        for row, data in zip(rows, serialized(rows)):
+            writer.write('/joint_states', int(row[0] * 1e9), data)
+    assert relearn.main([str(bag), '--model', str(model), '--quiet']) == 0
+    rig.joint.learner.replace_model(LWPR.load(model))
+    _, relearned = rig.track(rig.joint.learner)
+    print(f'\nbag replay: stiffness RMS before {before:.3f}, after the change {changed:.3f}, '
+          f'after vsa_relearn {relearned:.3f} N*m/rad')
+    assert changed > 2.0 * before
+    assert relearned <= 1.2 * before
