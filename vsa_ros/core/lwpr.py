@@ -216,8 +216,8 @@ class LWPR:
         self._layout, self._n_rows = _layout(self._n_in)
         # Model-level statistics of the raw input (informational only, §2.11.10).
         self.n_data = 0
-        self.mean_x = np.zeros(self._n_in)
-        self.var_x = np.zeros(self._n_in)
+        self._mx = [0.0] * self._n_in
+        self._vx = [0.0] * self._n_in
         self._state = [np.zeros((self._n_rows, _GROW)) for _ in range(self._n_out)]
         self._k = [0] * self._n_out
         self._n_pruned = [0] * self._n_out
@@ -338,6 +338,16 @@ class LWPR:
             v = p[name]
             return v.copy() if isinstance(v, np.ndarray) else v
         raise AttributeError(name)
+
+    @property
+    def mean_x(self) -> FloatArray:
+        """Return the running mean of the raw inputs seen by update, shape (n_in,)."""
+        return np.array(self._mx)
+
+    @property
+    def var_x(self) -> FloatArray:
+        """Return the running variance of the raw inputs seen by update, shape (n_in,)."""
+        return np.array(self._vx)
 
     @property
     def num_rfs(self) -> list[int]:
@@ -470,7 +480,7 @@ class LWPR:
                 a = a.reshape(self._n_in)
             else:
                 raise ValueError(f'x must have shape ({self._n_in},), got {a.shape}')
-        if not np.isfinite(a).all():
+        if not _AND(np.isfinite(a)):
             raise ValueError('x must be finite (no NaN or infinity)')
         return a
 
@@ -481,7 +491,7 @@ class LWPR:
                 a = a.reshape(self._n_out)
             else:
                 raise ValueError(f'y must have shape ({self._n_out},), got {a.shape}')
-        if not np.isfinite(a).all():
+        if not _AND(np.isfinite(a)):
             raise ValueError('y must be finite (no NaN or infinity)')
         return a
 
@@ -550,9 +560,12 @@ class LWPR:
         nd = float(self.n_data)
         self.n_data += 1
         inv_n1 = 1.0 / float(self.n_data)
-        self.mean_x = (self.mean_x * nd + x) * inv_n1
-        aux = x - self.mean_x
-        self.var_x = (self.var_x * nd + aux * aux) * inv_n1
+        mx = self._mx
+        vx = self._vx
+        for i, xi in enumerate(x.tolist()):       # N Python floats: cheaper than numpy here
+            mx[i] = m = (mx[i] * nd + xi) * inv_n1
+            aux = xi - m
+            vx[i] = (vx[i] * nd + aux * aux) * inv_n1
         xy = self._xy
         n = self._n_in
         np.divide(x, self._norm_in, out=xy[:n, 0])
@@ -588,7 +601,7 @@ class LWPR:
                 wa = w[idx]
                 if self._gauss:
                     dwdq = -0.5 * wa
-                    ddwdqdq = 0.25 * wa
+                    ddwdqdq = 0.25 * wa if self._meta else wa    # unused without meta
                 else:
                     dwdq = -0.5 * t[idx]
                     ddwdqdq = np.full(idx.size, 0.125)
@@ -608,11 +621,10 @@ class LWPR:
                     ypk = self._update_block(block, n_reg, xy, gw, gdw, gddw)
                     block[self._r_dirty] = 1.0
                     st[:, gidx] = block
-                    trust = block[r_tr] > 0.0
-                    wt = gw[trust]
-                    if wt.size:
-                        num += float(_ADD(wt * ypk[trust]))
-                        den += float(_ADD(wt))
+                    # trustworthy is 0/1, so this sums w * yp_k over the trustworthy RFs.
+                    wt = gw * block[r_tr]
+                    num += float(_ADD(wt * ypk))
+                    den += float(_ADD(wt))
                 if den > 0.0:
                     yp = num / den
         if w_max <= self._w_gen or self._prune_on:
@@ -1322,8 +1334,8 @@ class LWPR:
             'n_in': np.array(self._n_in, dtype=np.int64),
             'n_out': np.array(self._n_out, dtype=np.int64),
             'n_data': np.array(self.n_data, dtype=np.int64),
-            'mean_x': self.mean_x.copy(),
-            'var_x': self.var_x.copy(),
+            'mean_x': self.mean_x,
+            'var_x': self.var_x,
             'num_rfs': np.array(self._k, dtype=np.int64),
             'n_pruned': np.array(self._n_pruned, dtype=np.int64),
         }
@@ -1422,8 +1434,8 @@ class LWPR:
         model._p['init_M'] = init_m
         model._fresh = model._fresh_column()
         model.n_data = int(data['n_data'])
-        model.mean_x = np.array(data['mean_x'], dtype=float).reshape(n_in)
-        model.var_x = np.array(data['var_x'], dtype=float).reshape(n_in)
+        model._mx = np.array(data['mean_x'], dtype=float).reshape(n_in).tolist()
+        model._vx = np.array(data['var_x'], dtype=float).reshape(n_in).tolist()
         num = np.array(data['num_rfs'], dtype=np.int64).reshape(n_out)
         pruned = np.array(data['n_pruned'], dtype=np.int64).reshape(n_out)
         for d in range(n_out):
