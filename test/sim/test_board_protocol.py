@@ -324,7 +324,11 @@ def test_info_text_format(board):
 
 # ------------------------------------------------------------------------------- watchdog
 
-def test_watchdog_switches_motors_off_without_rx():
+def activated(board: QbmoveBoard) -> bool:
+    return qp.decode_get_activate(ask(board, qp.encode_get_activate(board.device_id)))
+
+
+def test_watchdog_clears_activation_without_rx():
     board = QbmoveBoard(BoardConfig(watchdog_period=0))
     board.receive(qp.encode_set_watchdog(1, 60))     # byte 30 -> (30 * 500) >> 10 = 14 ticks
     assert board.watchdog_period == 14
@@ -332,11 +336,26 @@ def test_watchdog_switches_motors_off_without_rx():
     assert period == pytest.approx(0.6, abs=0.05)
     board.receive(qp.encode_activate(1, True))
     board.step(period - 0.05)
+    assert activated(board)          # (this request refreshes the watchdog: restart the wait)
+    board.step(period - 0.05)
+    assert activated(board)
+    board.step(period + 0.01)
+    assert not activated(board)
+    # FW-ADV 6.1.2 only clears g_ref.onoff: in position mode the motors are still driven.
     assert board.motors_on
-    board.step(0.1)
+    assert 'Motor enabled: NO' in board.info_text()
+
+
+def test_watchdog_can_cut_the_motors():
+    board = QbmoveBoard(BoardConfig(watchdog_period=0, watchdog_cuts_motors=True))
+    board.receive(qp.encode_set_watchdog(1, 60))
+    board.receive(qp.encode_activate(1, True))
+    board.step(0.7)
     assert not board.motors_on
+    assert not activated(board)
+    board.receive(qp.encode_activate(1, True))      # a new ACTIVATE switches them on again
     board.cycle()
-    assert not qp.decode_get_activate(ask(board, qp.encode_get_activate(1)))
+    assert board.motors_on and activated(board)
 
 
 def test_watchdog_refreshed_by_any_byte_and_disabled_by_zero():
@@ -346,20 +365,51 @@ def test_watchdog_refreshed_by_any_byte_and_disabled_by_zero():
     for _ in range(10):
         board.step(0.3)
         board.receive(b'\x00')                       # garbage still refreshes it
-    assert board.motors_on
+    assert activated(board)
     board.receive(qp.encode_set_watchdog(1, 0))
     board.step(20.0)
-    assert board.motors_on
+    assert activated(board)
 
 
 def test_adv_default_watchdog_is_about_ten_seconds():
-    board = QbmoveBoard(BoardConfig())
+    board = QbmoveBoard(BoardConfig(watchdog_cuts_motors=True))
     board.receive(qp.encode_activate(1, True))
     board.step(10.0)
     assert board.motors_on
     board.step(0.5)
     assert not board.motors_on
     assert not QbmoveBoard(BoardConfig(flavor='MMP')).watchdog_period
+
+
+def test_calibration_finds_max_stiffness_from_the_current_threshold():
+    board = QbmoveBoard(BoardConfig(watchdog_period=0, seed=4))
+    assert board.receive(qp.encode_calibrate(1)) == h('3A 3A 01 02 01 01')
+    board.step(2.0)
+    assert board.calibrating and board.receive(qp.encode_ping(1)) == b''
+    board.step(15.0)
+    assert not board.calibrating
+    assert board.receive(qp.encode_ping(1)) == h('3A 3A 01 02 00 00')
+    # The stall threshold 1000 mA is crossed where c_t k sinh(a p) + i_f = 1 A (method.md
+    # eq. 5 springs, c_t = 1.5 A/N·m, i_f = 0.05 A): p = asinh(0.95 / (1.5 k)) / a.
+    preset = math.asinh(0.95 / (1.5 * 0.0223)) / 6.8465
+    expected = preset / (2 * math.pi / 65536)
+    assert board.max_stiffness == pytest.approx(expected, abs=3 * 91)
+    info = qp.parse_info(board.receive(qp.encode_get_info(1)))
+    assert info.max_stiffness == board.max_stiffness >> 1
+    # Stored to both EEPROM pages: it survives a power cycle.
+    board.power_cycle()
+    assert board.max_stiffness == pytest.approx(expected, abs=3 * 91)
+
+
+def test_set_zeros_shifts_all_three_readings_alike():
+    board = QbmoveBoard(BoardConfig(watchdog_period=0, motor_positions=(0.2, -0.1)))
+    board.cycle()
+    before = measurements(board)
+    board.receive(qp.encode_set_zeros(1, [100, 100, 100]))   # RAM offsets act at once
+    board.cycle()
+    board.cycle()
+    after = measurements(board)
+    assert [a - b for a, b in zip(after, before)] == [100, 100, 100]
 
 
 def test_step_carries_fractions_of_a_cycle(board):

@@ -130,6 +130,10 @@ class BoardConfig:
         ``debug:`` value printed by get-info (a cycle timer on hardware).
     startup_activation : bool
         Param 4 in the factory memory: motors on at power-up (towards reference 0).
+    watchdog_cuts_motors : bool
+        When the watchdog fires, also switch the motor drivers off.  The 6.1.2 code only
+        clears ``g_ref.onoff`` (GET_ACTIVATE then reads 0) and keeps driving the motors in the
+        position modes; default False follows the code, True is the behaviour §3.7 describes.
     physics : QbmovePhysicsParams or None
         Physical parameters; None: defaults.
     seed : int
@@ -150,6 +154,7 @@ class BoardConfig:
     pwm_limit: int = 100
     debug_value: int = 0
     startup_activation: bool = False
+    watchdog_cuts_motors: bool = False
     physics: QbmovePhysicsParams | None = None
     seed: int = 0
 
@@ -291,6 +296,8 @@ class QbmoveBoard:
         self._watchdog_fired = False
         self._calibrating = False
         self._calib_counter = 0
+        self._calib_phase = 'start'
+        self._calib_pause = 0
         self._deaf = False
         self.baudrate = 2_000_000
         self.counters = dict.fromkeys(
@@ -757,8 +764,8 @@ class QbmoveBoard:
     def _cmd_calibrate(self) -> None:
         self._calibrating = True
         self._calib_counter = 0
-        # Step 1 of §3.4: drive both motors to 0, then open them step by step.
-        self._ref_new_pos = [0, 0]
+        self._calib_phase = 'start'
+        self._calib_pause = 0
         self._ack(qp.ACK_OK)
         self.counters['calibrate'] += 1
 
@@ -976,7 +983,9 @@ class QbmoveBoard:
         self._ref_onoff = self._ref_new_onoff
         self._ref_pwm = list(self._ref_new_pwm)
         self._ref_curr = list(self._ref_new_curr)
-        # Watchdog (§3.7): no RX for the period switches the motors off.
+        # Watchdog (§3.7): no RX for the period sets g_refNew.onoff = 0 (main.c).  The motor
+        # drivers (MOTOR_ON_OFF) are only switched by ACTIVATE, and position modes do not look
+        # at onoff, so on FW-ADV 6.1.2 the motors keep being driven; GET_ACTIVATE reads 0.
         self._cycles_since_rx += 1
         if (self._watchdog_enabled and self._g_mem.watchdog_period > 0
                 and not self._watchdog_fired
@@ -984,7 +993,8 @@ class QbmoveBoard:
                 >= self._g_mem.watchdog_period * WATCHDOG_TICK_SECONDS):
             self._watchdog_fired = True
             self._ref_new_onoff = 0
-            self.physics.motors_enabled = False
+            if self.config.watchdog_cuts_motors or self._c_mem.control_mode == 2:
+                self.physics.motors_enabled = False
         if self._cycles_since_rx == 1:
             self._watchdog_fired = False
         self.physics.step(CYCLE_TIME)
@@ -992,11 +1002,19 @@ class QbmoveBoard:
         self.time = self._cycles * CYCLE_TIME
 
     def _read_encoders(self) -> None:
-        mem = self._c_mem
+        # encoder_reading adds g_mem.m_off (RAM: SET_ZEROS acts at once) and multiplies by
+        # c_mem.m_mult (active copy).
+        mem = self._g_mem
+        mults = self._c_mem.m_mult
         angles = (*self.physics.motor_positions, self.physics.shaft_position)
         for i in range(3):
-            raw = encoder_ticks(float(angles[i])) + mem.m_off[i]
-            mult = mem.m_mult[i]
+            if i == 2 and self._sign < 0:
+                # FW-ADV reads the shaft encoder negated, offset inside the negation
+                # (encoder_reading: value = -(raw + m_off)); its raw frame is mirrored.
+                raw = -(encoder_ticks(-float(angles[i])) + mem.m_off[i])
+            else:
+                raw = encoder_ticks(float(angles[i])) + mem.m_off[i]
+            mult = mults[i]
             self._meas_pos[i] = raw if mult == 1.0 else _int32(math.trunc(raw * mult))
 
     def _read_currents(self) -> None:
@@ -1039,22 +1057,40 @@ class QbmoveBoard:
         angles = []
         for i in range(2):
             mult = mem.m_mult[i] if mem.m_mult[i] != 0 else 1.0
-            ticks = targets[i] / mult - mem.m_off[i] + ENCODER_QUANTUM / 2
+            ticks = targets[i] / mult - self._g_mem.m_off[i] + ENCODER_QUANTUM / 2
             angles.append(ticks * RAD_PER_INTERNAL_TICK)
         physics.set_motor_references(angles[0], angles[1])
 
     def _calibration_step(self) -> None:
-        # §3.4 CALIBRATE, at 10 Hz: open the motors 0.5 deg apart per step until a current
-        # exceeds CALIB_CURRENT, store max_stiffness, return to 0.
-        step = 65536 // 720
-        if any(abs(c) > CALIB_CURRENT for c in self._meas_curr) or \
-                abs(self._ref_new_pos[0]) + step > self._c_mem.pos_lim_sup[0]:
-            self._g_mem.max_stiffness = abs(self._ref_new_pos[0])
+        # interruptions.c calibration(), called at 10 Hz (§3.4).  RX is ignored throughout.
+        phase = self._calib_phase
+        step = 65536 // 720          # 0.5 degree in internal ticks
+        if phase == 'start':
             self._ref_new_pos = [0, 0]
-            self._mem_store(0)
+            if not self._ref_new_onoff & 0x03:
+                self.physics.motors_enabled = True
+            self._calib_phase, self._calib_pause = 'pause1', 0
+        elif phase == 'pause1':
+            self._calib_pause += 1
+            if self._calib_pause == 10:
+                self._calib_phase = 'continue1'
+        elif phase == 'continue1':
+            self._ref_new_pos = [self._ref_new_pos[0] + step, self._ref_new_pos[1] - step]
+            reached = any(c > CALIB_CURRENT for c in self._meas_curr)
+            # Simulator guard, not in the firmware: stop at the position limits in case the
+            # current never reaches the threshold (e.g. with a physics of tiny c_t).
+            runaway = abs(self._ref_new_pos[0]) > self._c_mem.pos_lim_sup[0]
+            if reached or runaway:
+                self._g_mem.max_stiffness = self._ref_pos[0]
+                self._ref_new_pos = [0, 0]
+                self._calib_phase, self._calib_pause = 'pause2', 0
+        elif phase == 'pause2':
+            self._calib_pause += 1
+            if self._calib_pause == 10:
+                self._calib_phase = 'continue2'
+        else:
+            if not self._ref_new_onoff & 0x03:
+                self.physics.motors_enabled = False
             self._mem_store(1)
+            self._mem_store(0)
             self._calibrating = False
-            return
-        self.physics.motors_enabled = True
-        self._ref_new_onoff = 0x03
-        self._ref_new_pos = [self._ref_new_pos[0] + step, self._ref_new_pos[1] - step]
