@@ -59,20 +59,26 @@ def trained_joints():
     return joints, rows[-1][0]
 
 
-def time_cycles(joints, cycles, t0, moving, learn):
+def time_cycles(joints, cycles, t0, moving, learn, step=True):
     """Return the mean wall time [s] of one cycle of all joints."""
     for joint in joints:
         joint.learner.learning_enabled = learn
+        # Worst case: every quasi-static sample learned (no cap per rest period).
+        joint.learner.max_samples_per_rest = 0
         joint.learner.gate = type(joint.learner.gate)(GateConfig(min_duration=0.0,
                                                                  velocity_window=0.02))
+    learned = [j.learner.stats.learned for j in joints]
     start = time.perf_counter()
     for k in range(cycles):
         t = t0 + 0.01 * (k + 1)
         x = 0.3 + (0.2 * math.sin(k * 0.05) if moving else 0.0)
         for joint in joints:
             joint.learner.predict(x, 4.0)
-            joint.step(t, x + 0.3, x - 0.3, x, -0.03, 0.03)
-    return (time.perf_counter() - start) / cycles
+            if step:
+                joint.step(t, x + 0.3, x - 0.3, x, -0.03, 0.03)
+    elapsed = (time.perf_counter() - start) / cycles
+    learned = sum(j.learner.stats.learned for j in joints) - sum(learned)
+    return elapsed, learned / (cycles * len(joints))
 
 
 def main():
@@ -86,14 +92,17 @@ def main():
     print(f'trained {N_JOINTS} joints in {time.perf_counter() - build:.1f} s; receptive fields '
           f'per joint {[j.learner.num_rfs for j in joints]}')
     period = 1.0 / DRIVER_RATE
-    cases = [('predict only', False, False), ('predict + step, moving', True, True),
-             ('predict + step, quasi-static (learning)', False, True)]
+    cases = [('predict only', False, False, False), ('predict + step, moving', True, True, True),
+             ('predict + step, quasi-static (learning)', False, True, True)]
     t0 = t_end + 10.0
     results = {}
-    for name, moving, learn in cases:
+    fractions = {}
+    for name, moving, learn, step in cases:
         samples = []
         for _ in range(args.repeats):
-            samples.append(time_cycles(joints, args.cycles, t0, moving, learn))
+            elapsed, fraction = time_cycles(joints, args.cycles, t0, moving, learn, step)
+            samples.append(elapsed)
+            fractions[name] = fraction
             t0 += 0.01 * args.cycles + 1.0
         results[name] = samples
     print(f'per cycle, {N_JOINTS} joints (median of {args.repeats} x {args.cycles} cycles; '
@@ -101,7 +110,8 @@ def main():
     for name, samples in results.items():
         median = statistics.median(samples)
         print(f'  {name:42s} {median * 1e3:7.3f} ms  ({median / period * 100:5.1f} % of the '
-              f'period; min {min(samples) * 1e3:.3f}, max {max(samples) * 1e3:.3f} ms)')
+              f'period; min {min(samples) * 1e3:.3f}, max {max(samples) * 1e3:.3f} ms; '
+              f'{fractions[name] * 100:.0f} % of samples learned)')
     print(f'  receptive fields after the run: {[j.learner.num_rfs for j in joints]}; '
           f'learned per joint {[j.learner.stats.learned for j in joints]}')
     worst = statistics.median(results['predict + step, quasi-static (learning)'])

@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 import pytest
+import rclpy
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
@@ -44,7 +45,7 @@ class Harness:
                      Parameter('command_period', value=0.0)]
         overrides += [Parameter(name, value=value) for name, value in parameters.items()]
         self.controller = LwprControllerNode(context=context, parameter_overrides=overrides)
-        self.node = __import__('rclpy').create_node('controller_test', context=context)
+        self.node = rclpy.create_node('controller_test', context=context)
         self.commands = []
         self.states = []
         self.node.create_subscription(JointState, 'motor_commands', self.commands.append, 100)
