@@ -329,16 +329,19 @@ def test_worker_holds_position_on_activation_and_reactivates_after_replug(sim):
         np.testing.assert_allclose(truth(port, board)[:2], [0.3, 0.1], atol=3 * QUANTUM)
         worker.set_commands([[0.5, 0.5]])
         assert wait_for(lambda: np.allclose(truth(port, board)[:2], [0.5, 0.5], atol=3e-3))
-        # Unplugged, the traffic stops and the firmware watchdog switches the motors off (§3.7).
-        bus.set_watchdog(1, 0.1)
-        # 10 cs -> byte 5 -> (5 * 500) >> 10 = 2 counter ticks (§3.7); wait until it is in.
-        assert wait_for(lambda: board.watchdog_period == 2)
+        # Unplugged, and the board loses power with the cable: it comes back with its motors
+        # off and references 0 (main.c power-up); the worker must power it again at the
+        # measured positions, not let it jump to 0.
         port.unplug()
         assert wait_for(lambda: not worker.latest().port_open, timeout=2.0)
-        assert wait_for(lambda: not board.motors_on, timeout=2.0)
+        with port.lock:
+            board.power_cycle()
+        assert not board.motors_on
         port.replug()
         assert wait_for(lambda: worker.latest().ok.all(), timeout=3.0)
         assert wait_for(lambda: board.motors_on, timeout=2.0)
+        time.sleep(0.1)
+        np.testing.assert_allclose(truth(port, board)[:2], [0.5, 0.5], atol=3e-3)
         worker.set_commands([[-0.2, 0.1]])
         assert wait_for(lambda: np.allclose(truth(port, board)[:2], [-0.2, 0.1], atol=3e-3))
         assert worker.cycles > 10

@@ -49,6 +49,12 @@ _LEN_CURR_AND_MEAS = 4 + 2 + 10
 _LEN_GET_ACTIVATE = 4 + 2 + 1
 _LEN_PING = 4 + 2
 _LEN_SET_INPUTS_ACK = 4 + 2 + 1
+# Sent before the next request after a request got no reply at all.  A corrupted LEN byte makes
+# a board's receiver swallow up to 128 following bytes (RECEIVE/UNLOAD, §1.6), i.e. the next
+# requests, so one bad byte would cost several timeouts.  0xFF never forms a header, as an ID it
+# is unloaded, as LEN it is > 128 (dropped), and as CMD it is unknown (ignored); 130 of them
+# complete any pending packet: 0.65 ms of wire at 2 Mbaud.
+_RESYNC = b'\xff' * 130
 
 
 @dataclasses.dataclass
@@ -241,6 +247,9 @@ class QbmoveBus:
         self.boards = {i: BoardStatus(i) for i in ids}
         self._index = {i: k for k, i in enumerate(ids)}
         self._dirty = True
+        self._resync_pending = False
+        #: Resync fillers sent (after requests that got no reply).
+        self.resyncs = 0
         self._next_reopen = 0.0
         self._recovered: list[int] = []
         #: Times the port was lost while open.
@@ -347,13 +356,16 @@ class QbmoveBus:
                 if attempt:
                     counters.retries += 1
                 self._flush_if_dirty()
-                self.transport.write(prefix + request if prefix else request)
+                self.transport.write(self._resync_prefix() + prefix + request)
                 prefix = b''
+                timeouts = counters.timeouts
                 frame = self._read_reply(board, command, reply_len)
                 if frame is not None:
                     self._replied(board)
                     return frame
                 self._dirty = True
+                if counters.timeouts != timeouts:
+                    self._resync_pending = True
         except TransportError as error:
             self._lost(error)
             raise
@@ -449,10 +461,17 @@ class QbmoveBus:
                 return None
             buf += more
 
+    def _resync_prefix(self) -> bytes:
+        if not self._resync_pending:
+            return b''
+        self._resync_pending = False
+        self.resyncs += 1
+        return _RESYNC
+
     def _write_unanswered(self, data: bytes) -> None:
         try:
             self._flush_if_dirty()
-            self.transport.write(data)
+            self.transport.write(self._resync_prefix() + data)
         except TransportError as error:
             self._lost(error)
             raise

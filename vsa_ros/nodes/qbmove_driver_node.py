@@ -346,8 +346,14 @@ class QbmoveDriverNode(LifecycleNode):
             guard.trigger()
 
     def _on_worker_event(self, level: str, text: str) -> None:
+        # One call site per severity: rclpy loggers refuse a severity change at one site.
         logger = self.get_logger()
-        {'info': logger.info, 'warn': logger.warning}.get(level, logger.error)(text)
+        if level == 'info':
+            logger.info(text)
+        elif level == 'warn':
+            logger.warning(text)
+        else:
+            logger.error(text)
 
     # ------------------------------------------------------------------ executor side
 
@@ -363,6 +369,10 @@ class QbmoveDriverNode(LifecycleNode):
                 return
             self._published = result
         if not self._active or self._joint_pub is None or self.config is None:
+            return
+        if not result.ok.any():
+            # Port lost or every board silent: no fresh measurement, so nothing to publish
+            # (consumers see the gap in the stamps; /diagnostics says why).
             return
         self._msg = conversions.joint_state_from_measurements(
             self.config.joint_names, result.positions, result.currents,
