@@ -48,7 +48,7 @@ import functools
 import math
 import re
 import struct
-from typing import Iterable, Iterator, NamedTuple, Sequence
+from typing import NamedTuple, Sequence
 
 import numpy as np
 import numpy.typing as npt
@@ -67,8 +67,7 @@ __all__ = [
     'encode_get_param_list', 'encode_get_velocities', 'encode_init_mem', 'encode_ping',
     'encode_restore_params', 'encode_set_baudrate', 'encode_set_inputs',
     'encode_set_inputs_ack', 'encode_set_param', 'encode_set_pos_stiff', 'encode_set_watchdog',
-    'encode_set_zeros', 'encode_store_default_params', 'encode_store_params', 'iter_frames',
-    'ma_to_amp',
+    'encode_set_zeros', 'encode_store_default_params', 'encode_store_params', 'ma_to_amp',
     'pack_param_values', 'parse_frame', 'parse_info', 'rad_per_tick', 'rad_to_ticks',
     'ticks_to_rad', 'unpack_param_values',
 ]
@@ -1293,19 +1292,3 @@ def amp_to_ma(amps: float | npt.ArrayLike) -> int | npt.NDArray[np.int64]:
     if not np.all(np.isfinite(value)) or np.any(np.abs(value) > 32767):
         raise ValueError('amps must be finite and within int16 mA')
     return value.astype(np.int64)
-
-
-def iter_frames(parser: FrameParser, chunks: Iterable[bytes]) -> Iterator[Frame]:
-    """
-    Yield the frames that a sequence of byte chunks produces (convenience for tests and tools).
-
-    Parameters
-    ----------
-    parser : FrameParser
-        The parser to feed.
-    chunks : iterable of bytes
-        Data as it arrives.
-
-    """
-    for chunk in chunks:
-        yield from parser.feed(chunk)

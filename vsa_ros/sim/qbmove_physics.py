@@ -28,7 +28,7 @@ Model (qbmove-protocol.md §7, method.md eq. 4-5)
 Public API: ``SpringParams``, ``QbmovePhysicsParams``, ``QbmovePhysics`` (``step(dt)``,
 ``set_motor_references``, ``motors_enabled``, ``external_torque``, ``set_spring``, the true
 state properties, ``static_equilibrium``), ``spring_torques``, ``joint_stiffness``,
-``encoder_ticks``, ``TICKS_PER_TURN``, ``RAD_PER_INTERNAL_TICK``.
+``encoder_ticks``, ``TICKS_PER_TURN``, ``RAD_PER_INTERNAL_TICK``, ``ENCODER_QUANTUM``.
 """
 
 from __future__ import annotations
@@ -42,8 +42,8 @@ import numpy.typing as npt
 from scipy import optimize
 
 __all__ = [
-    'QbmovePhysics', 'QbmovePhysicsParams', 'RAD_PER_INTERNAL_TICK', 'SpringParams',
-    'TICKS_PER_TURN', 'encoder_ticks', 'joint_stiffness', 'spring_torques',
+    'ENCODER_QUANTUM', 'QbmovePhysics', 'QbmovePhysicsParams', 'RAD_PER_INTERNAL_TICK',
+    'SpringParams', 'TICKS_PER_TURN', 'encoder_ticks', 'joint_stiffness', 'spring_torques',
 ]
 
 #: Internal encoder ticks per revolution (§3.1).
