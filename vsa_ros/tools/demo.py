@@ -877,6 +877,12 @@ class Pipeline:
             'asymmetry': list(BOARD_ASYMMETRY),
             'link_length': LINK_LENGTHS[0],
             'one_bus': True,  # one RS-485 chain behind one port: one driver for all four
+            # qbmove Maker Pro boards, as in the article's simulations (method.md). Their
+            # firmware has no FW-ADV sign quirk (qbmove-protocol.md §3.5): with 'ADV' boards the
+            # driver's joint angles are the negated internal angles the simulated arm uses, so
+            # the simulated arm would be the mirror image (y -> -y, k12 -> -k12) of the
+            # commanded one.
+            'flavor': 'MMP',
             'ports_file': str(ports_file),
             'seed': self.settings.seed,
         }), stop_last=True)
@@ -1455,8 +1461,8 @@ def pipeline_figures(output: Path, cases: Sequence[CaseResult]) -> dict[str, str
     fit = estimate_stiffness(positions, forces)
     figures['fig10'] = str(demo_figures.plot_forces(
         output / 'fig10_forces.png', times - times[0], forces, fit.predict_forces(positions),
-        title=f'Measured and re-estimated forces, {case.label} (cf. article Fig. 10); '
-              f'K_c fit {format_matrix(fit.matrix).replace("  ", " ")} N/m'))
+        title=f'Measured and re-estimated forces, {case.label} (cf. article Fig. 10)\n'
+              f'K_c fitted to these samples: {format_matrix(fit.matrix)} N/m'))
     arm = PlanarArm(LINK_LENGTHS)
     panels = []
     for c in cases:
