@@ -146,5 +146,5 @@ def test_no_child_process_is_left(demo_run):
     logs = Path(summary['output']) / 'logs'
     assert logs.is_dir()
     groups = set(summary.get('child_pids', {}).values())
-    assert groups, 'the summary lists the children\'s process ids'
+    assert groups, "the summary lists the children's process ids"
     assert _pids_in_groups(groups) == []

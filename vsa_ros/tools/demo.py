@@ -40,7 +40,6 @@ import json
 import math
 import os
 from pathlib import Path
-import random
 import shutil
 import signal
 import subprocess
@@ -753,8 +752,8 @@ def format_table(cases: Sequence[CaseResult]) -> str:
     row('solve time', (f'{1e3 * c.solve_time:.1f} ms' if math.isfinite(c.solve_time) else '-'
                        for c in cases))
     row('perturbation samples', (str(c.n_samples) for c in cases))
-    rows.append('relative errors: Frobenius norm of the difference over the reference\'s; '
-                'orientation error: angle between the ellipses\' major axes to the commanded '
+    rows.append("relative errors: Frobenius norm of the difference over the reference's; "
+                "orientation error: angle between the ellipses' major axes to the commanded "
                 f'K_c (article: {ARTICLE_ORIENTATION_ERROR_PERCENT} %, angle / 180 deg)')
     return '\n'.join(rows)
 
@@ -774,7 +773,7 @@ def acceptance(cases: Sequence[CaseResult]) -> list[dict[str, Any]]:
                            'value': _json_float(value), 'bound': REALISATION_TOLERANCE,
                            'passed': bool(value <= REALISATION_TOLERANCE)})
             value = f.get('orientation_error_percent', math.nan)
-            checks.append({'name': f'{case.name}: orientation error below the article\'s 2.8 %',
+            checks.append({'name': f"{case.name}: orientation error below the article's 2.8 %",
                            'value': _json_float(value),
                            'bound': ARTICLE_ORIENTATION_ERROR_PERCENT,
                            'passed': bool(value < ARTICLE_ORIENTATION_ERROR_PERCENT)})
@@ -1144,7 +1143,7 @@ class Pipeline:
 
     def train(self) -> int:
         """
-        Play the five training patterns (article Fig. 3) to every joint while the controller learns.
+        Play the training patterns (article Fig. 3) to every joint while the controller learns.
 
         The patterns are motor references; they go to the controller as joint references
         (shaft position, stiffness) through the static model (eq. 4-5), so the controller's
@@ -1237,8 +1236,10 @@ class ActuatorRun:
 
 class ActuatorBench:
     """
-    One simulated qbmove (method.md's asymmetric, frictional actuator) with the controller's
-    learning path (`ObservedJoint`: stiffness observer, quasi-static gate, LWPR residual).
+    One simulated qbmove with the controller's learning path, stepped without ROS.
+
+    The board is method.md's asymmetric, frictional actuator; the learning path is
+    `ObservedJoint` (stiffness observer, quasi-static gate, LWPR residual).
 
     The physics is `QbmovePhysics` stepped at the firmware's 1 kHz; the learner sees the
     encoders and currents at `sample_period` (the driver's 100 Hz), as in lwpr_controller.
@@ -1281,7 +1282,7 @@ class ActuatorBench:
         return ObservedJoint(learner, observer)
 
     def train(self, step_deg: float, step_duration: float) -> int:
-        """Play the five training patterns as motor references, learning; return samples learned."""
+        """Play the five training patterns as motor references, learning; return samples used."""
         from vsa_ros.core.training_patterns import training_sequence
 
         sequence = training_sequence(step_duration=step_duration, step_deg=step_deg,
@@ -1307,7 +1308,7 @@ class ActuatorBench:
 
     @staticmethod
     def reference(duration: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Return a slow position and stiffness reference (t [s], x [rad], S [N*m/rad])."""
+        """Return a slow reference: times [s], positions [rad], stiffnesses [N*m/rad]."""
         t = np.arange(0.0, duration, 0.01)
         position = 0.6 * np.sin(2.0 * np.pi * t / 10.0)
         stiffness = 6.0 + 3.5 * np.sin(2.0 * np.pi * t / 7.0 + 0.5)
@@ -1380,7 +1381,8 @@ def actuator_experiment(output: Path, quick: bool, seed: int) -> dict[str, Any]:
         baseline=1.2 * lwpr.stiffness_rms,
         title='Spring 2 made 30 % stiffer, then incremental learning passes (cf. article Fig. 6)')
     return {
-        'source': 'one simulated board (vsa_ros.sim.qbmove_physics) with the controller\'s '
+        'source': "one simulated board (vsa_ros.sim.qbmove_physics) with the controller's "
+                  ''
                   'learning path (vsa_ros.core.joint_learner.ObservedJoint), stepped faster '
                   'than real time without ROS',
         'training_step_deg': step_deg,
@@ -1495,7 +1497,7 @@ def pick_domain_id() -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the demo; return the exit status (0 ok, 1 a figure missed its bound, 2 a step failed)."""
+    """Run the demo; return the exit status (0 ok, 1 a figure missed a bound, 2 a step failed)."""
     args = build_parser().parse_args(argv)
     if args.actuator_experiment is not None:
         return run_actuator_experiment(args)
@@ -1595,7 +1597,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         checks = acceptance(cases)
         summary['checks'] = checks
         summary['cases'] = {case.name: case.to_json() for case in cases}
-        print('Fig. 5 and 6 come from one simulated board run with the controller\'s learning '
+        print("Fig. 5 and 6 come from one simulated board run with the controller's learning "
+              ''
               'code (ObservedJoint: observer, gate, LWPR) faster than real time, without ROS; '
               'Fig. 10 and 11 and the table from the nodes over DDS.')
         for name, path in summary.get('figures', {}).items():
