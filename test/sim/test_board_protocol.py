@@ -3,6 +3,7 @@
 import math
 import struct
 
+from hypothesis import given, settings, strategies as st
 import pytest
 
 from vsa_ros.core import qbmove_protocol as qp
@@ -105,7 +106,10 @@ def test_acks_are_legacy(board):
         assert board.receive(request) == h('3A 3A 01 02 01 01')
     assert board.receive(qp.encode_calibrate(1)) == h('3A 3A 01 02 01 01')
     assert board.calibrating
-    assert board.receive(qp.encode_ping(1)) == b''   # deaf while calibrating (§8.7)
+    # RX is switched off by the first 10 Hz calibration step, then stays off (§8.7).
+    assert board.receive(qp.encode_ping(1)) == h('3A 3A 01 02 00 00')
+    board.step(0.15)
+    assert board.receive(qp.encode_ping(1)) == b''
 
 
 def test_init_mem_resets_the_id_to_one():
@@ -445,3 +449,23 @@ def test_receive_replies_keeps_replies_apart(board):
     assert replies[1].startswith(b'\r\nFirmware version:')
     assert replies[2] == h('3A 3A 01 03 81 00 81')
     assert len(replies) == 3
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.sampled_from([
+    qp.encode_ping(1), qp.encode_ping(2), qp.encode_get_measurements(1),
+    qp.encode_get_measurements(3), qp.encode_set_inputs(1, 0x3A3A, -5),
+    qp.encode_set_inputs(2, 0x3A3A, 0x3A3A), qp.encode_get_activate(1),
+    qp.encode_activate(1, True), b'::', b'?\r\n', b'\x00\x3a', b'::\x01\x81',
+    qp.encode_get_currents(0)]), max_size=12), st.data())
+def test_any_split_gives_the_same_replies(requests, data):
+    stream = b''.join(requests)
+    whole = QbmoveBoard(BoardConfig(watchdog_period=0))
+    split = QbmoveBoard(BoardConfig(watchdog_period=0))
+    expected = whole.receive(stream)
+    cuts = sorted(data.draw(st.lists(st.integers(0, len(stream)), max_size=6)))
+    out, last = b'', 0
+    for cut in cuts + [len(stream)]:
+        out += split.receive(stream[last:cut])
+        last = cut
+    assert out == expected

@@ -287,6 +287,7 @@ class QbmoveBoard:
         self._rx_buffer = bytearray(128)
         self._rx_length = 0
         self._out: list[bytes] = []   # one entry per reply the firmware writes
+        self._dispatch = self._build_dispatch()
         # Timing, watchdog, calibration, misc.
         self.time = 0.0
         self._cycles = 0
@@ -295,6 +296,7 @@ class QbmoveBoard:
         self._watchdog_enabled = self._g_mem.watchdog_period > 0
         self._watchdog_fired = False
         self._calibrating = False
+        self._rx_disabled = False
         self._calib_counter = 0
         self._calib_phase = 'start'
         self._calib_pause = 0
@@ -331,7 +333,7 @@ class QbmoveBoard:
         """
         self._g_mem = copy.deepcopy(self._eeprom[0])
         self._c_mem = copy.deepcopy(self._g_mem)
-        self._calibrating = self._deaf = False
+        self._calibrating = self._deaf = self._rx_disabled = False
         self._out.clear()
         self._power_up()
 
@@ -364,7 +366,7 @@ class QbmoveBoard:
 
     @property
     def calibrating(self) -> bool:
-        """True while CALIBRATE runs (the board ignores RX)."""
+        """True while CALIBRATE runs (RX is ignored from its first 10 Hz step to its end)."""
         return self._calibrating
 
     def internal_positions(self) -> list[int]:
@@ -404,14 +406,34 @@ class QbmoveBoard:
             Bytes from the host (any split).
 
         """
-        if not data or self._deaf or self._calibrating:
+        if not data or self._deaf or self._rx_disabled:
             return []
         # Any received byte refreshes the watchdog (§3.7).
         self._cycles_since_rx = 0
-        for byte in data:
-            self._rx_byte(byte)
-            if self._deaf or self._calibrating:
-                break
+        i, n = 0, len(data)
+        while i < n:
+            state = self._state
+            if state == _RECEIVE:
+                # Bulk copy of the packet body: same result as byte by byte, cheaper.
+                take = min(self._packet_length - self._packet_index, n - i)
+                index = self._packet_index
+                self._packet_buffer[index:index + take] = data[i:i + take]
+                self._packet_index = index + take
+                i += take
+                if self._packet_index >= self._packet_length:
+                    self._packet_complete()
+                    if self._deaf or self._rx_disabled:
+                        break
+            elif state == _UNLOAD:
+                take = min(self._packet_length, n - i)
+                self._packet_length -= take
+                i += take
+                if self._packet_length == 0:
+                    self._packet_index = 0
+                    self._state = _WAIT_START
+            else:
+                self._rx_byte(data[i])
+                i += 1
         out = self._out
         self._out = []
         return out
@@ -438,21 +460,15 @@ class QbmoveBoard:
                 self._packet_length = rx
                 self._packet_index = 0
                 self._state = _RECEIVE if self._rx_for_me else _UNLOAD
-        elif state == _RECEIVE:
-            self._packet_buffer[self._packet_index] = rx
-            self._packet_index += 1
-            if self._packet_index >= self._packet_length:
-                length = self._packet_length
-                self._rx_buffer[:length] = self._packet_buffer[:length]
-                self._rx_length = length
-                self._packet_index = self._packet_length = 0
-                self._state = _WAIT_START
-                self._comm_process()
-        else:  # _UNLOAD
-            self._packet_length -= 1
-            if self._packet_length == 0:
-                self._packet_index = 0
-                self._state = _WAIT_START
+
+    def _packet_complete(self) -> None:
+        # End of RECEIVE: copy to g_rx (stale bytes beyond LEN stay), back to WAIT_START.
+        length = self._packet_length
+        self._rx_buffer[:length] = self._packet_buffer[:length]
+        self._rx_length = length
+        self._packet_index = self._packet_length = 0
+        self._state = _WAIT_START
+        self._comm_process()
 
     # ----------------------------------------------------------------------- commProcess
 
@@ -468,14 +484,9 @@ class QbmoveBoard:
         body = bytes((command,)) + payload
         self._write(body + bytes((qp.checksum(body),)))
 
-    def _comm_process(self) -> None:
-        buf = self._rx_buffer
-        length = self._rx_length
-        cmd = buf[0]
-        if qp.checksum(buf[:length - 1]) != buf[length - 1]:
-            return      # wrong checksum: silently ignored (§1.6)
+    def _build_dispatch(self) -> dict[int, object]:
         C = qp.Command
-        handler = {
+        table = {
             C.GET_MEASUREMENTS: self._cmd_get_measurements,
             C.GET_INPUTS: self._cmd_get_inputs,
             C.GET_CURRENTS: self._cmd_get_currents,
@@ -497,15 +508,24 @@ class QbmoveBoard:
             C.INIT_MEM: self._cmd_init_mem,
             C.BOOTLOADER: self._cmd_bootloader,
             C.CALIBRATE: self._cmd_calibrate,
-        }.get(cmd)
-        if handler is None:
-            if cmd == C.GET_COUNTERS and self.config.flavor == 'ADV':
-                handler = self._cmd_get_counters
-            elif cmd == C.SET_INPUTS_ACK and self.config.firmware_62:
-                handler = self._cmd_set_inputs_ack
-            else:
-                return  # unknown command: silently ignored
-        handler()
+        }
+        if self.config.flavor == 'ADV':
+            table[C.GET_COUNTERS] = self._cmd_get_counters      # QBADV only
+        if self.config.firmware_62:
+            table[C.SET_INPUTS_ACK] = self._cmd_set_inputs_ack
+        return {int(k): v for k, v in table.items()}
+
+    def _comm_process(self) -> None:
+        buf = self._rx_buffer
+        length = self._rx_length
+        chk = 0
+        for byte in buf[:length - 1]:
+            chk ^= byte
+        if chk != buf[length - 1]:
+            return      # wrong checksum: silently ignored (§1.6)
+        handler = self._dispatch.get(buf[0])
+        if handler is not None:     # unknown commands are silently ignored
+            handler()
 
     def _wire_pos(self, internal: int, index: int) -> int:
         res = self._g_mem.res[index]
@@ -1066,6 +1086,7 @@ class QbmoveBoard:
         phase = self._calib_phase
         step = 65536 // 720          # 0.5 degree in internal ticks
         if phase == 'start':
+            self._rx_disabled = True        # ISR_RS485_RX_Disable()
             self._ref_new_pos = [0, 0]
             if not self._ref_new_onoff & 0x03:
                 self.physics.motors_enabled = True
@@ -1094,3 +1115,4 @@ class QbmoveBoard:
             self._mem_store(1)
             self._mem_store(0)
             self._calibrating = False
+            self._rx_disabled = False       # ISR_RS485_RX_Enable()
