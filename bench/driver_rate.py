@@ -1,0 +1,231 @@
+"""
+Driver cycle rate: four simulated boards on one bus at wire-paced 2 Mbaud.
+
+The full cycle of the driver (``BusWorker`` running ``QbmoveBus.cycle``): SET_INPUTS to every
+board, then positions (CMD 132) and currents (CMD 133) of every board, or CMD 134 with
+``--mode combined``.  Target (issue 2): >= 500 Hz with < 0.5 % missed cycles over 60 s.
+
+Prints the achieved rate, missed and incomplete cycles, the cycle latency percentiles, the
+wire-time floor of one cycle, and the CPU used by each thread (driver loop, pty reader, 1 kHz
+physics) from /proc, so that a shortfall can be traced to the driver or to the simulator that
+shares the machine.
+
+The simulated boards run in a child process by default, as real boards are outside the driver's
+process: in the same process the simulator's Python threads (1 kHz physics of four boards, the
+paced pty reader) compete with the driver for the GIL, whose switch interval (5 ms) then shows
+up in the driver's latency.  ``--in-process`` measures that case too.
+
+Usage: ``.venv/bin/python bench/driver_rate.py [--duration 60] [--rate 500] [--mode both]
+[--in-process]``
+"""
+
+import argparse
+import multiprocessing
+import os
+import threading
+import time
+
+import numpy as np
+
+from vsa_ros.io.qbmove_bus import BusWorker, QbmoveBus
+from vsa_ros.sim.pty_bus import BYTE_TIME_2MBAUD, PtyBus
+from vsa_ros.sim.qbmove_board import BoardConfig
+
+CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
+
+
+def thread_cpu_seconds():
+    """Return {thread name: CPU seconds} of this process's threads (Linux /proc)."""
+    names = {t.native_id: t.name for t in threading.enumerate()}
+    cpu = {}
+    for tid in os.listdir('/proc/self/task'):
+        try:
+            with open(f'/proc/self/task/{tid}/stat') as stat:
+                fields = stat.read().rsplit(')', 1)[1].split()
+        except OSError:
+            continue
+        seconds = (int(fields[11]) + int(fields[12])) / CLOCK_TICKS   # utime + stime
+        name = names.get(int(tid), f'native-{tid}')
+        cpu[name] = cpu.get(name, 0.0) + seconds
+    return cpu
+
+
+def wire_floor(n_boards, combined):
+    """Return the wire time of one cycle at 2 Mbaud [s] (frame sizes of §2)."""
+    set_inputs = 10 * n_boards
+    if combined:
+        per_board = 6 + 16
+    else:
+        per_board = (6 + 12) + (6 + 10)
+    return (set_inputs + per_board * n_boards) * BYTE_TIME_2MBAUD
+
+
+class InProcessSim:
+    """The simulated boards in this process (threads)."""
+
+    def __init__(self, n_boards, pace):
+        configs = [BoardConfig(device_id=i, seed=i) for i in range(1, n_boards + 1)]
+        self.sim = PtyBus([configs], pace=pace).start()
+        self.path = self.sim.port().path
+        self._cpu0 = {}
+        self._skipped0 = 0
+
+    def mark(self):
+        self._cpu0 = thread_cpu_seconds()
+        self._skipped0 = self.sim.skipped_cycles
+
+    def report(self):
+        cpu = thread_cpu_seconds()
+        sim_cpu = {name: cpu[name] - self._cpu0.get(name, 0.0) for name in cpu
+                   if name.startswith(('pty-', 'qbmove-physics'))}
+        return self.sim.skipped_cycles - self._skipped0, sim_cpu
+
+    def close(self):
+        self.sim.stop()
+
+
+def _sim_process(n_boards, pace, conn):
+    configs = [BoardConfig(device_id=i, seed=i) for i in range(1, n_boards + 1)]
+    with PtyBus([configs], pace=pace) as sim:
+        conn.send(sim.port().path)
+        cpu0, skipped0 = {}, 0
+        while True:
+            message = conn.recv()
+            if message == 'mark':
+                cpu0, skipped0 = thread_cpu_seconds(), sim.skipped_cycles
+                conn.send(None)
+            elif message == 'report':
+                cpu = thread_cpu_seconds()
+                conn.send((sim.skipped_cycles - skipped0,
+                           {f'sim:{name}': cpu[name] - cpu0.get(name, 0.0) for name in cpu}))
+            else:
+                break
+
+
+class ChildProcessSim:
+    """The simulated boards in a child process, like boards outside the driver's process."""
+
+    def __init__(self, n_boards, pace):
+        context = multiprocessing.get_context('spawn')
+        self._conn, child = context.Pipe()
+        self._process = context.Process(target=_sim_process, args=(n_boards, pace, child),
+                                        daemon=True)
+        self._process.start()
+        self.path = self._conn.recv()
+
+    def mark(self):
+        self._conn.send('mark')
+        self._conn.recv()
+
+    def report(self):
+        self._conn.send('report')
+        return self._conn.recv()
+
+    def close(self):
+        self._conn.send('stop')
+        self._process.join(timeout=10)
+
+
+def run(mode, duration, rate, n_boards, timeout, pace, in_process):
+    combined = mode == 'combined'
+    ids = list(range(1, n_boards + 1))
+    sim = (InProcessSim if in_process else ChildProcessSim)(n_boards, pace)
+    try:
+        bus = QbmoveBus(sim.path, ids, timeout=timeout, combined_read=combined)
+        bus.open()
+        for device_id in ids:
+            if not bus.activate(device_id, True):
+                raise SystemExit(f'board {device_id} did not activate')
+        durations = []
+        oks = []
+
+        def on_cycle(result):
+            durations.append(result.duration)
+            oks.append(bool(result.ok.all()))
+
+        worker = BusWorker(bus, rate, on_cycle=on_cycle)
+        assert worker.set_motors(True) == {}
+        # A slow sine on every motor, so SET_INPUTS carries changing references.
+        worker.start()
+        time.sleep(1.0)                     # warm-up, not counted
+        durations.clear()
+        oks.clear()
+        cycles0, missed0, incomplete0 = worker.cycles, worker.missed, worker.incomplete
+        sim.mark()
+        cpu0 = thread_cpu_seconds()
+        t0 = time.monotonic()
+        end = t0 + duration
+        while True:
+            now = time.monotonic()
+            if now >= end:
+                break
+            phase = 2 * np.pi * 0.5 * (now - t0)
+            worker.set_commands(np.full((n_boards, 2), 0.3 * np.sin(phase)))
+            time.sleep(min(0.02, end - now))
+        elapsed = time.monotonic() - t0
+        cpu1 = thread_cpu_seconds()
+        cycles = worker.cycles - cycles0
+        missed = worker.missed - missed0
+        incomplete = worker.incomplete - incomplete0
+        skipped, sim_cpu = sim.report()
+        worker.stop()
+        counters = bus.counters()
+        bus.close()
+    finally:
+        sim.close()
+    driver_cpu = {name: cpu1[name] - cpu0.get(name, 0.0) for name in cpu1}
+    if in_process:
+        driver_cpu = {k: v for k, v in driver_cpu.items() if k not in sim_cpu}
+    cpu = {**{f'driver:{k}': v for k, v in driver_cpu.items()}, **sim_cpu}
+    slots = cycles + missed
+    lat = np.array(durations) * 1e3
+    where = 'same process' if in_process else 'child process'
+    print(f'\n== mode {mode}: {n_boards} boards, target {rate:g} Hz, {elapsed:.1f} s, '
+          f'pace {"2 Mbaud" if pace else "off"}, timeout {timeout * 1e3:g} ms, sim in {where}')
+    print(f'achieved rate      {cycles / elapsed:8.1f} Hz ({cycles} cycles)')
+    print(f'missed cycles      {100.0 * missed / max(slots, 1):8.3f} % ({missed} of {slots} '
+          'slots overran)')
+    print(f'incomplete cycles  {100.0 * incomplete / max(cycles, 1):8.3f} % '
+          '(a board gave no reading)')
+    if lat.size:
+        p50, p90, p99 = np.percentile(lat, [50, 90, 99])
+        print(f'cycle latency ms   p50 {p50:.3f}  p90 {p90:.3f}  p99 {p99:.3f}  '
+              f'max {lat.max():.3f}')
+    print(f'wire floor         {wire_floor(n_boards, combined) * 1e3:8.3f} ms per cycle')
+    totals = {k: sum(c[k] for c in counters.values()) for k in next(iter(counters.values()))}
+    print(f'bus errors         timeouts {totals["timeouts"]}, checksum '
+          f'{totals["checksum_errors"]}, malformed {totals["malformed"]}, retries '
+          f'{totals["retries"]}, failures {totals["failures"]}')
+    print(f'sim physics        {skipped} 1 ms cycles skipped (physics thread behind)')
+    print('thread CPU         ' + ', '.join(
+        f'{name} {100.0 * seconds / elapsed:.0f} %' for name, seconds in sorted(cpu.items())
+        if seconds > 0.005 * elapsed))
+    load = os.getloadavg()
+    print(f'machine load       {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} '
+          f'({os.cpu_count()} CPUs)')
+    ok_rate = cycles / elapsed >= 0.999 * rate
+    ok_missed = missed / max(slots, 1) < 0.005
+    print(f'target             {"MET" if ok_rate and ok_missed else "NOT MET"} '
+          f'(>= {rate:g} Hz: {ok_rate}, < 0.5 % missed: {ok_missed})')
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--duration', type=float, default=60.0, help='seconds per mode')
+    parser.add_argument('--rate', type=float, default=500.0, help='target cycle rate [Hz]')
+    parser.add_argument('--boards', type=int, default=4)
+    parser.add_argument('--timeout', type=float, default=0.01, help='reply timeout [s]')
+    parser.add_argument('--mode', choices=('separate', 'combined', 'both'), default='both',
+                        help='separate: CMD 132 + 133 (default of the driver); combined: 134')
+    parser.add_argument('--no-pace', action='store_true', help='do not pace at 2 Mbaud')
+    parser.add_argument('--in-process', action='store_true',
+                        help='run the simulated boards in this process (shares the GIL)')
+    args = parser.parse_args()
+    modes = ('separate', 'combined') if args.mode == 'both' else (args.mode,)
+    for mode in modes:
+        run(mode, args.duration, args.rate, args.boards, args.timeout, not args.no_pace,
+            args.in_process)
+
+
+if __name__ == '__main__':
+    main()
