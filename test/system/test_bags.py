@@ -149,6 +149,7 @@ def test_an_unclosed_bag_never_appears_and_bags_are_never_overwritten(tmp_path):
         BagWriter(path)
 
 
+@pytest.mark.slow
 def test_record_tool_stops_on_sigint_and_finishes_the_bag(tmp_path, ros_env):
     """vsa_bag_record as a user runs it: a subprocess, stopped with Ctrl-C."""
     context = Context()
@@ -163,7 +164,9 @@ def test_record_tool_stops_on_sigint_and_finishes_the_bag(tmp_path, ros_env):
             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             assert wait_for(lambda: publisher.get_subscription_count() > 0, timeout=20.0)
-            for i in range(10):
+            # Our side matching first does not mean the recorder's side has (discovery is
+            # per direction), so publish a stream long enough for it to match.
+            for i in range(100):
                 publisher.publish(joint_state([i, 0, 0], [0, 0, 0], stamp=i))
                 time.sleep(0.02)
             time.sleep(0.3)
@@ -174,8 +177,14 @@ def test_record_tool_stops_on_sigint_and_finishes_the_bag(tmp_path, ros_env):
                 process.kill()
                 process.communicate()
         assert process.returncode == 0, err
-        assert '/joint_states 10' in out
-        assert bag_topics(bag) == {'/joint_states': (JS, 10)}
+        topics = bag_topics(bag)
+        count = topics['/joint_states'][1]
+        assert topics == {'/joint_states': (JS, count)} and count > 0
+        assert f'/joint_states {count}' in out
+        # The newest messages are recorded in order, up to the last one sent.
+        store = make_typestore([JS])
+        positions = [deserialize(store, m.data, JS).position[0] for m in read_bag(bag)]
+        assert positions == list(range(100 - count, 100))
     finally:
         node.destroy_node()
         context.try_shutdown()
