@@ -264,10 +264,9 @@ def encode_frame(device_id: int, command: int, payload: bytes = b'') -> bytes:
             + bytes((command ^ checksum(payload),)))
 
 
-@dataclasses.dataclass(frozen=True, slots=True)
-class Frame:
+class Frame(NamedTuple):
     """
-    One validated frame (request or reply).
+    One validated frame (request or reply); a named tuple, cheap to build on the hot path.
 
     Attributes
     ----------
@@ -415,8 +414,19 @@ class FrameParser:
             Any number of bytes, any split.
 
         """
-        self.stats.bytes_in += len(data)
+        n = len(data)
+        self.stats.bytes_in += n
         buf = self._buffer
+        if (not buf and n >= 6 and data[0] == 0x3A and data[1] == 0x3A
+                and data[3] + 4 == n and 2 <= data[3] <= self.max_len):
+            # Fast path, the usual case of a driver reading one whole reply: the general scan
+            # below would give exactly this frame.
+            chk = 0
+            for byte in data[4:n - 1]:
+                chk ^= byte
+            if chk == data[n - 1]:
+                self.stats.frames += 1
+                return [Frame(data[2], data[4], bytes(data[5:n - 1]))]
         buf += data
         frames: list[Frame] = []
         stats = self.stats
