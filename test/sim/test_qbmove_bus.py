@@ -9,12 +9,14 @@ frame the negated internal frame of the physics.
 """
 
 import math
+import os
 import time
 
 import numpy as np
 import pytest
 
 from vsa_ros.io.qbmove_bus import BusWorker, QbmoveBus
+from vsa_ros.io.serial_transport import SerialTransport, TransportError
 from vsa_ros.sim.pty_bus import PtyBus
 from vsa_ros.sim.qbmove_board import BoardConfig
 
@@ -348,3 +350,52 @@ def test_worker_holds_position_on_activation_and_reactivates_after_replug(sim):
     finally:
         worker.stop()
         bus.close()
+
+
+def test_a_swallowing_receiver_is_resynchronised_after_one_timeout(sim):
+    # A request whose LEN byte was corrupted to 100 makes every board on the bus swallow the
+    # next 100 bytes (RECEIVE / UNLOAD, §1.6): without resynchronisation the next 16 pings
+    # would vanish.  The bus sends its 0xFF filler after the first silent attempt.
+    port = sim.port()
+    bus = make_bus(port, [1, 2], timeout=0.01, retries=2)
+    try:
+        bus.transport.write(bytes((0x3A, 0x3A, 0x01, 100, 0x84)))
+        assert bus.ping(1)
+        counters = bus.counters()[1]
+        assert counters['timeouts'] == 1 and counters['retries'] == 1
+        assert bus.resyncs == 1
+        assert bus.ping(2) and bus.counters()[2]['timeouts'] == 0
+    finally:
+        bus.close()
+
+
+def test_transport_on_a_loop_url_round_trips_and_times_out():
+    transport = SerialTransport('loop://', timeout=0.01)
+    with transport:
+        transport.write(b'\x3a\x3a\x01\x02\x00\x00')
+        assert transport.read(6) == b'\x3a\x3a\x01\x02\x00\x00'
+        start = time.monotonic()
+        assert transport.read(1, timeout=0.02) == b''
+        assert time.monotonic() - start >= 0.015
+    assert not transport.is_open
+
+
+def test_transport_reports_a_vanished_pty_and_the_bus_reopens_later():
+    master, slave = os.openpty()
+    path = os.ttyname(slave)
+    transport = SerialTransport(path, timeout=0.01)
+    transport.open()
+    os.write(master, b'ab')
+    assert transport.read(2) == b'ab'
+    os.close(master)                 # the adapter is unplugged
+    with pytest.raises(TransportError):
+        transport.read(1, timeout=0.05)
+    assert not transport.is_open and transport.disconnect_count == 1
+    os.close(slave)
+    bus = QbmoveBus('/nonexistent/qbmove-port', [1], reconnect_period=0.2)
+    with pytest.raises(TransportError):
+        bus.open()
+    assert not bus.ensure_open()
+    result = bus.cycle()
+    assert not result.port_open and not result.ok.any()
+    assert np.all(np.isnan(result.positions))
