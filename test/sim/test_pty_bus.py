@@ -233,6 +233,7 @@ def test_two_ports_and_clean_shutdown():
             assert request(a, qp.encode_ping(5), 6) == b''
             assert request(b, qp.encode_ping(1), 6) == qp.encode_ping(1)
         assert threading.active_count() == threads_before + 3
+        assert all(p.stats.errors == 0 and p.last_error is None for p in bus.ports)
     assert threading.active_count() == threads_before
     assert len(os.listdir('/proc/self/fd')) == fds_before
     assert not any(os.path.lexists(p) for p in paths)

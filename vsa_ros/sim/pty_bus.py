@@ -25,7 +25,8 @@ Use as a context manager (``with PtyBus(...) as bus:``) or ``start()``/``stop()`
 all threads and closes every fd it opened.
 
 Public API: ``FaultConfig``, ``PortStats``, ``PtyPort`` (``path``, ``device_path``, ``boards``,
-``board(id)``, ``faults``, ``stats``, ``unplug``, ``replug``, ``plugged``, ``lock``), ``PtyBus``
+``board(id)``, ``faults``, ``stats``, ``last_error``, ``unplug``, ``replug``, ``plugged``,
+``lock``), ``PtyBus``
 (``add_port``, ``ports``, ``port``, ``boards``, ``start``, ``stop``, ``skipped_cycles``,
 ``cycles``), ``BYTE_TIME_2MBAUD``.
 """
@@ -107,6 +108,7 @@ class PortStats:
     bytes_corrupted_out: int = 0
     bytes_overflowed: int = 0
     clients_closed: int = 0
+    errors: int = 0
 
 
 class _Inotify:
@@ -173,6 +175,8 @@ class PtyPort:
         self.pace = pace
         self.faults = faults
         self.stats = PortStats()
+        #: The last exception raised while serving bytes or stepping (None if none).
+        self.last_error: BaseException | None = None
         self.lock = threading.Lock()
         self._rng = random.Random(faults.seed)
         self._master = -1
@@ -332,7 +336,11 @@ class PtyPort:
                         continue
                     raise
                 if data:
-                    self._serve(data, time.perf_counter())
+                    try:
+                        self._serve(data, time.perf_counter())
+                    except Exception as exc:    # noqa: B902 - a bug must not kill the port
+                        self.stats.errors += 1
+                        self.last_error = exc
 
     def _drain_wake(self) -> None:
         try:
@@ -419,7 +427,11 @@ class PtyPort:
     def _cycle(self) -> None:
         with self.lock:
             for board in self.boards:
-                board.cycle()
+                try:
+                    board.cycle()
+                except Exception as exc:        # noqa: B902 - keep the other boards running
+                    self.stats.errors += 1
+                    self.last_error = exc
 
 
 def _reduce_timer_slack() -> None:
