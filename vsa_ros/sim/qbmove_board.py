@@ -288,6 +288,8 @@ class QbmoveBoard:
         self._rx_length = 0
         self._out: list[bytes] = []   # one entry per reply the firmware writes
         self._dispatch = self._build_dispatch()
+        # SET_INPUTS clamps in position (+current) mode on FW-ADV, always on FW-MMP (§3.2).
+        self._clamp_modes = (0, 3) if cfg.flavor == 'ADV' else (0, 1, 2, 3, 4, 5)
         # Timing, watchdog, calibration, misc.
         self.time = 0.0
         self._cycles = 0
@@ -618,8 +620,7 @@ class QbmoveBoard:
                 self._ref_new_pos = [_int32((-a) << mem.res[0]), _int32((-b) << mem.res[1])]
             else:
                 self._ref_new_pos = [_int32(a << mem.res[0]), _int32(b << mem.res[1])]
-        clamp_modes = (0, 3) if self.config.flavor == 'ADV' else tuple(range(6))
-        if cmem.pos_lim_flag and mem.control_mode in clamp_modes:
+        if cmem.pos_lim_flag and mem.control_mode in self._clamp_modes:
             for i in range(2):
                 self._ref_new_pos[i] = min(max(self._ref_new_pos[i], cmem.pos_lim_inf[i]),
                                            cmem.pos_lim_sup[i])
