@@ -84,9 +84,11 @@ def plot_actuator_tracking(path: str | Path, time: ArrayLike, position_reference
     ax_stiffness.set_xlabel('time [s]')
     for axis in (ax_position, ax_stiffness):
         axis.grid(True, alpha=0.3)
-        axis.legend(loc='best', fontsize=8)
+    # One legend under the axes, so no curve hides behind it.
+    handles, labels = ax_position.get_legend_handles_labels()
+    figure.legend(handles, labels, loc='lower center', fontsize=8, ncol=1, frameon=False)
     figure.suptitle(title or 'Feed-forward tracking of one actuator (cf. article Fig. 5)')
-    figure.tight_layout()
+    figure.tight_layout(rect=(0.0, 0.04 + 0.035 * len(labels), 1.0, 1.0))
     return _save(figure, path)
 
 
