@@ -211,8 +211,11 @@ def bench_random(arm: PlanarArm, count: int, fd_count: int) -> None:
     times, solved, starts = [], 0, []
     times_single, solved_single = [], 0
     times_fd, solved_fd = [], 0
+    cpu_times = []
     for position, kd in targets:
+        cpu = time.process_time()
         res = shaping.shape_stiffness(arm, position, kd, q0=q0)
+        cpu_times.append(time.process_time() - cpu)
         times.append(res.solve_time)
         starts.append(res.n_starts)
         solved += res.position_error <= 1e-6 and res.norm <= 1e-3
@@ -230,7 +233,9 @@ def bench_random(arm: PlanarArm, count: int, fd_count: int) -> None:
     print(f'multi-start default (n_starts={opts["n_starts"]}): solved {solved}/{count} '
           f'({100.0 * solved / count:.1f} %), median {statistics.median(times) * 1e3:.2f} ms, '
           f'mean {statistics.mean(times) * 1e3:.2f} ms, '
-          f'p90 {np.percentile(times, 90) * 1e3:.1f} ms, mean starts {np.mean(starts):.2f}')
+          f'p90 {np.percentile(times, 90) * 1e3:.1f} ms, mean starts {np.mean(starts):.2f}; '
+          f'CPU median {statistics.median(cpu_times) * 1e3:.2f} ms, '
+          f'mean {statistics.mean(cpu_times) * 1e3:.2f} ms')
     print(f'single start (analytic):  solved {solved_single}/{count}, median '
           f'{statistics.median(times_single) * 1e3:.2f} ms')
     print(f'single start (FD baseline): solved {solved_fd}/{count}, median '
@@ -260,12 +265,14 @@ def bench_trajectory(arm: PlanarArm, n_points: int = 200) -> None:
     q0 = (1.1472, 1.1272, -0.2472, 0.7154)
     # Start the timed run from a solution of the first point, as a running controller would.
     first = shaping.shape_stiffness(arm, positions[0], stiffnesses[0], q0=q0)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     result = shaping.shape_trajectory(arm, positions, stiffnesses, q0=first.q, k0=first.k)
-    elapsed = time.perf_counter() - start
+    elapsed, cpu = time.perf_counter() - start, time.process_time() - cpu
     steps = np.max(np.abs(np.diff(result.q, axis=0)), axis=1)
-    print(f'3. trajectory shaping, {n_points} points along a {0.192:.3f} m path')
-    print(f'{n_points / elapsed:.0f} solutions/s ({elapsed / n_points * 1e3:.2f} ms each), '
+    length = float(np.sum(np.linalg.norm(np.diff(positions, axis=0), axis=1)))
+    print(f'3. trajectory shaping, {n_points} points along a {length:.3f} m path')
+    print(f'{n_points / elapsed:.0f} solutions/s wall ({elapsed / n_points * 1e3:.2f} ms each), '
+          f'{n_points / cpu:.0f} per CPU second, '
           f'{n_points - result.n_failed}/{n_points} succeeded, '
           f'largest joint step between points {np.max(steps):.4f} rad, '
           f'total starts {sum(p.n_starts for p in result)}')
