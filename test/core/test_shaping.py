@@ -142,6 +142,7 @@ def test_one_axis_shaping_leaves_the_other_axis_free():
 
 # -- random reachable targets --------------------------------------------------------------
 
+@pytest.mark.slow  # ~4 s of CPU; more on a loaded machine
 def test_random_reachable_targets_are_solved_from_one_fixed_start():
     targets = random_reachable_targets(200, seed=2024)
     q0 = np.full(4, 0.5)
