@@ -434,6 +434,9 @@ def test_corrupt_files_raise_value_error(trained, tmp_path):
     np.savez(tmp_path / 'other.npz', a=np.zeros(3))
     with pytest.raises(ValueError):
         LWPR.load(tmp_path / 'other.npz')
+    np.save(tmp_path / 'plain.npy', np.zeros(3))
+    with pytest.raises(ValueError):
+        LWPR.load(tmp_path / 'plain.npy')
     data = _model_file_dict(good)
     broken = dict(data)
     del broken['rf0_beta']

@@ -18,8 +18,20 @@ are over the input dimension, the PLS projections and the outputs, never over RF
 
 The arithmetic of every per-RF quantity is written in the association order of the C code, so
 that for two inputs the model state follows the reference to the last bit or close to it (the
-golden traces in test/data/lwpr_golden/ are reproduced to ~1e-15).  For three or more inputs the
-C dot product sums in a different order (lwpr_math.c), so results agree to rounding only.
+golden traces in test/data/lwpr_golden/ are reproduced over all 5000 steps: identical RF counts,
+per-step predictions within 1e-14).  For three or more inputs the C dot product sums in a
+different order (lwpr_math.c), so results agree to rounding only.
+
+``predict`` and ``predict_J`` evaluate an RF through its local linear model
+(offset + slope . x), cached per RF and rebuilt lazily after the RF was updated, as the
+reference does once its ``slopeReady`` flag is set; this differs from the projection path by
+rounding only.  ``predict_conf`` goes through the projections, as the reference does.
+
+Cost: with a handful of active RFs the time is the number of numpy calls (~0.4 us each, more
+when broadcasting), not arithmetic.  An update of the 2-D cross model (about 55 RFs, 7-8 of them
+active) makes about 200 calls, about 150-200 us on the shared 2-core machine, far from the
+reference's 2.5 us; a prediction about 20 calls (~18 us); ``predict_batch`` uses matrix
+products and runs at about 1.6e6 queries/s (bench/lwpr_bench.py).
 """
 
 from __future__ import annotations
@@ -1398,7 +1410,10 @@ class LWPR:
         with open(path, 'rb') as f:
             raw = f.read()
         try:
-            with np.load(io.BytesIO(raw), allow_pickle=False) as z:
+            z = np.load(io.BytesIO(raw), allow_pickle=False)
+            if not isinstance(z, np.lib.npyio.NpzFile):
+                raise ValueError('not an .npz archive')
+            with z:
                 data = {k: z[k] for k in z.files}
         except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError) as exc:
             raise ValueError(f'{path}: not a readable LWPR model file ({exc})') from None
