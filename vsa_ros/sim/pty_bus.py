@@ -233,7 +233,7 @@ class PtyPort:
 
     @property
     def plugged(self) -> bool:
-        """False between ``unplug()`` and ``replug()``."""
+        """Return False between ``unplug()`` and ``replug()``."""
         return self._plugged
 
     def unplug(self, timeout: float = 2.0) -> None:
@@ -543,7 +543,7 @@ class PtyBus:
 
     @property
     def boards(self) -> list[QbmoveBoard]:
-        """All boards on all ports."""
+        """Return all boards on all ports."""
         return [b for p in self.ports for b in p.boards]
 
     def start(self) -> PtyBus:

@@ -343,32 +343,32 @@ class QbmoveBoard:
 
     @property
     def device_id(self) -> int:
-        """The ID the board listens to (the active ``c_mem`` copy)."""
+        """Return the ID the board listens to (the active ``c_mem`` copy)."""
         return self._c_mem.id
 
     @property
     def motors_on(self) -> bool:
-        """Whether the motor drivers are enabled (``MOTOR_ON_OFF``)."""
+        """Return whether the motor drivers are enabled (``MOTOR_ON_OFF``)."""
         return self.physics.motors_enabled
 
     @property
     def watchdog_period(self) -> int:
-        """Watchdog period in counter ticks (0 = disabled)."""
+        """Return the watchdog period in counter ticks (0 = disabled)."""
         return self._g_mem.watchdog_period if self._watchdog_enabled else 0
 
     @property
     def resolutions(self) -> tuple[int, int, int]:
-        """Active resolution shifts."""
+        """Return the resolution shifts."""
         return tuple(self._g_mem.res)  # type: ignore[return-value]
 
     @property
     def max_stiffness(self) -> int:
-        """Active max_stiffness [internal ticks] (§3.4)."""
+        """Return the active max_stiffness [internal ticks] (§3.4)."""
         return self._c_mem.max_stiffness
 
     @property
     def calibrating(self) -> bool:
-        """True while CALIBRATE runs (RX is ignored from its first 10 Hz step to its end)."""
+        """Return True while CALIBRATE runs (RX is off from its first 10 Hz step to its end)."""
         return self._calibrating
 
     def internal_positions(self) -> list[int]:

@@ -301,47 +301,47 @@ class QbmovePhysics:
 
     @property
     def motor_positions(self) -> npt.NDArray[np.float64]:
-        """True motor angles q [rad], shape (2,)."""
+        """Return the true motor angles q [rad], shape (2,)."""
         return np.array(self._q)
 
     @property
     def motor_velocities(self) -> npt.NDArray[np.float64]:
-        """True motor speeds [rad/s], shape (2,)."""
+        """Return the true motor speeds [rad/s], shape (2,)."""
         return np.array(self._qd)
 
     @property
     def motor_references(self) -> npt.NDArray[np.float64]:
-        """Servo references [rad], shape (2,)."""
+        """Return the servo references [rad], shape (2,)."""
         return np.array(self._q_ref)
 
     @property
     def shaft_position(self) -> float:
-        """True shaft angle x [rad]."""
+        """Return the true shaft angle x [rad]."""
         return self._x
 
     @property
     def shaft_velocity(self) -> float:
-        """True shaft speed [rad/s]."""
+        """Return the true shaft speed [rad/s]."""
         return self._xd
 
     @property
     def spring_torques(self) -> npt.NDArray[np.float64]:
-        """tau_i = k_i sinh(a_i (x - q_i)) [N·m], shape (2,)."""
+        """Return tau_i = k_i sinh(a_i (x - q_i)) [N·m], shape (2,)."""
         return spring_torques(self._x, self._q, self.params.springs)
 
     @property
     def elastic_torque(self) -> float:
-        """Torque of both springs on the shaft, -(tau_1 + tau_2) [N·m]."""
+        """Return the torque of both springs on the shaft, -(tau_1 + tau_2) [N·m]."""
         return -float(np.sum(self.spring_torques))
 
     @property
     def stiffness(self) -> float:
-        """True joint stiffness sum_i a_i k_i cosh(a_i (x - q_i)) [N·m/rad] (eq. 5)."""
+        """Return the true joint stiffness sum_i a_i k_i cosh(a_i (x - q_i)) [N·m/rad] (eq. 5)."""
         return joint_stiffness(self._x, self._q, self.params.springs)
 
     @property
     def motor_currents(self) -> npt.NDArray[np.float64]:
-        """Filtered motor currents [A], shape (2,), signed as the motor torque."""
+        """Return the filtered motor currents [A], shape (2,), signed as the motor torque."""
         return np.array(self._current)
 
     def static_equilibrium(self, external_torque: float | None = None) -> float:
