@@ -769,8 +769,9 @@ def shape_trajectory(arm: PlanarArm, positions: npt.ArrayLike, stiffnesses: npt.
     solution (the first from q0, k0). SLSQP from a nearby start converges to a nearby solution,
     so the joints follow the path. Guard against branch flips (the solution manifold has other
     components, e.g. elbow up/down): when the warm solve fails, or succeeds with a joint jump
-    larger than `max_joint_step`, further starts are tried and the successful solution closest
-    to the previous one (max joint change) is kept.
+    larger than `max_joint_step`, further starts are tried (alternately near the previous
+    solution, 0.1 rad spread, and global seeds), stopping at the first within `max_joint_step`;
+    the successful solution closest to the previous one (max joint change) is kept.
 
     Parameters
     ----------
