@@ -241,6 +241,8 @@ class JointCommand:
         Any of them.
     prior1, prior2 : float
         The static prior's motor positions [rad] (the residual is the difference).
+    residual_valid : bool
+        False if the learned residual was not finite and the prior alone was commanded.
 
     """
 
@@ -254,6 +256,7 @@ class JointCommand:
     clamped: bool
     prior1: float
     prior2: float
+    residual_valid: bool = True
 
 
 @dataclass(frozen=True)
@@ -398,6 +401,11 @@ class JointLearner:
         x = float(prior.position)
         s = float(prior.stiffness)
         residual = np.asarray(self.model.predict(np.array([x, s])), dtype=np.float64)
+        residual_valid = bool(np.all(np.isfinite(residual)))
+        if not residual_valid:
+            # A degenerate receptive field must never send a NaN to the motors: the static
+            # prior alone is a safe command, and the flag lets the caller report it.
+            residual = np.zeros(2)
         q1 = float(prior.q1) + float(residual[0])
         q2 = float(prior.q2) + float(residual[1])
         c1, c2 = self._clip_motors(q1, q2)
@@ -407,7 +415,7 @@ class JointLearner:
             position_clamped=bool(prior.position_clamped),
             stiffness_clamped=bool(prior.stiffness_clamped), motor_clamped=motor_clamped,
             clamped=bool(prior.clamped) or motor_clamped,
-            prior1=float(prior.q1), prior2=float(prior.q2))
+            prior1=float(prior.q1), prior2=float(prior.q2), residual_valid=residual_valid)
 
     def _clip_motors(self, q1: float, q2: float) -> tuple[float, float]:
         # Keep the preset (q1 - q2) / 2 in [0, max_preset] around the commanded mean, then the

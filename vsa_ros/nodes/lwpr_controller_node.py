@@ -342,6 +342,12 @@ class LwprControllerNode(Node):
                                                         self._stiffness_ref[i])
             self._commands[i] = (command.motor1, command.motor2)
             self._clamped[i] = command.clamped
+            if not command.residual_valid:
+                self.get_logger().error(
+                    f'model of {name} predicts a non-finite residual at '
+                    f'({command.position:.3f} rad, {command.stiffness:.3f} N*m/rad); '
+                    f'commanding the static model there',
+                    throttle_duration_sec=self._params['warning_period'])
             if command.clamped:
                 clamped_names.append(
                     f'{name} ({self._position_ref[i]:.3f} rad, {self._stiffness_ref[i]:.3f} '
