@@ -461,3 +461,27 @@ def test_wrong_version_raises(tmp_path):
     np.savez(path, **data)
     with pytest.raises(ValueError, match='version'):
         LWPR.load(path)
+
+
+def test_one_input_learns_and_its_jacobian_is_the_derivative():
+    # N = 1: every RF has a single projection (R = 1, §2.2), the case where the C code reads
+    # e_cv[-1] (§2.11.7).  The model must still learn sin(3x); its Jacobian is the derivative
+    # of the prediction (finite differences) and close to 3 cos(3x).
+    rng = np.random.default_rng(8)
+    model = LWPR(1, 1, init_D=10.0, init_alpha=100.0, w_gen=0.2)
+    for _ in range(6):
+        x = rng.uniform(-1.0, 1.0, size=1000)
+        for xi, yi in zip(x, np.sin(3.0 * x) + rng.normal(0.0, 0.05, size=1000)):
+            model.update([xi], [yi])
+    xt = np.linspace(-0.9, 0.9, 181)
+    pred = model.predict_batch(xt[:, None])[:, 0]
+    assert np.mean((pred - np.sin(3.0 * xt)) ** 2) / np.var(np.sin(3.0 * xt)) < 0.01
+    np.testing.assert_allclose(pred, [model.predict([x])[0] for x in xt], rtol=0, atol=1e-12)
+    jac = np.array([model.predict_J([x])[1][0, 0] for x in xt])
+    # The slope of a blend of local linear fits is a smoothed derivative: loose bounds.
+    deriv = 3.0 * np.cos(3.0 * xt)
+    assert np.mean(np.abs(jac - deriv)) < 0.3
+    assert np.all(np.sign(jac[np.abs(deriv) > 1.0]) == np.sign(deriv[np.abs(deriv) > 1.0]))
+    h = 1e-6
+    fd = [(model.predict([x + h])[0] - model.predict([x - h])[0]) / (2.0 * h) for x in xt]
+    np.testing.assert_allclose(jac, fd, rtol=1e-4, atol=1e-5)
