@@ -159,14 +159,24 @@ def test_shaft_follows_the_springs_to_the_motors_mean(sim):
     try:
         assert bus.activate(1, True)
         bus.set_inputs(1, 0.5, 0.1)
-        # Symmetric springs balance at x = (q1 + q2) / 2 (method.md eq. 4); shaft friction
-        # leaves a small offset, bounded by f_c / stiffness (< 0.03 rad here).
-        assert wait_for(lambda: abs(truth(port, port.board(1))[2] - 0.3) < 0.03, timeout=5.0)
+        board = port.board(1)
+
+        def settled_near(x):
+            # Symmetric springs balance at x = (q1 + q2) / 2 (method.md eq. 4); shaft stiction
+            # (f_c = 0.01 N m, §7) can hold it f_c / stiffness away: 0.016 rad at this preset
+            # (2 a k cosh(a 0.2) = 0.6 N m/rad with a = 6.7, k = 0.022 of §7).
+            with port.lock:
+                moving = abs(board.physics.shaft_velocity) > 1e-3
+            return not moving and abs(truth(port, board)[2] - x) < 0.02
+
+        assert wait_for(lambda: settled_near(0.3), timeout=5.0)
         measured = bus.get_measurements(1)
-        assert measured[2] == pytest.approx(0.5 * (measured[0] + measured[1]), abs=0.03)
+        assert measured[2] == pytest.approx(0.5 * (measured[0] + measured[1]), abs=0.025)
+        assert measured[2] == pytest.approx(truth(port, board)[2], abs=2 * QUANTUM)
         # The other direction: the shaft follows when the motors move together.
         bus.set_inputs(1, -0.2, -0.6)
-        assert wait_for(lambda: abs(bus.get_measurements(1)[2] + 0.4) < 0.03, timeout=5.0)
+        assert wait_for(lambda: settled_near(-0.4), timeout=5.0)
+        assert bus.get_measurements(1)[2] == pytest.approx(-0.4, abs=0.025)
     finally:
         bus.close()
 
@@ -391,6 +401,15 @@ def test_transport_reports_a_vanished_pty_and_the_bus_reopens_later():
     with pytest.raises(TransportError):
         transport.read(1, timeout=0.05)
     assert not transport.is_open and transport.disconnect_count == 1
+    os.close(slave)
+    # Flushing a vanished pty raises termios.error (EIO) in pyserial: also a TransportError.
+    master, slave = os.openpty()
+    transport = SerialTransport(os.ttyname(slave), timeout=0.01)
+    transport.open()
+    os.close(master)
+    with pytest.raises(TransportError):
+        transport.reset_input_buffer()
+    assert not transport.is_open
     os.close(slave)
     bus = QbmoveBus('/nonexistent/qbmove-port', [1], reconnect_period=0.2)
     with pytest.raises(TransportError):

@@ -1050,7 +1050,9 @@ class BusWorker:
                     self._recover(result)
             except Exception as error:  # the loop must survive anything a board can cause
                 _log.exception('bus cycle failed')
-                self._event('error', f'bus cycle failed: {error!r}')
+                self._event('error', f'bus cycle failed: {error!r}; reopening the port')
+                # Whatever it was, a fresh port is the best next step (it reopens next cycle).
+                bus.close()
                 self._stop.wait(period)
                 next_start = clock() + period
                 continue

@@ -19,18 +19,25 @@ import time
 
 import serial
 
+try:
+    from termios import error as _TermiosError
+except ImportError:  # not POSIX
+    class _TermiosError(Exception):
+        pass
+
 __all__ = ['SerialTransport', 'TransportError']
 
 _log = logging.getLogger(__name__)
 
 # errno values that mean "try again", not "the port is gone".
 _RETRY_ERRNOS = frozenset((errno.EAGAIN, errno.EWOULDBLOCK, errno.EINTR))
+# What a vanished port raises: pyserial wraps most errors, but tcflush/tcgetattr on a closed pty
+# raise termios.error (EIO), which is not an OSError.
+_PORT_ERRORS = (serial.SerialException, OSError, _TermiosError)
 
 
 class TransportError(OSError):
-    """
-    The port could not be opened, or failed while in use (unplugged, closed, I/O error).
-    """
+    """The port could not be opened, or failed while in use (unplugged, closed, I/O error)."""
 
 
 class SerialTransport:
@@ -73,61 +80,52 @@ class SerialTransport:
 
     @property
     def is_open(self) -> bool:
-        """
-        True while the port is open and has not failed.
-        """
+        """Whether the port is open and has not failed."""
         return self._serial is not None
 
-    def open(self) -> None:
-        """
-        Open the port; raises ``TransportError`` if it does not exist or cannot be opened.
-        """
+    def open(self) -> None:  # noqa: A003 (pyserial's name)
+        """Open the port; raises ``TransportError`` if it does not exist or cannot be opened."""
         if self._serial is not None:
             return
-        kwargs = dict(baudrate=self.baudrate, bytesize=serial.EIGHTBITS,
-                      parity=serial.PARITY_NONE, stopbits=serial.STOPBITS_ONE,
-                      timeout=self.timeout, write_timeout=max(self.timeout, 0.1),
-                      xonxoff=False, rtscts=False, dsrdtr=False)
+        kwargs = {'baudrate': self.baudrate, 'bytesize': serial.EIGHTBITS,
+                  'parity': serial.PARITY_NONE, 'stopbits': serial.STOPBITS_ONE,
+                  'timeout': self.timeout, 'write_timeout': max(self.timeout, 0.1),
+                  'xonxoff': False, 'rtscts': False, 'dsrdtr': False}
         try:
             try:
                 port = serial.serial_for_url(self.port, exclusive=self.exclusive, **kwargs)
             except (TypeError, ValueError):
                 # A URL handler that does not know the exclusive flag.
                 port = serial.serial_for_url(self.port, **kwargs)
-        except (serial.SerialException, OSError, ValueError) as error:
+        except (*_PORT_ERRORS, ValueError) as error:
             raise TransportError(f'cannot open {self.port}: {error}') from error
         # FTDI adapters answer a request ~1 ms sooner in low-latency mode (§6); a pty and
         # loop:// refuse the ioctl (ENOTTY), which is harmless.
         try:
             port.set_low_latency_mode(True)
-        except (AttributeError, NotImplementedError, OSError, ValueError,
-                serial.SerialException):
+        except (AttributeError, NotImplementedError, ValueError, *_PORT_ERRORS):
             pass
         self._serial = port
         fileno = getattr(port, 'fileno', None)
         try:
             self._fd = fileno() if fileno is not None else None
-        except (OSError, serial.SerialException, AttributeError):
+        except (AttributeError, *_PORT_ERRORS):
             self._fd = None
         self._fallback_timeout = self.timeout
         self.open_count += 1
         _log.debug('opened %s at %d baud (fd %s)', self.port, self.baudrate, self._fd)
 
     def close(self) -> None:
-        """
-        Close the port (idempotent).
-        """
+        """Close the port (idempotent)."""
         port, self._serial, self._fd = self._serial, None, None
         if port is not None:
             try:
                 port.close()
-            except (OSError, serial.SerialException):
+            except _PORT_ERRORS:
                 pass
 
     def reopen(self) -> None:
-        """
-        Close and open again; raises ``TransportError`` while the port is still absent.
-        """
+        """Close and open again; raises ``TransportError`` while the port is still absent."""
         self.close()
         self.open()
 
@@ -144,15 +142,13 @@ class SerialTransport:
     # ----------------------------------------------------------------------------- I/O
 
     def write(self, data: bytes | bytearray | memoryview) -> None:
-        """
-        Write all of ``data``; raises ``TransportError`` if the port fails.
-        """
+        """Write all of ``data``; raises ``TransportError`` if the port fails."""
         port = self._require_open()
         fd = self._fd
         if fd is None:
             try:
                 port.write(data)
-            except (serial.SerialException, OSError) as error:
+            except _PORT_ERRORS as error:
                 raise self._fail('write', error) from error
             return
         view = memoryview(data)
@@ -243,7 +239,7 @@ class SerialTransport:
                 port.timeout = timeout
                 self._fallback_timeout = timeout
             return port.read(size)
-        except (serial.SerialException, OSError) as error:
+        except _PORT_ERRORS as error:
             raise self._fail('read', error) from error
 
     def read_until_silence(self, silence: float, first_timeout: float,
@@ -275,23 +271,19 @@ class SerialTransport:
 
     @property
     def in_waiting(self) -> int:
-        """
-        Bytes received and not read yet.
-        """
+        """Bytes received and not read yet."""
         port = self._require_open()
         try:
             return port.in_waiting
-        except (serial.SerialException, OSError) as error:
+        except _PORT_ERRORS as error:
             raise self._fail('in_waiting', error) from error
 
     def reset_input_buffer(self) -> None:
-        """
-        Discard received, unread bytes (stale replies).
-        """
+        """Discard received, unread bytes (stale replies)."""
         port = self._require_open()
         try:
             port.reset_input_buffer()
-        except (serial.SerialException, OSError) as error:
+        except _PORT_ERRORS as error:
             raise self._fail('reset_input_buffer', error) from error
 
     def __enter__(self) -> SerialTransport:
