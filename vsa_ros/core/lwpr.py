@@ -393,7 +393,6 @@ class LWPR:
         self._sl_hd = slice(a_h, a_h + n * n, step)
         self._triu = np.triu(np.ones((n, n), dtype=bool))[:, :, None]
         self._triu_f = self._triu.astype(float)
-        self._xn = np.empty((n, 1))
         p = self._p
         self._two_n = 2.0 * n
         self._pen2 = p['penalty'] / n + p['penalty'] / n   # C doubles the penalty (§2.5)
@@ -467,15 +466,6 @@ class LWPR:
         alpha = col[self._sl['alpha']].reshape(n, n)
         b = col[self._sl['b']].reshape(n, n)
         b[...] = np.where(self._triu[:, :, 0], np.log(alpha + 1e-10), 0.0)
-
-    def _field(self, block: FloatArray, name: str) -> FloatArray:
-        a, b, shape = self._layout[name]
-        v = block[a:b]
-        if len(shape) == 2:
-            return v.reshape(shape[0], shape[1], block.shape[1])
-        if len(shape) == 0:
-            return v[0]
-        return v
 
     def _grow(self, d: int) -> None:
         st = self._state[d]
