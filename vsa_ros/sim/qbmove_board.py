@@ -1027,23 +1027,24 @@ class QbmoveBoard:
         # c_mem.m_mult (active copy).
         mem = self._g_mem
         mults = self._c_mem.m_mult
-        angles = (*self.physics.motor_positions, self.physics.shaft_position)
+        angles = self.physics.angles()
         for i in range(3):
             if i == 2 and self._sign < 0:
                 # FW-ADV reads the shaft encoder negated, offset inside the negation
                 # (encoder_reading: value = -(raw + m_off)); its raw frame is mirrored.
-                raw = -(encoder_ticks(-float(angles[i])) + mem.m_off[i])
+                raw = -(encoder_ticks(-angles[i]) + mem.m_off[i])
             else:
-                raw = encoder_ticks(float(angles[i])) + mem.m_off[i]
+                raw = encoder_ticks(angles[i]) + mem.m_off[i]
             mult = mults[i]
             self._meas_pos[i] = raw if mult == 1.0 else _int32(math.trunc(raw * mult))
 
     def _read_currents(self) -> None:
         # Current sign follows the PWM direction; on ADV (negative gains) that is the opposite
         # of the internal-frame torque, so wire currents share the sign of wire positions [I].
-        currents = self.physics.motor_currents
-        for i in range(2):
-            self._meas_curr[i] = _int16(round(self._sign * currents[i] * 1000.0))
+        c1, c2 = self.physics.currents()
+        scale = self._sign * 1000.0
+        self._meas_curr[0] = _int16(round(c1 * scale))
+        self._meas_curr[1] = _int16(round(c2 * scale))
 
     def _motor_control(self) -> None:
         mem = self._c_mem
@@ -1071,7 +1072,8 @@ class QbmoveBoard:
                 / RAD_PER_INTERNAL_TICK for i in range(2)]
         else:
             # Current mode: modelled as holding still.
-            targets = [physics.motor_positions[i] / RAD_PER_INTERNAL_TICK for i in range(2)]
+            q1, q2, _ = physics.angles()
+            targets = [q1 / RAD_PER_INTERNAL_TICK, q2 / RAD_PER_INTERNAL_TICK]
         # The servo drives the *measured* position (encoder + offset, times multiplier) to the
         # reference: invert that map, aiming at the middle of the encoder's 16-tick quantum so
         # the settled reading equals the reference (as the firmware's PID would make it).

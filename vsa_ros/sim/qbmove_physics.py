@@ -27,7 +27,7 @@ Model (qbmove-protocol.md §7, method.md eq. 4-5)
 
 Public API: ``SpringParams``, ``QbmovePhysicsParams``, ``QbmovePhysics`` (``step(dt)``,
 ``set_motor_references``, ``motors_enabled``, ``external_torque``, ``set_spring``, the true
-state properties, ``static_equilibrium``), ``spring_torques``, ``joint_stiffness``,
+state properties, ``angles()``, ``currents()``, ``static_equilibrium``), ``spring_torques``, ``joint_stiffness``,
 ``encoder_ticks``, ``TICKS_PER_TURN``, ``RAD_PER_INTERNAL_TICK``, ``ENCODER_QUANTUM``.
 """
 
@@ -298,6 +298,14 @@ class QbmovePhysics:
         self._qd = [0.0, 0.0]
 
     # -------------------------------------------------------------------------- state
+
+    def angles(self) -> tuple[float, float, float]:
+        """Return (q1, q2, x) [rad] as floats: the cheap accessor for per-cycle readers."""
+        return self._q[0], self._q[1], self._x
+
+    def currents(self) -> tuple[float, float]:
+        """Return the filtered motor currents [A] as floats (see ``motor_currents``)."""
+        return self._current[0], self._current[1]
 
     @property
     def motor_positions(self) -> npt.NDArray[np.float64]:
