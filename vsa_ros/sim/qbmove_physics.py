@@ -27,8 +27,9 @@ Model (qbmove-protocol.md §7, method.md eq. 4-5)
 
 Public API: ``SpringParams``, ``QbmovePhysicsParams``, ``QbmovePhysics`` (``step(dt)``,
 ``set_motor_references``, ``motors_enabled``, ``external_torque``, ``set_spring``, the true
-state properties, ``angles()``, ``currents()``, ``static_equilibrium``), ``spring_torques``, ``joint_stiffness``,
-``encoder_ticks``, ``TICKS_PER_TURN``, ``RAD_PER_INTERNAL_TICK``, ``ENCODER_QUANTUM``.
+state properties, ``angles()``, ``currents()``, ``static_equilibrium``), ``spring_torques``,
+``joint_stiffness``, ``encoder_ticks``, ``TICKS_PER_TURN``, ``RAD_PER_INTERNAL_TICK``,
+``ENCODER_QUANTUM``.
 """
 
 from __future__ import annotations
