@@ -13,7 +13,9 @@ bus behind one FTDI).  A host opens ``port.path`` exactly like a USB serial port
   whenever the last client closes (watched with inotify), because the official client opens
   with TIOCEXCL and the flag outlives it on a pty (qbmove-protocol.md §12).
 - One reader thread per port feeds received bytes to every board on the port (each board runs
-  the firmware's receive state machine; boards answer in order) and writes their replies.
+  the firmware's receive state machine; boards answer in order) and writes their replies.  A
+  broadcast query therefore gets every board's reply back to back, where a real RS-485 chain
+  would garble the overlapping replies (§2: avoid broadcast queries).
 - One physics thread steps every board at the firmware's 1 kHz in real time; when it falls
   behind (loaded machine) it catches up in whole 1 ms cycles, at most ``max_catchup`` per
   wake-up, and counts the cycles it had to skip beyond that in ``PtyBus.skipped_cycles``.
