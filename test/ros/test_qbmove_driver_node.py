@@ -285,9 +285,11 @@ def test_nan_and_malformed_commands_are_refused_and_change_nothing(ros, sim):
     bad = JointState(name=['qbmove1_motor1', 'qbmove1_motor2'], position=[0.1])
     ros.commands.publish(bad)
     assert wait_for(lambda: node.commands_refused == 3)
-    time.sleep(0.1)   # a few cycles: the references must not have moved
+    cycles = node.worker.cycles
+    assert wait_for(lambda: node.worker.cycles > cycles + 5)   # the references had the chance
     np.testing.assert_allclose(reference_truth(port, 1), [0.3, 0.2], atol=1e-3)
-    np.testing.assert_allclose(motor_truth(port, 1), [0.3, 0.2], atol=3e-3)
+    assert wait_for(lambda: np.allclose(motor_truth(port, 1), [0.3, 0.2], atol=3e-3))
+    np.testing.assert_allclose(reference_truth(port, 1), [0.3, 0.2], atol=1e-3)
 
 
 def test_commands_beyond_the_limits_are_clamped(ros, sim):

@@ -213,7 +213,7 @@ def test_combined_read_uses_cmd_134_and_agrees_with_separate_reads(sim):
         assert bus.activate(1, True)
         bus.set_inputs(1, 0.4, 0.2)
         assert wait_for(lambda: np.allclose(truth(port, port.board(1))[:2], [0.4, 0.2],
-                                            atol=2e-3))
+                                            atol=5e-4))
         before = dict(port.board(1).counters)
         result = bus.cycle()
         after = port.board(1).counters
