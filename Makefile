@@ -7,5 +7,8 @@ setup:
 demo: setup
 	.venv/bin/vsa_demo --output out/demo
 
+# Two runs: everything in parallel on both cores, then the end-to-end demo test alone, because
+# it times a pipeline of processes that a loaded machine would starve.
 test: setup
-	.venv/bin/python -m pytest -n 2 -q
+	.venv/bin/python -m pytest -n 2 -q -m 'not exclusive'
+	.venv/bin/python -m pytest -q -m exclusive

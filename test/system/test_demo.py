@@ -81,7 +81,8 @@ def demo_run(tmp_path_factory):
     yield completed, summary, output
 
 
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(DEMO_TIMEOUT + 60)]
+# exclusive: the demo times a whole pipeline of processes, so it runs alone after the rest.
+pytestmark = [pytest.mark.slow, pytest.mark.exclusive, pytest.mark.timeout(DEMO_TIMEOUT + 60)]
 
 
 def test_demo_exits_zero_and_writes_a_summary(demo_run):
