@@ -234,7 +234,8 @@ class LWPR:
         self._k = [0] * self._n_out
         self._n_pruned = [0] * self._n_out
         self._slope_cache: list[tuple[int, Any] | None] = [None] * n_out
-        self._version = 0
+        self._version = 0               # counts updates; invalidates the batch cache
+        self._pred_version = -1         # _version at the last predict
         self._build_index()
 
     # ------------------------------------------------------------------ parameters
@@ -999,9 +1000,12 @@ class LWPR:
         """
         Prediction of output d at xn (N, 1); optionally confidence and dy/dxn (§2.8).
 
-        The plain prediction and the Jacobian use each RF's local linear model through its
-        cached slope, as the reference does once ``slopeReady`` is set (lwpr_aux_predict_one_T);
-        the confidence needs the projections themselves and computes them.
+        The Jacobian, and the plain prediction when the cached local models of the RFs it
+        needs are fresh, use each RF's local linear model through its cached slope, as the
+        reference does once ``slopeReady`` is set (lwpr_aux_predict_one_T).  Otherwise (right
+        after an update, the control-loop pattern) the first prediction goes through the PLS
+        projections, which is cheaper than rebuilding the slopes, and a second prediction
+        without an update in between rebuilds them; the confidence always uses the projections.
         """
         k = self._k[d]
         st = self._state[d]
@@ -1015,7 +1019,8 @@ class LWPR:
             return 0.0, 1e20, (np.zeros(n) if jac else None)
         ws = w[idx]
         sw = _ADD(ws)
-        if not conf:
+        if not conf and (jac or self._pred_version == self._version
+                         or not _OR(st[self._r_dirty].take(idx) > 0.0)):
             self._ensure_slopes(st, idx)
             so = st[self._s_so].take(idx, axis=1)           # rows: slope (n), offset
             slope = so[:n]
@@ -1056,6 +1061,8 @@ class LWPR:
                 z = z - P[r] * sr
         swy = _ADD(ws * yk)
         y = float(swy / sw)
+        if not conf:
+            return y, 0.0, None
         SSs2 = g[row['SSs2']:row['SSs2'] + n]
         sig = np.zeros(kk)
         for r in range(r_max):
@@ -1153,10 +1160,12 @@ class LWPR:
         xn = self._xn_from(x)
         c = self._check_cutoff(cutoff)
         if self._n_out == 1:
-            return np.array([self._predict_one(0, xn, c, False, False)[0]]) * self._norm_out
-        out = np.empty(self._n_out)
-        for d in range(self._n_out):
-            out[d] = self._predict_one(d, xn, c, False, False)[0]
+            out = np.array([self._predict_one(0, xn, c, False, False)[0]])
+        else:
+            out = np.empty(self._n_out)
+            for d in range(self._n_out):
+                out[d] = self._predict_one(d, xn, c, False, False)[0]
+        self._pred_version = self._version
         return out * self._norm_out
 
     def predict_conf(self, x: npt.ArrayLike,
@@ -1204,7 +1213,7 @@ class LWPR:
         Returns
         -------
         y : ndarray, shape (n_out,)
-            Prediction (the same value as :meth:`predict`).
+            Prediction (the value of :meth:`predict`, to rounding).
         J : ndarray, shape (n_out, n_in)
             Derivative of the prediction with respect to the raw input (includes the
             norm_out / norm_in scaling).
