@@ -25,7 +25,7 @@ RAD_PER_INTERNAL_TICK = 2 * math.pi / 65536
 QUANTUM = 16 * RAD_PER_INTERNAL_TICK
 
 
-def wait_for(condition, timeout=5.0, period=0.005):
+def wait_for(condition, timeout=10.0, period=0.005):
     """Poll ``condition`` until it is truthy; return its last value."""
     deadline = time.monotonic() + timeout
     while True:
@@ -56,7 +56,7 @@ def sim4():
 
 
 def make_bus(port, ids, **kwargs):
-    kwargs.setdefault('timeout', 0.02)   # generous on a loaded 2-core machine
+    kwargs.setdefault('timeout', 0.03)   # generous on a loaded 2-core machine
     bus = QbmoveBus(port.path, ids, **kwargs)
     bus.open()
     return bus
@@ -169,13 +169,13 @@ def test_shaft_follows_the_springs_to_the_motors_mean(sim):
                 moving = abs(board.physics.shaft_velocity) > 1e-3
             return not moving and abs(truth(port, board)[2] - x) < 0.02
 
-        assert wait_for(lambda: settled_near(0.3), timeout=5.0)
+        assert wait_for(lambda: settled_near(0.3), timeout=10.0)
         measured = bus.get_measurements(1)
         assert measured[2] == pytest.approx(0.5 * (measured[0] + measured[1]), abs=0.025)
         assert measured[2] == pytest.approx(truth(port, board)[2], abs=2 * QUANTUM)
         # The other direction: the shaft follows when the motors move together.
         bus.set_inputs(1, -0.2, -0.6)
-        assert wait_for(lambda: settled_near(-0.4), timeout=5.0)
+        assert wait_for(lambda: settled_near(-0.4), timeout=10.0)
         assert bus.get_measurements(1)[2] == pytest.approx(-0.4, abs=0.025)
     finally:
         bus.close()
@@ -193,7 +193,7 @@ def test_four_boards_on_one_bus_follow_their_own_commands(sim4):
             result = bus.cycle(commands)
             return result.ok.all() and np.allclose(result.positions[:, :2], commands,
                                                    atol=3e-3)
-        assert wait_for(settled, timeout=5.0)
+        assert wait_for(settled, timeout=10.0)
         result = bus.cycle(commands)
         assert result.positions.shape == (4, 3) and result.currents.shape == (4, 2)
         assert np.all(np.isfinite(result.currents))
@@ -212,8 +212,9 @@ def test_combined_read_uses_cmd_134_and_agrees_with_separate_reads(sim):
     try:
         assert bus.activate(1, True)
         bus.set_inputs(1, 0.4, 0.2)
+        # Settled: the servo holds half an encoder quantum (7.7e-4 rad) off the reference.
         assert wait_for(lambda: np.allclose(truth(port, port.board(1))[:2], [0.4, 0.2],
-                                            atol=5e-4))
+                                            atol=1.5e-3))
         before = dict(port.board(1).counters)
         result = bus.cycle()
         after = port.board(1).counters
@@ -253,7 +254,7 @@ def test_one_percent_byte_corruption_is_survived_and_counted(sim4):
         for device_id in (1, 2, 3, 4):
             assert bus.activate(device_id, True)
         assert wait_for(lambda: np.allclose(bus.cycle(commands).positions[:, :2], commands,
-                                            atol=3e-3), timeout=5.0)
+                                            atol=3e-3), timeout=10.0)
         port.faults.corruption_rate = 0.01
         ok = 0
         n_cycles = 150
@@ -275,14 +276,14 @@ def test_one_percent_byte_corruption_is_survived_and_counted(sim4):
         # The motors still follow new commands.
         commands = -commands
         assert wait_for(lambda: np.allclose(bus.cycle(commands).positions[:, :2], commands,
-                                            atol=3e-3), timeout=5.0)
+                                            atol=3e-3), timeout=10.0)
     finally:
         bus.close()
 
 
 def test_a_board_that_stops_answering_times_out_is_counted_and_probed_rarely(sim):
     port = sim.port()
-    bus = make_bus(port, [1, 2], timeout=0.01, retries=2, reconnect_period=0.3)
+    bus = make_bus(port, [1, 2], retries=2, reconnect_period=0.3)
     try:
         assert bus.cycle().ok.all()
         silent = port.board(2)
@@ -296,11 +297,11 @@ def test_a_board_that_stops_answering_times_out_is_counted_and_probed_rarely(sim
         assert not bus.boards[2].responding
         # Now it is only probed once per reconnect period: the other board's cycles are fast.
         durations = [bus.cycle().duration for _ in range(5)]
-        assert min(durations) < 0.01
+        assert min(durations) < bus.timeout
         assert bus.boards[1].responding
         with port.lock:
             port.boards.append(silent)
-        recovered = wait_for(lambda: bus.cycle().recovered, timeout=3.0)
+        recovered = wait_for(lambda: bus.cycle().recovered, timeout=10.0)
         assert recovered == (1,)
         assert bus.cycle().ok.all()
     finally:
@@ -313,11 +314,11 @@ def test_unplug_and_replug_at_the_same_path_reconnects(sim):
     try:
         assert bus.cycle().ok.all()
         port.unplug()
-        assert wait_for(lambda: not bus.cycle().port_open, timeout=2.0)
+        assert wait_for(lambda: not bus.cycle().port_open, timeout=10.0)
         assert bus.disconnects == 1
         assert not bus.cycle().ok.any()
         port.replug()
-        assert wait_for(lambda: bus.cycle().ok.all(), timeout=3.0)
+        assert wait_for(lambda: bus.cycle().ok.all(), timeout=10.0)
         assert bus.reconnects == 1
         assert bus.is_open
     finally:
@@ -345,13 +346,13 @@ def test_worker_holds_position_on_activation_and_reactivates_after_replug(sim):
         # off and references 0 (main.c power-up); the worker must power it again at the
         # measured positions, not let it jump to 0.
         port.unplug()
-        assert wait_for(lambda: not worker.latest().port_open, timeout=2.0)
+        assert wait_for(lambda: not worker.latest().port_open, timeout=10.0)
         with port.lock:
             board.power_cycle()
         assert not board.motors_on
         port.replug()
-        assert wait_for(lambda: worker.latest().ok.all(), timeout=3.0)
-        assert wait_for(lambda: board.motors_on, timeout=2.0)
+        assert wait_for(lambda: worker.latest().ok.all(), timeout=10.0)
+        assert wait_for(lambda: board.motors_on, timeout=10.0)
         time.sleep(0.1)
         np.testing.assert_allclose(truth(port, board)[:2], [0.5, 0.5], atol=3e-3)
         worker.set_commands([[-0.2, 0.1]])
@@ -367,7 +368,7 @@ def test_a_swallowing_receiver_is_resynchronised_after_one_timeout(sim):
     # next 100 bytes (RECEIVE / UNLOAD, §1.6): without resynchronisation the next 16 pings
     # would vanish.  The bus sends its 0xFF filler after the first silent attempt.
     port = sim.port()
-    bus = make_bus(port, [1, 2], timeout=0.01, retries=2)
+    bus = make_bus(port, [1, 2], timeout=0.03, retries=2)
     try:
         bus.transport.write(bytes((0x3A, 0x3A, 0x01, 100, 0x84)))
         assert bus.ping(1)

@@ -148,7 +148,9 @@ class CycleResult:
     Attributes
     ----------
     stamp : float
-        Monotonic time at the end of the reads [s].
+        Monotonic time the cycle began [s]; every reading was taken within ``duration`` after
+        it (a retry after a timeout can take that long, so the end would misdate the first
+        boards' readings).
     positions : ndarray, shape (n_boards, 3)
         Motor 1, motor 2, shaft positions [rad]; NaN rows for boards that did not answer.
     currents : ndarray, shape (n_boards, 2)
@@ -519,8 +521,8 @@ class QbmoveBus:
 
         CMD_ACTIVATE has no reply, and the firmware silently refuses to activate when an encoder
         reads beyond about 142.8 deg (§2 notes, §8.9), so the state is read back with
-        CMD_GET_ACTIVATE; the command is resent up to the bus's attempts (Simulink retries 5
-        times, §5.3).
+        CMD_GET_ACTIVATE, resending the command every few polls (Simulink retries 5 times,
+        §5.3) until the state reads back or about 0.2 s have passed.
 
         Parameters
         ----------
@@ -534,21 +536,29 @@ class QbmoveBus:
         """
         with self.lock:
             board = self._board(device_id)
-            for _ in range(self.attempts):
-                self._write_unanswered(qp.encode_activate(device_id, on))
-                if not verify:
-                    board.motors_on = bool(on)
-                    return True
-                # The new state takes effect at the next 1 ms firmware cycle, and GET replies
-                # are built from the previous cycle's data (§2 notes): poll briefly.
-                for _ in range(3):
-                    time.sleep(0.002)
-                    try:
-                        if self.get_activate(device_id) == bool(on):
-                            return True
-                    except (DeviceTimeoutError, ProtocolError):
-                        pass
-            return False
+            # The new state takes effect at the next 1 ms firmware cycle, and GET replies are
+            # built from the previous cycle's data (§2 notes): poll, resending the command now
+            # and then.  The official driver waits 0.5 s before it checks (§3.9); a board that
+            # is merely slow (or a loaded host) gets up to max(0.2 s, 20 timeouts).
+            deadline = self.clock() + max(0.2, 20 * self.timeout)
+            resend_every = max(0.02, 2 * self.timeout)
+            last_sent = -math.inf
+            while True:
+                now = self.clock()
+                if now - last_sent >= resend_every:
+                    self._write_unanswered(qp.encode_activate(device_id, on))
+                    last_sent = now
+                    if not verify:
+                        board.motors_on = bool(on)
+                        return True
+                time.sleep(0.002)
+                try:
+                    if self.get_activate(device_id) == bool(on):
+                        return True
+                except (DeviceTimeoutError, ProtocolError):
+                    pass
+                if self.clock() > deadline:
+                    return False
 
     def set_inputs(self, device_id: int, motor1: float, motor2: float) -> None:
         """
@@ -820,8 +830,7 @@ class QbmoveBus:
         currents[~cur_ok] = np.nan
         recovered = tuple(sorted(set(self._recovered)))
         self._recovered.clear()
-        stamp = self.clock()
-        return CycleResult(stamp, positions, currents, ok, port_open, recovered, stamp - t0)
+        return CycleResult(t0, positions, currents, ok, port_open, recovered, self.clock() - t0)
 
     def forget_recovered(self) -> None:
         """Drop pending 'answers again' reports (after the first contact at configure)."""
