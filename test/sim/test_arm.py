@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 from scipy import optimize
 
+from vsa_ros.core import qbmove_protocol as qp
 from vsa_ros.core.estimation import estimate_stiffness, orientation_error, relative_error
-from vsa_ros.sim.arm import asymmetric_springs, SimulatedArm
+from vsa_ros.core.kinematics import PlanarArm
+from vsa_ros.sim.arm import asymmetric_springs, joint_direction, SimulatedArm
 from vsa_ros.sim.perturber import ContactModel, ForceTorqueSensor, Perturber, RandomPerturbation
 from vsa_ros.sim.qbmove_board import BoardConfig, QbmoveBoard
 from vsa_ros.sim.qbmove_physics import QbmovePhysicsParams
@@ -19,6 +21,7 @@ from vsa_ros.tools import figures
 # The article's initial configuration of case T2-4 (method.md, Table 2) [rad].
 Q_T24 = np.array([0.3224, 0.0336, 0.3768, 1.3664])
 A_SPRING, K_SPRING = 6.8465, 0.0223  # method.md eq. 5
+RAD_PER_WIRE_TICK = math.pi / 16384  # qbmove-protocol.md §3.1, res = 1
 
 
 def fk(q, lengths):
@@ -243,3 +246,111 @@ def test_fig10_forces_png_from_a_perturbation_run(tmp_path):
     assert read_png_header(path) == (660, 660)
     with pytest.raises(ValueError, match='estimated'):
         figures.plot_forces(record.times, record.forces, record.forces[:-1], tmp_path / 'x.png')
+
+
+def _wire_shaft_angles(boards):
+    """Shaft angles as the host reads them: GET_MEASUREMENTS over each board's protocol [rad]."""
+    angles = []
+    for board in boards:
+        reply = board.receive(qp.encode_get_measurements(board.device_id))
+        angles.append(qp.decode_measurements(qp.parse_frame(reply)).shaft * RAD_PER_WIRE_TICK)
+    return np.array(angles)
+
+
+@pytest.mark.parametrize('flavor, direction', [('ADV', -1), ('MMP', 1)])
+def test_joint_angles_are_the_host_frame_angles_commanded_over_the_wire(flavor, direction):
+    # A host commands every board through the protocol (SET_INPUTS in wire ticks, §3.1) to hold
+    # its shaft at q with a preset p: motor 1 at q + p, motor 2 at q - p in the host's frame.
+    # FW-ADV boards store the references negated (§3.5), so internally their shafts sit at -q;
+    # the arm must still be where eq. 7-8 of the host-frame angles puts it, not its mirror.
+    # Damped well (zeta about 0.6) so the shafts settle within the run.
+    params = QbmovePhysicsParams(shaft_inertia=0.01, shaft_coulomb=0.0, shaft_damping=0.2)
+    boards = [QbmoveBoard(BoardConfig(device_id=i + 1, flavor=flavor, physics=params))
+              for i in range(4)]
+    assert [joint_direction(b) for b in boards] == [direction] * 4
+    arm = SimulatedArm(boards)
+    np.testing.assert_array_equal(arm.directions, direction)
+    preset = 0.4
+    for board, q in zip(boards, Q_T24):
+        # ACTIVATE first: it resets the references to the present positions.
+        board.receive(qp.encode_activate(board.device_id, True))
+        board.receive(qp.encode_set_inputs(board.device_id,
+                                           round((q + preset) / RAD_PER_WIRE_TICK),
+                                           round((q - preset) / RAD_PER_WIRE_TICK)))
+    arm.run(2.0)
+    lengths = np.full(4, 0.1)
+    measured = _wire_shaft_angles(boards)
+    # The encoders' 16-tick quantum (8 wire ticks, 1.5e-3 rad) bounds every angle's error.
+    np.testing.assert_allclose(measured, Q_T24, atol=3e-3)
+    np.testing.assert_allclose(arm.joint_positions, measured, atol=1.6e-3)
+    # The internal frame is the host's mirrored on ADV, the same on MMP.
+    np.testing.assert_allclose([p.shaft_position for p in arm.physics], direction * measured,
+                               atol=1.6e-3)
+    # The end effector is where eq. 7-8 of the host-frame angles says (y = +0.22 m, not -0.22).
+    assert fk(Q_T24, lengths)[1] > 0.2
+    np.testing.assert_allclose(arm.ee_position(), fk(measured, lengths), atol=1.5e-3)
+    np.testing.assert_allclose(arm.ee_position(), PlanarArm(lengths).fk(Q_T24), atol=3e-3)
+    # True K_c: eq. 10 with J at the host-frame angles and the springs' eq. 5 stiffness (the
+    # same in both frames). k12 has the host frame's sign, not the mirror's.
+    k_true = np.array([eq5_stiffness(p.shaft_position, p.motor_positions, p.params.springs)
+                       for p in arm.physics])
+    np.testing.assert_allclose(k_true, 2 * A_SPRING * K_SPRING * math.cosh(A_SPRING * preset),
+                               rtol=0.05)
+    jac = jacobian_fd(arm.joint_positions, lengths)
+    expected = np.linalg.inv(jac @ np.diag(1.0 / k_true) @ jac.T)
+    true_kc = arm.true_cartesian_stiffness()
+    np.testing.assert_allclose(true_kc, expected, rtol=1e-6)
+    commanded = PlanarArm(lengths).cartesian_stiffness(Q_T24, k_true)
+    assert abs(commanded[0, 1]) > 0.1 * abs(commanded[0, 0])
+    assert np.sign(true_kc[0, 1]) == np.sign(commanded[0, 1])
+    np.testing.assert_allclose(true_kc, commanded, rtol=0.05, atol=0.05 * abs(commanded[0, 1]))
+
+
+@pytest.mark.parametrize('flavor', ['ADV', 'MMP'])
+def test_a_force_on_the_end_effector_deflects_it_along_the_compliance(flavor):
+    # The load reaches each shaft as d (J^T F)_i: the EE gives way along K_c^-1 F (eq. 10) in
+    # the host's frame on both firmwares, rather than against the force (a wrong sign would
+    # make the contact push the arm away: an unstable perturbation experiment).
+    params = QbmovePhysicsParams(shaft_inertia=0.01, shaft_coulomb=0.0, shaft_damping=0.2)
+    boards = [QbmoveBoard(BoardConfig(device_id=i + 1, flavor=flavor, physics=params))
+              for i in range(4)]
+    arm = SimulatedArm(boards)
+    for board, q in zip(boards, Q_T24):
+        board.receive(qp.encode_activate(board.device_id, True))
+        board.receive(qp.encode_set_inputs(board.device_id, round((q + 0.4) / RAD_PER_WIRE_TICK),
+                                           round((q - 0.4) / RAD_PER_WIRE_TICK)))
+    arm.run(2.0)
+    lengths = np.full(4, 0.1)
+    ee0 = fk(_wire_shaft_angles(boards), lengths)
+    k_true = np.array([eq5_stiffness(p.shaft_position, p.motor_positions, p.params.springs)
+                       for p in arm.physics])
+    jac = jacobian_fd(arm.joint_positions, lengths)
+    compliance = jac @ np.diag(1.0 / k_true) @ jac.T
+    force = np.array([0.15, -0.1])
+    arm.applied_force = force
+    arm.run(2.0)
+    # The host's own reading of the loaded arm (encoder quantum 1.5e-3 rad per joint).
+    deflection = fk(_wire_shaft_angles(boards), lengths) - ee0
+    expected = compliance @ force
+    assert np.linalg.norm(expected) > 0.01
+    assert float(deflection @ force) > 0.0
+    np.testing.assert_allclose(deflection, expected, atol=0.15 * np.linalg.norm(expected))
+    torques = np.array([p.external_torque for p in arm.physics])
+    np.testing.assert_allclose(torques, arm.directions
+                               * (jacobian_fd(arm.joint_positions, lengths).T @ force),
+                               atol=1e-9)
+
+
+def test_bare_physics_default_to_direction_plus_one_and_take_a_parameter():
+    arm = SimulatedArm.create(joint_positions=Q_T24, joint_stiffness=6.0)
+    np.testing.assert_array_equal(arm.directions, 1.0)
+    mirrored = SimulatedArm(arm.physics, directions=[-1, 1, -1, 1])
+    mirrored.place(Q_T24, 6.0)
+    np.testing.assert_allclose(mirrored.joint_positions, Q_T24, atol=1e-12)
+    np.testing.assert_allclose([p.shaft_position for p in mirrored.physics],
+                               Q_T24 * [-1, 1, -1, 1], atol=1e-12)
+    np.testing.assert_allclose(mirrored.ee_position(), fk(Q_T24, np.full(4, 0.1)), atol=1e-12)
+    with pytest.raises(ValueError, match='directions'):
+        SimulatedArm(arm.physics, directions=[1, 1, 0, 1])
+    with pytest.raises(ValueError, match='directions'):
+        SimulatedArm(arm.physics, directions=[1, 1])

@@ -2,13 +2,20 @@
 The simulated planar VSA arm: N qbmove shafts coupled through the arm's kinematics.
 
 Joint i of the arm is the output shaft of one simulated qbmove: a `QbmoveBoard` (firmware and
-physics, as served on a pty) or a bare `QbmovePhysics`; the joint angle is the shaft angle in the
-board's internal frame (method.md eq. 7-9 with q_i = x_i). The arm
-couples the boards statically through the Jacobian: a force F applied to the end effector (EE)
-loads shaft i with the external torque (J(x)^T F)_i, which each board's physics integrates
-together with its own springs, friction and motors. The links are massless apart from what
-``QbmovePhysicsParams.shaft_inertia`` puts on each shaft (the arm sets it to ``link_inertia``,
-the inertia of the link and the next qbmove about the joint, lumped per joint).
+physics, as served on a pty) or a bare `QbmovePhysics`. The joint angle is the shaft angle in the
+frame the host reads (method.md eq. 7-9), q_i = d_i x_i, with x_i the shaft angle in the board's
+internal encoder frame and d_i the joint's direction: -1 for a board with the FW-ADV sign quirk
+(qbmove-protocol.md §3.5: references stored negated and measurements sent negated, so the host's
+frame is the mirror of the internal one), +1 otherwise and for bare physics (unless given). A user
+of a real arm defines a joint's positive direction by what the host reads, so the simulated arm
+does too: commanding +q through the driver puts the arm where PlanarArm.fk(+q) says, on ADV and
+MMP boards alike. The arm couples the boards statically through the Jacobian: a force F applied
+to the end effector (EE) loads shaft i with the external torque d_i (J(q)^T F)_i (virtual work:
+dq_i = d_i dx_i), which each board's physics integrates together with its own springs, friction
+and motors. Joint stiffness is the same in both frames (d_i^2 = 1). The links are massless apart
+from what ``QbmovePhysicsParams.shaft_inertia`` puts on each shaft (the arm sets it to
+``link_inertia``, the inertia of the link and the next qbmove about the joint, lumped per
+joint).
 
 The coupled step `SimulatedArm.step` is deterministic and needs no thread: it computes the EE
 position and velocity from the true shaft states, the contact force (a constant applied force plus
@@ -19,7 +26,7 @@ mode, omega^2 = k_contact * sigma_max(J)^2 / link_inertia: with the defaults (1e
 sigma_max(J)^2 <= 0.3 m^2 for 4 x 0.1 m) omega * dt <= 0.55 at dt = 1 ms.
 
 Truth for verification: `true_joint_stiffness` reads each board's spring state (eq. 5 at the true
-shaft and motor angles) and `true_cartesian_stiffness` is eq. 10 at the true shaft angles with
+shaft and motor angles) and `true_cartesian_stiffness` is eq. 10 at the true joint angles with
 those stiffnesses, K_c = (J K_j^-1 J^T)^-1. Under load the chain's tangent stiffness also has a
 geometric term proportional to the force, which eq. 10 (and the article) leaves out; it vanishes
 at the unloaded equilibrium, the point the perturbation experiment estimates K_c at.
@@ -47,7 +54,7 @@ from vsa_ros.sim.qbmove_board import BoardConfig, CYCLE_TIME, QbmoveBoard
 from vsa_ros.sim.qbmove_physics import QbmovePhysics, QbmovePhysicsParams, SpringParams
 
 __all__ = ['CoupledBoard', 'DEFAULT_LINK_INERTIA', 'PerturbationRecord', 'SimulatedArm',
-           'asymmetric_springs', 'motor_positions_for']
+           'asymmetric_springs', 'joint_direction', 'motor_positions_for']
 
 
 class _Steppable(Protocol):
@@ -78,6 +85,23 @@ def asymmetric_springs(asymmetry: float) -> tuple[SpringParams, SpringParams]:
     nominal = SpringParams()
     return (SpringParams(k=nominal.k * (1.0 + asymmetry), a=nominal.a),
             SpringParams(k=nominal.k * (1.0 - asymmetry), a=nominal.a))
+
+
+def joint_direction(board: object) -> int:
+    """
+    Return the sign d that maps a board's internal shaft angle x to its host-frame angle d x.
+
+    -1 for a board whose firmware has the FW-ADV sign quirk on (``config.sign_quirk``,
+    qbmove-protocol.md §3.5), +1 for any other board and for a bare `QbmovePhysics`.
+
+    Parameters
+    ----------
+    board : QbmoveBoard or QbmovePhysics
+        The joint's board.
+
+    """
+    config = getattr(board, 'config', None)
+    return -1 if getattr(config, 'sign_quirk', False) else 1
 
 
 def motor_positions_for(springs: tuple[SpringParams, SpringParams], position: float,
@@ -183,13 +207,22 @@ class SimulatedArm:
         The perturbing robot; its contact acts only while `perturbing` is true.
     locks : sequence of locks, optional
         Held (in order) while stepping and reading the boards (shared with the serial side).
+    directions : sequence of int, optional
+        Per joint, +1 or -1: the joint angle is direction * the board's internal shaft angle.
+        Default: `joint_direction` of each board (-1 with the FW-ADV sign quirk, else +1).
+
+    Attributes
+    ----------
+    directions : ndarray of float, shape (n_joints,)
+        The joints' directions (+1.0 or -1.0).
 
     """
 
     def __init__(self, boards: Sequence[_Steppable],
                  link_lengths: Sequence[float] | None = None,
                  perturber: Perturber | None = None,
-                 locks: Sequence[Any] = ()) -> None:
+                 locks: Sequence[Any] = (),
+                 directions: Sequence[int] | None = None) -> None:
         if len(boards) < 1:
             raise ValueError('boards must hold at least one QbmoveBoard or QbmovePhysics')
         self.boards = list(boards)
@@ -201,6 +234,16 @@ class SimulatedArm:
         if len(lengths) != len(self.boards):
             raise ValueError(f'link_lengths must have one length per board ({len(self.boards)}),'
                              f' got {len(lengths)}')
+        if directions is None:
+            signs = [joint_direction(b) for b in self.boards]
+        else:
+            signs = list(directions)
+            if len(signs) != len(self.boards) or any(d not in (1, -1) for d in signs):
+                raise ValueError(f'directions must be {len(self.boards)} values of +1 or -1, '
+                                 f'got {signs}')
+        self.directions = np.array(signs, dtype=float)
+        # Python floats for the 1 kHz load update.
+        self._signs = [float(d) for d in signs]
         self.kinematics = PlanarArm(lengths)
         self.perturber = perturber
         self.locks = list(locks)
@@ -272,12 +315,14 @@ class SimulatedArm:
         Put the motors where they hold the given configuration unloaded, shafts at rest there.
 
         Motor angles come from the inverse antagonistic model with each board's true springs
-        (`motor_positions_for`); the motor references follow, so enabled servos hold them.
+        (`motor_positions_for`) at the internal shaft angle direction * q; the motor references
+        follow, so enabled servos hold them (a board's firmware overrides them with its own
+        references at its next cycle once its motors are on).
 
         Parameters
         ----------
         joint_positions : array_like, shape (n_joints,)
-            Shaft angles [rad].
+            Joint angles q in the host's frame [rad].
         joint_stiffness : float or array_like, shape (n_joints,)
             Joint stiffnesses [N*m/rad].
 
@@ -289,11 +334,11 @@ class SimulatedArm:
         if not np.all(np.isfinite(k)) or not np.all(k > 0.0):
             raise ValueError('joint_stiffness must be finite and > 0 [N*m/rad]')
         with self.locked():
-            for physics, position, stiffness in zip(self.physics, q, k):
-                q1, q2 = motor_positions_for(physics.params.springs, float(position),
-                                             float(stiffness))
+            for physics, sign, position, stiffness in zip(self.physics, self._signs, q, k):
+                shaft = sign * float(position)
+                q1, q2 = motor_positions_for(physics.params.springs, shaft, float(stiffness))
                 physics.set_motor_positions(q1, q2)
-                physics.set_shaft_state(float(position), 0.0)
+                physics.set_shaft_state(shaft, 0.0)
 
     # -- state ------------------------------------------------------------------------------
 
@@ -312,13 +357,13 @@ class SimulatedArm:
 
     @property
     def joint_positions(self) -> FloatArray:
-        """Return the true shaft angles [rad], shape (n_joints,)."""
-        return np.array([p.shaft_position for p in self.physics])
+        """Return the true joint angles, direction * shaft angle [rad], shape (n_joints,)."""
+        return self.directions * np.array([p.shaft_position for p in self.physics])
 
     @property
     def joint_velocities(self) -> FloatArray:
-        """Return the true shaft speeds [rad/s], shape (n_joints,)."""
-        return np.array([p.shaft_velocity for p in self.physics])
+        """Return the true joint speeds, direction * shaft speed [rad/s], shape (n_joints,)."""
+        return self.directions * np.array([p.shaft_velocity for p in self.physics])
 
     def true_joint_stiffness(self) -> FloatArray:
         """Return each board's true spring stiffness (eq. 5) [N*m/rad], shape (n_joints,)."""
@@ -342,7 +387,7 @@ class SimulatedArm:
 
     def true_cartesian_stiffness(self) -> FloatArray:
         """
-        Return eq. 10 at the true shaft angles and the boards' true joint stiffnesses.
+        Return eq. 10 at the true joint angles and the boards' true joint stiffnesses.
 
         Returns
         -------
@@ -382,7 +427,7 @@ class SimulatedArm:
 
     def update_loads(self) -> FloatArray:
         """
-        Set every shaft's external torque J(x)^T F from the present state (no time step).
+        Set every shaft's external torque d_i (J(q)^T F)_i from the present state (no time step).
 
         F is the applied force plus, while perturbing, the perturber's contact force at
         ``self.time``. Called at the start of each step (by `step`, or by the first joint's
@@ -394,21 +439,22 @@ class SimulatedArm:
             Total force applied to the EE [N].
 
         """
-        q = np.array([p.shaft_position for p in self.physics])
+        q = self.joint_positions
         jac = self.kinematics.jacobian(q)
         force = self.applied_force.copy()
         if self._perturbing and self.perturber is not None:
             ee = self.kinematics.fk(q)
-            ee_velocity = jac @ np.array([p.shaft_velocity for p in self.physics])
+            ee_velocity = jac @ self.joint_velocities
             self.contact_force = self.perturber.contact_force(
                 self.time - self._perturb_start, ee, ee_velocity)
             force += self.contact_force
         else:
             self.contact_force = np.zeros(2)
-        # Statics of the serial chain: tau_ext = J^T F.
+        # Statics of the serial chain: tau_q = J^T F on the joint angles q = d x, so the shaft
+        # (internal frame x) gets d tau_q (virtual work tau_q dq = d tau_q dx).
         torques = jac.T @ force
-        for physics, torque in zip(self.physics, torques):
-            physics.external_torque = float(torque)
+        for physics, sign, torque in zip(self.physics, self._signs, torques):
+            physics.external_torque = sign * float(torque)
         self.total_force = force
         return force
 
