@@ -485,3 +485,21 @@ def test_one_input_learns_and_its_jacobian_is_the_derivative():
     h = 1e-6
     fd = [(model.predict([x + h])[0] - model.predict([x - h])[0]) / (2.0 * h) for x in xt]
     np.testing.assert_allclose(jac, fd, rtol=1e-4, atol=1e-5)
+
+
+def test_overflowing_update_keeps_the_rfs_finite(trained, tmp_path):
+    # A finite but absurd target (1e300) overflows the RFs' squared-error statistics.  The
+    # reference would carry inf/NaN on and lose those RFs; here an RF whose update is not finite
+    # keeps its previous state, so the model stays usable.
+    trained['P1'].save(tmp_path / 'm.npz')
+    model = LWPR.load(tmp_path / 'm.npz')
+    before = model.predict([0.1, 0.1])
+    with np.errstate(all='raise'):
+        fit = model.update([0.1, 0.1], [1e300])
+    assert np.all(np.isfinite(fit))
+    for state, k in zip(model._state, model.num_rfs):
+        assert np.all(np.isfinite(state[:, :k]))
+    rng = np.random.default_rng(6)
+    xt = rng.uniform(-1.0, 1.0, size=(200, 2))
+    assert np.all(np.isfinite(model.predict_batch(xt)))
+    np.testing.assert_allclose(model.predict([0.1, 0.1]), before, atol=1e-12)

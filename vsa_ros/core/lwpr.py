@@ -621,11 +621,20 @@ class LWPR:
                 r_tr = self._r_trust
                 for n_reg, gidx, gw, gdw, gddw in groups:
                     block = st.take(gidx, axis=1)
-                    ypk = self._update_block(block, n_reg, xy, gw, gdw, gddw)
-                    block[self._r_dirty] = 1.0
-                    st[:, gidx] = block
+                    with np.errstate(all='ignore'):
+                        ypk = self._update_block(block, n_reg, xy, gw, gdw, gddw)
+                    finite = _AND(np.isfinite(block), 0)
                     # trustworthy is 0/1, so this sums w * yp_k over the trustworthy RFs.
                     wt = gw * block[r_tr]
+                    if _AND(finite):
+                        st[:, gidx] = block
+                    else:
+                        # Guard (not in the reference, which would carry the inf/NaN on): an RF
+                        # whose update overflowed or divided by zero (1 - h = 0 in §2.5) keeps
+                        # its previous state and does not count towards the fit.
+                        st[:, gidx[finite]] = block[:, finite]
+                        wt = wt * finite
+                        ypk = np.where(finite, ypk, 0.0)
                     num += float(_ADD(wt * ypk))
                     den += float(_ADD(wt))
                 if den > 0.0:
