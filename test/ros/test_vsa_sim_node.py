@@ -110,6 +110,43 @@ def test_boards_on_ptys_answer_and_shut_down_cleanly(ros_context, tmp_path):
     assert not any(os.path.lexists(p['path']) for p in content['ports'])
 
 
+@pytest.mark.parametrize('flavor', ['ADV', 'MMP'])
+def test_initial_positions_are_what_the_host_reads_over_the_wire(ros_context, flavor):
+    # initial_positions are host-frame angles: GET_MEASUREMENTS over the pty reads them back
+    # (wire ticks of pi / 16384 rad, protocol §3.1), on FW-ADV boards (whose internal frame is
+    # mirrored, §3.5) as on Maker Pro ones, and the arm's EE is at eq. 7-8 of those angles.
+    node = VsaSimNode(context=ros_context, parameter_overrides=[
+        Parameter('one_bus', value=True), Parameter('flavor', value=flavor)])
+    try:
+        readings = {}
+        with serial.Serial(node.ports_info[0]['path'], 2_000_000, timeout=0.5) as port:
+            parser = proto.FrameParser()
+            for device_id in (1, 2, 3, 4):
+                port.write(proto.encode_get_measurements(device_id))
+                deadline = time.monotonic() + 2.0
+                frames = []
+                while not frames and time.monotonic() < deadline:
+                    frames = parser.feed(port.read(11))
+                assert frames, f'no reply from board {device_id}'
+                readings[device_id] = proto.decode_measurements(frames[0]).shaft
+        measured = np.array([readings[i] for i in (1, 2, 3, 4)]) * math.pi / 16384
+        # Encoder quantum: 16 internal ticks = 1.5e-3 rad.
+        np.testing.assert_allclose(measured, Q_T24, atol=2e-3)
+        np.testing.assert_allclose(node.arm.joint_positions, Q_T24, atol=2e-3)
+        phi = np.cumsum(Q_T24)
+        np.testing.assert_allclose(node.arm.ee_position(),
+                                   [0.1 * np.sum(np.cos(phi)), 0.1 * np.sum(np.sin(phi))],
+                                   atol=2e-3)
+        # The true K_c has the host frame's k12 (positive here), not the mirror's.
+        k = node.arm.true_joint_stiffness()
+        truth = node.arm.true_cartesian_stiffness()
+        assert truth[0, 1] > 0.0
+        np.testing.assert_allclose(truth, eq10_stiffness(Q_T24, k), rtol=0.02)
+    finally:
+        node.destroy_node()
+    assert sim_threads() == []
+
+
 def test_one_bus_and_parameter_refusal(ros_context):
     node = VsaSimNode(context=ros_context, parameter_overrides=[
         Parameter('n_boards', value=2), Parameter('one_bus', value=True)])

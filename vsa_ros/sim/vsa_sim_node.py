@@ -23,12 +23,16 @@ Ports
     The pty paths are logged, printed to stdout as one JSON line by ``main()``, and written to
     ``ports_file`` (JSON) when set; the file is removed at shutdown.
 
-Joint angles are the boards' shaft angles in the firmware's internal frame (before the FW-ADV
-sign quirk the board applies on the wire).
+Joint angles (``initial_positions``, the pose and the true stiffness) are in the host's frame,
+the shaft angles the driver reads over the wire: on FW-ADV boards (``flavor`` 'ADV', the default)
+they are the negated internal encoder angles (qbmove-protocol.md §3.5), so a positive command
+turns the simulated joint positively, as on a real arm whose user defines the joint's direction by
+what the host reads (vsa_ros/sim/arm.py, ``SimulatedArm.directions``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -114,11 +118,14 @@ class VsaSimNode(Node):
         for i in range(n):
             springs = asymmetric_springs(p['asymmetry'][i])
             physics = QbmovePhysicsParams(springs=springs, shaft_inertia=p['link_inertia'])
-            motors = motor_positions_for(springs, p['initial_positions'][i],
+            config = BoardConfig(device_id=p['board_ids'][i], flavor=p['flavor'],
+                                 physics=physics, seed=p['seed'] + i)
+            # initial_positions are host-frame joint angles: the motors' internal angles hold
+            # the shaft at direction * q (-q on FW-ADV, §3.5).
+            direction = -1.0 if config.sign_quirk else 1.0
+            motors = motor_positions_for(springs, direction * p['initial_positions'][i],
                                          p['initial_stiffness'][i])
-            boards.append(CoupledBoard(BoardConfig(
-                device_id=p['board_ids'][i], flavor=p['flavor'], motor_positions=motors,
-                physics=physics, seed=p['seed'] + i)))
+            boards.append(CoupledBoard(dataclasses.replace(config, motor_positions=motors)))
         self.arm = SimulatedArm(boards, [p['link_length']] * n)
         self._sensor = ForceTorqueSensor(
             force_noise_std=p['force_noise_std'], torque_noise_std=p['torque_noise_std'],
@@ -184,7 +191,8 @@ class VsaSimNode(Node):
             ('link_inertia', DEFAULT_LINK_INERTIA, t.PARAMETER_DOUBLE,
              'inertia lumped on each shaft [kg*m^2]', _range(1e-5, 10.0)),
             ('initial_positions', Parameter.Type.DOUBLE_ARRAY, t.PARAMETER_DOUBLE_ARRAY,
-             'initial shaft angles [rad]; unset: the article T2-4 start (4 joints) or 0.3', {}),
+             'initial joint angles as the host reads them [rad]; unset: the article T2-4 start'
+             ' (4 joints) or 0.3', {}),
             ('initial_stiffness', Parameter.Type.DOUBLE_ARRAY, t.PARAMETER_DOUBLE_ARRAY,
              'initial joint stiffness per board [N*m/rad]; unset: 5 (the article)', {}),
             ('frame_id', 'base_link', t.PARAMETER_STRING, 'frame of wrench, pose, stiffness',
