@@ -29,9 +29,9 @@ rounding only.  ``predict_conf`` goes through the projections, as the reference 
 
 Cost: with a handful of active RFs the time is the number of numpy calls (~0.4 us each, more
 when broadcasting), not arithmetic.  An update of the 2-D cross model (about 55 RFs, 7-8 of them
-active) makes about 200 calls, about 150-200 us on the shared 2-core machine, far from the
-reference's 2.5 us; a prediction about 20 calls (~18 us); ``predict_batch`` uses matrix
-products and runs at about 1.6e6 queries/s (bench/lwpr_bench.py).
+active) makes about 200 calls: 135-175 us of CPU time on the shared 2-core machine, far from
+the reference's 2.5 us; a prediction about 20 calls (~18 us); ``predict_batch`` uses matrix
+products and runs at about 1.7e6 queries/s (bench/lwpr_bench.py).
 """
 
 from __future__ import annotations
@@ -209,6 +209,10 @@ class LWPR:
     the gate of a projection's derivative uses lambda of the first projection; while the last
     projection is young the error statistic E comes from the one before; only a positive step
     of M is limited; ``update`` returns the post-update fit of the trustworthy RFs only.
+
+    One deliberate deviation: where the reference would store inf or NaN in an RF (an
+    overflowing target, or 1 - h = 0 in the distance-metric step), that RF keeps its previous
+    state for this sample instead.  On finite, well-scaled data this never triggers.
 
     """
 
