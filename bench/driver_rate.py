@@ -22,6 +22,7 @@ Usage: ``.venv/bin/python bench/driver_rate.py [--duration 60] [--rate 500] [--m
 import argparse
 import multiprocessing
 import os
+import sys
 import threading
 import time
 
@@ -84,7 +85,10 @@ class InProcessSim:
         self.sim.stop()
 
 
-def _sim_process(n_boards, pace, conn):
+def _sim_process(n_boards, pace, conn, switch_interval):
+    if switch_interval:
+        # The pty reader must not wait for the physics thread's GIL time slice (5 ms default).
+        sys.setswitchinterval(switch_interval)
     configs = [BoardConfig(device_id=i, seed=i) for i in range(1, n_boards + 1)]
     with PtyBus([configs], pace=pace) as sim:
         conn.send(sim.port().path)
@@ -105,10 +109,11 @@ def _sim_process(n_boards, pace, conn):
 class ChildProcessSim:
     """The simulated boards in a child process, like boards outside the driver's process."""
 
-    def __init__(self, n_boards, pace):
+    def __init__(self, n_boards, pace, switch_interval=0.0):
         context = multiprocessing.get_context('spawn')
         self._conn, child = context.Pipe()
-        self._process = context.Process(target=_sim_process, args=(n_boards, pace, child),
+        self._process = context.Process(target=_sim_process,
+                                        args=(n_boards, pace, child, switch_interval),
                                         daemon=True)
         self._process.start()
         self.path = self._conn.recv()
@@ -126,10 +131,13 @@ class ChildProcessSim:
         self._process.join(timeout=10)
 
 
-def run(mode, duration, rate, n_boards, timeout, pace, in_process):
+def run(mode, duration, rate, n_boards, timeout, pace, in_process, switch_interval=0.0):
     combined = mode == 'combined'
     ids = list(range(1, n_boards + 1))
-    sim = (InProcessSim if in_process else ChildProcessSim)(n_boards, pace)
+    if in_process:
+        sim = InProcessSim(n_boards, pace)
+    else:
+        sim = ChildProcessSim(n_boards, pace, switch_interval)
     try:
         bus = QbmoveBus(sim.path, ids, timeout=timeout, combined_read=combined)
         bus.open()
@@ -220,11 +228,13 @@ def main():
     parser.add_argument('--no-pace', action='store_true', help='do not pace at 2 Mbaud')
     parser.add_argument('--in-process', action='store_true',
                         help='run the simulated boards in this process (shares the GIL)')
+    parser.add_argument('--sim-switch-interval', type=float, default=0.0,
+                        help='sys.setswitchinterval of the simulator process [s] (0: default)')
     args = parser.parse_args()
     modes = ('separate', 'combined') if args.mode == 'both' else (args.mode,)
     for mode in modes:
         run(mode, args.duration, args.rate, args.boards, args.timeout, not args.no_pace,
-            args.in_process)
+            args.in_process, args.sim_switch_interval)
 
 
 if __name__ == '__main__':
