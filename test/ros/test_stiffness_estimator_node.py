@@ -137,7 +137,8 @@ def test_estimate_from_synthetic_wrench_and_pose(ros_context, ros_executor):
     assert 1.0 <= final.condition_number < 2.0
     expected_error = math.degrees(abs(major_axis_angle(K_TRUE) - major_axis_angle(K_COMMANDED)))
     assert final.orientation_error_deg == pytest.approx(expected_error, abs=0.3)
-    assert harness.node.dropped == {'nan': 0, 'stale': 0, 'out_of_order': 0, 'unpaired': 0}
+    assert harness.node.dropped == {'nan': 0, 'future': 0, 'stale': 0, 'out_of_order': 0,
+                                    'unpaired': 0}
     marker = [m for m in harness.markers if m.ns == 'estimated'][-1]
     assert marker.type == Marker.CYLINDER
     # Diameter = 2 * largest principal stiffness * marker_scale (5e-4 m per N/m by default).
@@ -155,15 +156,75 @@ def test_nan_stale_out_of_order_and_unpaired_are_dropped_and_counted(ros_context
         send(t0 + 0.01, EQUILIBRIUM, [math.nan, 2.0])           # NaN wrench
         send(t0 + 0.02, [math.inf, 0.3], [1.0, 2.0])            # inf pose
         send(t0 - 30.0, EQUILIBRIUM, [1.0, 2.0])                # stale (both)
+        send(t0 + 30.0, EQUILIBRIUM, [1.0, 2.0])                # in the future (both)
         send(t0 + 0.03, EQUILIBRIUM, [1.0, 2.0])                # good pair
         send(t0 + 0.025, EQUILIBRIUM, [1.0, 2.0])               # out of order (both)
         send(t0 + 0.04, force=[1.0, 2.0])                       # wrench without pose
         send(t0 + 0.05, EQUILIBRIUM, [1.0, 2.0])                # good pair
     # The pose at 0.01 (its wrench was NaN), the wrench at 0.02 (its pose was inf) and the
     # lone wrench at 0.04 expire unpaired when later messages arrive.
-    assert harness.node.dropped == {'nan': 2, 'stale': 2, 'out_of_order': 2, 'unpaired': 3}
+    assert harness.node.dropped == {'nan': 2, 'future': 2, 'stale': 2, 'out_of_order': 2,
+                                    'unpaired': 3}
     assert harness.node.n_paired == 3
     assert harness.node._estimator.n_samples == 3
+
+
+def test_a_lagging_subscriber_keeps_its_data(ros_context, ros_executor):
+    # Under load the node's callbacks run seconds behind the publisher: every stamp is 3 s older
+    # than the node clock, beyond stale_timeout. Those are good samples (old only relative to
+    # the clock, not to the stream) and must all be used.
+    harness = Harness(ros_context, ros_executor, stale_timeout=1.0)
+    with spinning(ros_executor):
+        harness.publish_synthetic(300, start=harness.now() - 3.0)
+        assert wait_for(lambda: any(m.n_samples == 300 for m in harness.estimates))
+    assert harness.node.dropped == dict.fromkeys(
+        ('nan', 'future', 'stale', 'out_of_order', 'unpaired'), 0)
+    final = [m for m in harness.estimates if m.n_samples == 300][-1]
+    estimate = np.array([[final.k11, final.k12], [final.k12, final.k22]])
+    np.testing.assert_allclose(estimate, K_TRUE, atol=0.02 * 300.0)
+
+
+def test_stale_is_relative_to_the_newest_stamp_of_either_topic(ros_context, ros_executor):
+    harness = Harness(ros_context, ros_executor, stale_timeout=1.0)
+    with spinning(ros_executor):
+        t = harness.now() - 3.0   # a lagging stream, as above
+        send = harness.publish_in_turn
+        send(t, EQUILIBRIUM, [1.0, 2.0])                    # good pair
+        send(t + 2.0, force=[1.0, 2.0])                     # the wrench stream runs ahead
+        send(t + 0.5, position=EQUILIBRIUM)                 # 1.5 s behind it: stale
+        send(t + 1.5, position=EQUILIBRIUM)                 # 0.5 s behind: kept (then unpaired)
+        send(t + 1.2, position=EQUILIBRIUM)                 # 0.8 s behind but out of order
+        send(t - 5.0, EQUILIBRIUM, [1.0, 2.0])              # far older than the stream: stale
+        send(t + 2.01, EQUILIBRIUM, [1.0, 2.0])             # good pair
+    # Unpaired: the lone wrench at t + 2 and the pose at t + 1.5, expired by the last pair.
+    assert harness.node.dropped == {'nan': 0, 'future': 0, 'stale': 3, 'out_of_order': 1,
+                                    'unpaired': 2}
+    assert harness.node.n_paired == 2
+
+
+def test_max_age_counts_from_the_newest_sample_not_the_clock(ros_context, ros_executor):
+    # 300 samples 2 ms apart, all 3 s behind the clock; max_age 0.5 s keeps the newest 0.5 s
+    # of them (251 samples at 2 ms), not none.
+    harness = Harness(ros_context, ros_executor, stale_timeout=1.0, max_age=0.5)
+    with spinning(ros_executor):
+        harness.publish_synthetic(300, start=harness.now() - 3.0)
+        assert wait_for(lambda: harness.node.n_paired == 300)
+        assert wait_for(lambda: harness.estimates and 245 <= harness.estimates[-1].n_samples
+                        <= 252)
+    final = harness.estimates[-1]
+    estimate = np.array([[final.k11, final.k12], [final.k12, final.k22]])
+    np.testing.assert_allclose(estimate, K_TRUE, atol=0.03 * 300.0)
+
+
+def test_sim_time_before_the_first_clock_message_checks_no_future(ros_context, ros_executor):
+    # use_sim_time without /clock: the node clock reads 0, so wall-clock stamps are not
+    # "in the future"; they pair as usual.
+    harness = Harness(ros_context, ros_executor, use_sim_time=True)
+    assert harness.node.get_clock().now().nanoseconds == 0
+    with spinning(ros_executor):
+        harness.publish_synthetic(100, start=time.time())
+        assert wait_for(lambda: harness.node.n_paired == 100)
+    assert harness.node.dropped['future'] == 0 and harness.node.dropped['stale'] == 0
 
 
 def test_reset_forgets_samples(ros_context, ros_executor):

@@ -19,11 +19,25 @@ Services
     ``~/reset`` (std_srvs/Trigger): forget all samples and counters.
 
 Wrench and pose messages are paired by header stamp (nearest within ``pairing_tolerance``).
-Messages are dropped, counted in ``dropped`` and reported in a throttled warning when they contain
-NaN or inf (``nan``), when their stamp is further than ``stale_timeout`` from the node clock
-(``stale``; stamps in the future count too), when their stamp is older than the previous
-message's on the same topic or than the last paired sample (``out_of_order``), or when no partner
-arrives in time (``unpaired``).
+Messages are dropped, counted in ``dropped`` and reported in a throttled warning when
+
+- they contain NaN or inf (``nan``);
+- their stamp is more than ``stale_timeout`` ahead of the node clock (``future``: a publisher
+  whose clock is off, or sim time against wall stamps; not checked while the node clock reads 0,
+  i.e. sim time before the first /clock message);
+- their stamp is more than ``stale_timeout`` older than the newest stamp admitted on either topic
+  (``stale``: old relative to the stream itself, e.g. a late burst from a reconnected publisher,
+  or one topic lagging the other so far that it can never pair);
+- their stamp is older than the previous message's on the same topic or than the last paired
+  sample, by less than that (``out_of_order``);
+- no partner arrives in time (``unpaired``).
+
+Staleness is relative to the stream, not to the node clock, on purpose: a subscriber that lags its
+publishers (a loaded machine, a stalled executor, a bag replay with its recorded stamps) receives
+good samples whose stamps are seconds older than its clock, and dropping them would lose data.
+For the same reason ``max_age`` counts from the newest sample's stamp. After the publishers'
+clock jumps back (a restarted simulation or bag), call ``~/reset``: until then the new stamps are
+older than the stream's and are dropped.
 """
 
 from __future__ import annotations
@@ -59,7 +73,7 @@ from vsa_ros.nodes.conversions import (
     wrench_force_xy,
 )
 
-DROP_REASONS = ('nan', 'stale', 'out_of_order', 'unpaired')
+DROP_REASONS = ('nan', 'future', 'stale', 'out_of_order', 'unpaired')
 #: QoS of commanded_stiffness: stiffness_shaper latches it, so a late estimator still gets it.
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -131,13 +145,17 @@ class StiffnessEstimatorNode(Node):
             ('pairing_tolerance', 0.002,
              'largest stamp difference of a paired wrench and pose [s]',
              {'floating_point_range': _float_range(0.0, 1.0)}),
-            ('stale_timeout', 1.0, 'drop messages whose stamp is further than this from now [s]',
+            ('stale_timeout', 1.0,
+             'drop messages whose stamp is more than this older than the newest stamp received '
+             '(either topic) or ahead of the node clock [s]',
              {'floating_point_range': _float_range(1e-3, 3600.0)}),
             ('window', 1000, 'newest samples kept for the estimate; 0 for no count limit',
              {'integer_range': [IntegerRange(from_value=0, to_value=100000, step=1)]}),
             ('forgetting', 1.0, 'exponential forgetting per sample, (0, 1]; 1 for none',
              {'floating_point_range': _float_range(0.0, 1.0)}),
-            ('max_age', 0.0, 'drop samples older than this [s]; 0 for no age limit',
+            ('max_age', 0.0,
+             "drop samples older than this before the newest sample's stamp [s]; 0 for no age "
+             'limit',
              {'floating_point_range': _float_range(0.0, 3600.0)}),
             ('min_samples', 50, 'samples needed before an estimate is published',
              {'integer_range': [IntegerRange(from_value=3, to_value=100000, step=1)]}),
@@ -202,9 +220,18 @@ class StiffnessEstimatorNode(Node):
         if not np.all(np.isfinite(value)):
             self._drop('nan', topic, 'NaN or inf value')
             return False
-        now = self.get_clock().now().nanoseconds * 1e-9
-        if abs(now - stamp) > self._params['stale_timeout']:
-            self._drop('stale', topic, f'stamp {stamp:.3f} s is {now - stamp:.3f} s from now')
+        timeout = self._params['stale_timeout']
+        now_ns = self.get_clock().now().nanoseconds
+        # A node clock of 0 is sim time before the first /clock message: nothing to compare.
+        if now_ns > 0 and stamp > now_ns * 1e-9 + timeout:
+            self._drop('future', topic,
+                       f'stamp {stamp:.3f} s is {stamp - now_ns * 1e-9:.3f} s ahead of the clock')
+            return False
+        # Old relative to the stream, not to the clock: a lagging subscriber keeps its data.
+        newest = max(self._last_stamp['wrench'], self._last_stamp['pose'])
+        if stamp < newest - timeout:
+            self._drop('stale', topic, f'stamp {stamp:.3f} s is {newest - stamp:.3f} s older '
+                       f'than the newest received ({newest:.3f} s)')
             return False
         if stamp < self._last_stamp[topic] or stamp < self._last_paired:
             self._drop('out_of_order', topic,
@@ -279,7 +306,8 @@ class StiffnessEstimatorNode(Node):
         frame = self._params['frame_id']
         if self._estimator.n_samples >= self._params['min_samples']:
             try:
-                estimate = self._estimator.estimate(now=now.nanoseconds * 1e-9)
+                # max_age counts from the newest sample (now=None), not from the clock.
+                estimate = self._estimator.estimate()
             except ValueError as exc:
                 self.get_logger().warning(f'no estimate: {exc}', throttle_duration_sec=5.0)
                 estimate = None
