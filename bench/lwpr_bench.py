@@ -12,10 +12,10 @@ Usage: bench/lwpr_bench.py [--seed N] [--full]   (--full: P2 settings, full D + 
 """
 
 import argparse
+from pathlib import Path
 import statistics
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 

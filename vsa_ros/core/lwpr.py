@@ -41,8 +41,8 @@ import json
 import math
 import os
 import tempfile
-import zipfile
 from typing import Any
+import zipfile
 
 import numpy as np
 import numpy.typing as npt
