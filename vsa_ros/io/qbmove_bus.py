@@ -810,17 +810,25 @@ class QbmoveBus:
     def _encode_commands(self, commands: npt.ArrayLike | None) -> list[bytes] | None:
         if commands is None:
             return None
-        refs = np.asarray(commands, dtype=np.float64)
         n = len(self.device_ids)
-        if refs.shape != (n, 2):
-            raise ValueError(f'commands must have shape ({n}, 2), got {refs.shape}')
-        send = np.all(np.isfinite(refs), axis=1)
+        refs = commands.tolist() if isinstance(commands, np.ndarray) else commands
+        if len(refs) != n or any(len(row) != 2 for row in refs):
+            raise ValueError(f'commands must have shape ({n}, 2), got {np.shape(commands)}')
         low, high = self.motor_limits
-        clipped = np.clip(np.where(send[:, None], refs, 0.0), low, high)
-        ticks = qp.rad_to_ticks(clipped, self._resolution[:, :2])
         encode = qp.encode_set_inputs_ack if self.use_ack else qp.encode_set_inputs
-        return [encode(device_id, int(ticks[k, 0]), int(ticks[k, 1])) if send[k] else b''
-                for k, device_id in enumerate(self.device_ids)]
+        rows = []
+        # Scalar codec calls: for a few boards they are several times cheaper than numpy's
+        # per-call overhead on (n, 2) arrays, and this runs every cycle.
+        for k, (motor1, motor2) in enumerate(refs):
+            motor1, motor2 = float(motor1), float(motor2)
+            if not (math.isfinite(motor1) and math.isfinite(motor2)):
+                rows.append(b'')
+                continue
+            res = self.boards[self.device_ids[k]].resolutions
+            rows.append(encode(self.device_ids[k],
+                               qp.rad_to_ticks(min(max(motor1, low), high), res[0]),
+                               qp.rad_to_ticks(min(max(motor2, low), high), res[1])))
+        return rows
 
     def _result(self, t0: float, pos_ticks: np.ndarray, cur_ma: np.ndarray, ok: np.ndarray,
                 cur_ok: np.ndarray, port_open: bool) -> CycleResult:
