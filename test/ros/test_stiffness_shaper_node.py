@@ -83,6 +83,17 @@ def test_article_table2_case_is_solved_and_applied(shaper):
     assert commanded.k12 == pytest.approx(stiffness[0, 1], abs=1e-6)
 
 
+def test_one_axis_request_may_leave_the_other_target_unset(shaper):
+    client, _ = shaper
+    # Table 1, case T1-1 (A = 0, B = 1): only k22 is asked for; target_kx stays at its default 0.
+    response = call(client, target_x=0.0241, target_y=0.3564, target_ky=235.0, weight_x=0.0,
+                    initial_positions=[1.1472, 1.1272, -0.2472, 0.7154], n_starts=1)
+    assert response.success, response.message
+    assert response.status == 'ok'
+    stiffness = ARM.cartesian_stiffness(response.joint_positions, response.joint_stiffnesses)
+    assert stiffness[1, 1] == pytest.approx(235.0, abs=2.8e-5)
+
+
 def test_full_matrix_option_shapes_the_coupling(shaper):
     client, _ = shaper
     # The article's commanded experiment matrix, decoupled, at a point where it is reachable.
@@ -114,6 +125,7 @@ def test_malformed_requests_are_refused_with_a_message(shaper, fields, words):
     client, received = shaper
     response = call(client, apply=True, **fields)
     assert not response.success
+    assert response.status == 'refused'
     assert words in response.message
     assert not response.applied
     time.sleep(0.2)
@@ -125,6 +137,7 @@ def test_position_outside_workspace_is_reported_unreachable(shaper):
     response = call(client, target_x=0.5, target_y=0.1, target_kx=100.0, target_ky=100.0,
                     apply=True)
     assert not response.success
+    assert response.status == 'outside_workspace'
     assert 'workspace' in response.message
     assert response.n_starts == 0
     time.sleep(0.2)
@@ -137,6 +150,7 @@ def test_unreachable_stiffness_returns_best_solution(shaper):
     response = call(client, target_x=0.0, target_y=0.35, target_kx=1e6, target_ky=1e6,
                     n_starts=3)
     assert not response.success
+    assert response.status == 'stiffness_unreachable'
     assert 'stiffness' in response.message
     np.testing.assert_allclose(ARM.fk(response.joint_positions), [0.0, 0.35], atol=1e-6)
 

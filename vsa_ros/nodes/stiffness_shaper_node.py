@@ -130,21 +130,26 @@ class StiffnessShaperNode(Node):
             return self._shape(request, response)
         except ValueError as error:  # malformed request: answer, change nothing
             response.success = False
+            response.status = 'refused'
             response.message = f'refused: {error}'
         except Exception as error:  # noqa: B902 - a request must never take the node down
             self.get_logger().error(f'shape_stiffness failed: {error!r}')
             response.success = False
+            response.status = 'refused'
             response.message = f'internal error: {error!r}'
         return response
 
     def _shape(self, request: ShapeStiffness.Request,
                response: ShapeStiffness.Response) -> ShapeStiffness.Response:
         target_position = (request.target_x, request.target_y)
+        # An axis with weight 0 is not shaped (one-axis shaping, Table 1), so its target may be
+        # left at the message default 0; the core wants a positive placeholder there.
+        kx = request.target_kx if request.weight_x != 0.0 else (request.target_kx or 1.0)
+        ky = request.target_ky if request.weight_y != 0.0 else (request.target_ky or 1.0)
         if request.full_matrix:
-            target_stiffness = [[request.target_kx, request.target_kxy],
-                                [request.target_kxy, request.target_ky]]
+            target_stiffness = [[kx, request.target_kxy], [request.target_kxy, ky]]
         else:
-            target_stiffness = (request.target_kx, request.target_ky)
+            target_stiffness = (kx, ky)
         n_starts = int(request.n_starts) or int(self.get_parameter('n_starts').value)
         if n_starts < 0:
             raise ValueError(f'n_starts must be >= 0, got {request.n_starts}')
@@ -165,6 +170,7 @@ class StiffnessShaperNode(Node):
 
         response.success = bool(result.success)
         response.message = result.message
+        response.status = result.status
         response.joint_positions = result.q.tolist()
         response.joint_stiffnesses = result.k.tolist()
         response.achieved_x, response.achieved_y = (float(v) for v in result.position)
