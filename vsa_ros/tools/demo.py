@@ -3,9 +3,10 @@
 
 What it runs, every node a separate process talking over real DDS (method.md, "The pipeline"):
 
-1. ``vsa_sim``: four simulated qbmove boards, each with its own asymmetric springs, on
-   pseudo-terminals, coupled through a planar 4-link arm of 0.1 m links, with the perturbing robot
-   and its F/T sensor.
+1. ``vsa_sim``: four simulated qbmove boards (qbmove Advanced firmware, FW-ADV, the simulator's
+   default, with its sign quirk: the arm's joint angles are the host's, qbmove-protocol.md §3.5),
+   each with its own asymmetric springs, on pseudo-terminals, coupled through a planar 4-link arm
+   of 0.1 m links, with the perturbing robot and its F/T sensor.
 2. ``qbmove_driver`` on the boards' pty (a lifecycle node: configured and activated through its
    ``~/change_state`` service, as a launch file would).
 3. ``lwpr_controller`` with one LWPR inverse model per joint; when the model directory holds no
@@ -876,12 +877,6 @@ class Pipeline:
             'asymmetry': list(BOARD_ASYMMETRY),
             'link_length': LINK_LENGTHS[0],
             'one_bus': True,  # one RS-485 chain behind one port: one driver for all four
-            # qbmove Maker Pro boards, as in the article's simulations (method.md). Their
-            # firmware has no FW-ADV sign quirk (qbmove-protocol.md §3.5): with 'ADV' boards the
-            # driver's joint angles are the negated internal angles the simulated arm uses, so
-            # the simulated arm would be the mirror image (y -> -y, k12 -> -k12) of the
-            # commanded one.
-            'flavor': 'MMP',
             'ports_file': str(ports_file),
             'seed': self.settings.seed,
         }), stop_last=True)
@@ -1381,10 +1376,10 @@ def actuator_experiment(output: Path, quick: bool, seed: int) -> dict[str, Any]:
         baseline=1.2 * lwpr.stiffness_rms,
         title='Spring 2 made 30 % stiffer, then incremental learning passes (cf. article Fig. 6)')
     return {
-        'source': "one simulated board (vsa_ros.sim.qbmove_physics) with the controller's "
-                  ''
-                  'learning path (vsa_ros.core.joint_learner.ObservedJoint), stepped faster '
-                  'than real time without ROS',
+        'source': 'a separate run on one simulated qbmove (its physics model, '
+                  'vsa_ros.sim.qbmove_physics; no firmware, serial link or ROS) with the '
+                  "controller's learning path (vsa_ros.core.joint_learner.ObservedJoint), "
+                  "stepped faster than real time; not the pipeline's four boards",
         'training_step_deg': step_deg,
         'samples_learned': learned,
         'static_position_rms': static.position_rms,
@@ -1597,10 +1592,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         checks = acceptance(cases)
         summary['checks'] = checks
         summary['cases'] = {case.name: case.to_json() for case in cases}
-        print("Fig. 5 and 6 come from one simulated board run with the controller's learning "
-              ''
-              'code (ObservedJoint: observer, gate, LWPR) faster than real time, without ROS; '
-              'Fig. 10 and 11 and the table from the nodes over DDS.')
+        print('Fig. 5 and 6 come from a separate run on one simulated qbmove (its physics model, '
+              "no firmware, serial link or ROS) with the controller's learning code "
+              '(ObservedJoint: observer, gate, LWPR), faster than real time, not from the '
+              "pipeline's four boards; Fig. 10 and 11 and the table come from the nodes over "
+              'DDS.')
         for name, path in summary.get('figures', {}).items():
             print(f'  {name}: {path}')
         for note in pipeline.notes if pipeline is not None else []:
