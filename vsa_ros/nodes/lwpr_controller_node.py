@@ -36,8 +36,6 @@ from typing import Any
 
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -57,6 +55,7 @@ from vsa_ros.nodes.conversions import (
     motor_commands_to_joint_state,
     stamp_to_seconds,
 )
+from vsa_ros.nodes.runner import spin_node
 
 #: File name suffix of a joint's model inside a model directory.
 MODEL_SUFFIX = '.lwpr'
@@ -388,17 +387,7 @@ class LwprControllerNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Run the lwpr_controller node until shutdown (models are saved on the way out)."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = LwprControllerNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    spin_node(LwprControllerNode, args)
 
 
 if __name__ == '__main__':

@@ -54,8 +54,6 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     ParameterType,
 )
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -72,6 +70,7 @@ from vsa_ros.nodes.conversions import (
     stiffness_matrix,
     wrench_force_xy,
 )
+from vsa_ros.nodes.runner import spin_node
 
 DROP_REASONS = ('nan', 'future', 'stale', 'out_of_order', 'unpaired')
 #: QoS of commanded_stiffness: stiffness_shaper latches it, so a late estimator still gets it.
@@ -357,17 +356,7 @@ class StiffnessEstimatorNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Run the stiffness_estimator node until shutdown."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = StiffnessEstimatorNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    spin_node(StiffnessEstimatorNode, args)
 
 
 if __name__ == '__main__':

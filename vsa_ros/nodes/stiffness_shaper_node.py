@@ -19,8 +19,6 @@ import threading
 
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from visualization_msgs.msg import Marker
@@ -31,6 +29,7 @@ from vsa_ros.core.estimation import ellipse
 from vsa_ros.core.kinematics import PlanarArm
 from vsa_ros.core.shaping import shape_stiffness
 from vsa_ros.nodes.conversions import ellipse_marker, make_cartesian_stiffness
+from vsa_ros.nodes.runner import spin_node
 
 #: Latched topics: a late subscriber (RViz, the estimator) still gets the last command.
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -209,18 +208,9 @@ class StiffnessShaperNode(Node):
         return response
 
 
-def main(args=None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = StiffnessShaperNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+def main(args: list[str] | None = None) -> None:
+    """Run the stiffness_shaper node until shutdown."""
+    spin_node(StiffnessShaperNode, args)
 
 
 if __name__ == '__main__':

@@ -48,8 +48,6 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     ParameterType,
 )
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_srvs.srv import SetBool
@@ -57,6 +55,7 @@ from vsa_interfaces.msg import CartesianStiffness
 
 from vsa_ros.core.kinematics import SingularConfigurationError
 from vsa_ros.nodes.conversions import make_cartesian_stiffness, make_pose, make_wrench
+from vsa_ros.nodes.runner import spin_node
 from vsa_ros.sim.arm import (
     asymmetric_springs,
     CoupledBoard,
@@ -352,22 +351,15 @@ class VsaSimNode(Node):
         super().destroy_node()
 
 
+def _print_ports(node: VsaSimNode) -> None:
+    # The user's (or a script's) way to find the ports: one JSON line on stdout.
+    sys.stdout.write(json.dumps({'ports': node.ports_info}) + '\n')
+    sys.stdout.flush()
+
+
 def main(args: list[str] | None = None) -> None:
     """Run vsa_sim until shutdown; print the pty paths as one JSON line on stdout."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = VsaSimNode()
-        # The user's (or a script's) way to find the ports: one JSON line on stdout.
-        sys.stdout.write(json.dumps({'ports': node.ports_info}) + '\n')
-        sys.stdout.flush()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    spin_node(VsaSimNode, args, on_start=_print_ports)
 
 
 if __name__ == '__main__':
