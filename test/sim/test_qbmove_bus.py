@@ -15,6 +15,7 @@ import time
 import numpy as np
 import pytest
 
+from vsa_ros.core.qbmove_protocol import DeviceTimeoutError
 from vsa_ros.io.qbmove_bus import BusWorker, QbmoveBus
 from vsa_ros.io.serial_transport import SerialTransport, TransportError
 from vsa_ros.sim.pty_bus import PtyBus
@@ -419,3 +420,26 @@ def test_transport_reports_a_vanished_pty_and_the_bus_reopens_later():
     result = bus.cycle()
     assert not result.port_open and not result.ok.any()
     assert np.all(np.isnan(result.positions))
+
+
+def test_set_inputs_with_ack_is_answered_by_firmware_62_only():
+    # CMD_SET_INPUTS_ACK exists since firmware 6.2.0; NMMI 6.1.x boards ignore it (§2, §8.3).
+    with PtyBus([[BoardConfig(device_id=1, firmware_62=True), BoardConfig(device_id=2)]]) as sim:
+        port = sim.port()
+        bus = make_bus(port, [1, 2], use_ack=True, retries=0)
+        try:
+            assert bus.activate(1, True)
+            bus.set_inputs(1, 0.3, -0.3)
+            assert wait_for(lambda: np.allclose(truth(port, port.board(1))[:2], [0.3, -0.3],
+                                                atol=3e-3))
+            result = bus.cycle(np.array([[0.1, 0.2], [np.nan, np.nan]]))
+            assert result.ok.all()
+            assert bus.counters()[1]['failures'] == 0
+            # FW-ADV stores references negated (§3.5); they apply at the next 1 ms cycle.
+            assert wait_for(lambda: np.allclose(
+                np.asarray(port.board(1).internal_references()) * -RAD_PER_INTERNAL_TICK,
+                [0.1, 0.2], atol=2 * RAD_PER_INTERNAL_TICK))
+            with pytest.raises(DeviceTimeoutError, match='did not answer command 147'):
+                bus.set_inputs(2, 0.1, 0.1)
+        finally:
+            bus.close()
