@@ -14,6 +14,7 @@ import json
 import math
 import os
 from pathlib import Path
+import signal
 import subprocess
 import sys
 
@@ -23,7 +24,12 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
-DEMO_TIMEOUT = 420.0  # the demo must finish in < 3 min on 2 cores; generous for a loaded CI
+# The demo must finish in < 3 min on an idle 2-core machine (about 2 min measured); a loaded CI
+# gets more than twice that. Most of the run is paced in real time (training patterns, settling,
+# perturbation), so load stretches it less than it stretches CPU-bound work.
+DEMO_TIMEOUT = 420.0
+#: After a timeout: how long the demo gets to stop its nodes on SIGINT before SIGKILL [s].
+DEMO_STOP_GRACE = 30.0
 
 
 def _demo_executable() -> list[str]:
@@ -73,16 +79,31 @@ def demo_run(tmp_path_factory):
     output = tmp_path_factory.mktemp('demo') / 'out'
     env = dict(os.environ)
     env['PYTHONPATH'] = os.pathsep.join([str(ROOT), *filter(None, [env.get('PYTHONPATH')])])
-    completed = subprocess.run(
+    process = subprocess.Popen(
         [*_demo_executable(), '--quick', '--output', str(output)], cwd=str(ROOT), env=env,
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, timeout=DEMO_TIMEOUT)
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        stdout, _ = process.communicate(timeout=DEMO_TIMEOUT)
+    except subprocess.TimeoutExpired:
+        # SIGINT first: the demo then stops its nodes (each in a process group of its own, which
+        # a SIGKILL of the demo alone would leave running) and writes its summary.
+        process.send_signal(signal.SIGINT)
+        try:
+            stdout, _ = process.communicate(timeout=DEMO_STOP_GRACE)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            stdout, _ = process.communicate()
+        pytest.fail(f'vsa_demo --quick did not finish within {DEMO_TIMEOUT:.0f} s:\n'
+                    f'{stdout[-6000:]}')
+    completed = subprocess.CompletedProcess(process.args, process.returncode, stdout)
     summary_path = output / 'summary.json'
     summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
     yield completed, summary, output
 
 
 # exclusive: the demo times a whole pipeline of processes, so it runs alone after the rest.
-pytestmark = [pytest.mark.slow, pytest.mark.exclusive, pytest.mark.timeout(DEMO_TIMEOUT + 60)]
+pytestmark = [pytest.mark.slow, pytest.mark.exclusive,
+              pytest.mark.timeout(DEMO_TIMEOUT + DEMO_STOP_GRACE + 60)]
 
 
 def test_demo_exits_zero_and_writes_a_summary(demo_run):

@@ -1070,8 +1070,9 @@ class Pipeline:
                           s.service_timeout, step)
         if not response.success:
             raise DemoError(step, f'vsa_sim refused to perturb: {response.message}')
-        c.wait_for_message(self.wrench_latest, 'wrench', 5.0, step, self.supervisor,
-                           after=time.monotonic())
+        # service_timeout, not a few seconds: on a loaded machine the first sample can lag.
+        c.wait_for_message(self.wrench_latest, 'wrench', s.service_timeout, step,
+                           self.supervisor, after=time.monotonic())
         reset = c.call(Trigger, '/stiffness_estimator/reset', Trigger.Request(),
                        s.service_timeout, step)
         reset_at = time.monotonic()
@@ -1082,7 +1083,8 @@ class Pipeline:
             self.supervisor.check_alive(step)
             time.sleep(0.2)
         estimate = c.wait_for_message(
-            self.estimated_stiffness, 'estimated_stiffness', 5.0, step, self.supervisor,
+            self.estimated_stiffness, 'estimated_stiffness', s.service_timeout, step,
+            self.supervisor,
             predicate=lambda m: m.n_samples >= s.min_estimate_samples,
             after=time.monotonic())
         c.call(SetBool, '/vsa_sim/perturb', SetBool.Request(data=False), s.service_timeout,
@@ -1098,9 +1100,38 @@ class Pipeline:
                              'reset_stamp': np.array(self.client.node.get_clock().now()
                                                      .nanoseconds * 1e-9 - (time.monotonic()
                                                                             - reset_at))}
-        # Let the perturber return the end effector before the next case.
-        time.sleep(0.5)
+        # Let the perturber return the end effector before the next case (>= 0.6 s), and let
+        # the estimator take what it still has queued.
+        if not self.wait_estimator_drained(step):
+            self.notes.append(f'{case.name}: the estimator still took samples '
+                              f'{s.service_timeout:.0f} s after the perturbation')
         return case
+
+    def wait_estimator_drained(self, step: str) -> bool:
+        """
+        Wait until the estimator's sample count stops growing (>= 0.6 s); return whether it did.
+
+        Under load the estimator's callbacks lag the simulator by seconds and its stale policy
+        keeps those samples (stiffness_estimator_node.py); the next case resets it only after
+        its own perturbation started, so samples of this case still queued by then would join
+        the next case's estimate.
+
+        """
+        s = self.settings
+        start = time.monotonic()
+        since = start
+        steady: tuple[float, int] | None = None
+        while time.monotonic() < start + s.service_timeout:
+            self.supervisor.check_alive(step)
+            message = self.estimated_stiffness.wait(timeout=1.0, after=since)
+            if message is None:
+                continue
+            since = self.estimated_stiffness.received
+            if steady is None or message.n_samples != steady[1]:
+                steady = (since, int(message.n_samples))
+            elif since - steady[0] >= 0.6:
+                return True
+        return False
 
     def wait_settled(self, step: str, since: float) -> tuple[bool, np.ndarray]:
         """
