@@ -33,6 +33,9 @@ from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
+from rclpy.service import Service
+from rclpy.subscription import Subscription
+from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 
@@ -249,12 +252,11 @@ class QbmoveDriverNode(LifecycleNode):
 
     def _destroy_entities(self) -> None:
         for entity in self._entities:
-            kind = type(entity).__name__
-            if kind == 'Subscription':
+            if isinstance(entity, Subscription):
                 self.destroy_subscription(entity)
-            elif kind == 'Service':
+            elif isinstance(entity, Service):
                 self.destroy_service(entity)
-            elif kind == 'Timer':
+            elif isinstance(entity, Timer):
                 self.destroy_timer(entity)
         self._entities = []
         if self._guard is not None:
