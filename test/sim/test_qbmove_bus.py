@@ -65,13 +65,15 @@ def make_bus(port, ids, **kwargs):
 
 def test_ping_answers_present_boards_and_counts_timeouts_of_absent_ones(sim):
     port = sim.port()
-    bus = make_bus(port, [1, 2, 7], timeout=0.01, retries=2)
+    bus = make_bus(port, [1, 2, 7], retries=2)
     try:
         assert bus.ping(1) and bus.ping(2)
         assert not bus.ping(7)
         counters = bus.counters()[7]
-        # Three attempts (retries=2), each one silent, one failed request.
-        assert counters['timeouts'] == 3
+        # Three attempts (retries=2), none answered, one failed request.  (On a loaded machine a
+        # late reply to an earlier ping may land in one attempt: then it counts as malformed.)
+        assert counters['timeouts'] + counters['malformed'] == 3
+        assert counters['timeouts'] >= 2
         assert counters['retries'] == 2
         assert counters['failures'] == 1
         assert bus.counters()[1]['replies'] == 1
@@ -213,9 +215,15 @@ def test_combined_read_uses_cmd_134_and_agrees_with_separate_reads(sim):
     try:
         assert bus.activate(1, True)
         bus.set_inputs(1, 0.4, 0.2)
-        # Settled: the servo holds half an encoder quantum (7.7e-4 rad) off the reference.
-        assert wait_for(lambda: np.allclose(truth(port, port.board(1))[:2], [0.4, 0.2],
-                                            atol=1.5e-3))
+        board = port.board(1)
+
+        def settled():
+            # The servo holds half an encoder quantum (7.7e-4 rad) off the reference; the
+            # shaft must have stopped swinging too, or the two reads below would differ.
+            with port.lock:
+                still = abs(board.physics.shaft_velocity) < 1e-3
+            return still and np.allclose(truth(port, board)[:2], [0.4, 0.2], atol=1.5e-3)
+        assert wait_for(settled)
         before = dict(port.board(1).counters)
         result = bus.cycle()
         after = port.board(1).counters
@@ -223,10 +231,8 @@ def test_combined_read_uses_cmd_134_and_agrees_with_separate_reads(sim):
         assert after['get_meas'] == before['get_meas']
         assert after['get_curr'] == before['get_curr']
         assert result.ok.all() and np.all(np.isfinite(result.currents))
-        # Motors hold still; the shaft may still swing on its springs between the two reads.
         separate = bus.get_measurements(1)
-        np.testing.assert_allclose(result.positions[0, :2], separate[:2], atol=2 * QUANTUM)
-        assert result.positions[0, 2] == pytest.approx(separate[2], abs=0.02)
+        np.testing.assert_allclose(result.positions[0], separate, atol=2 * QUANTUM)
     finally:
         bus.close()
 

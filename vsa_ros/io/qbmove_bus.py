@@ -137,6 +137,9 @@ class BoardStatus:
     firmware_version: str | None = None
     counters: BoardCounters = dataclasses.field(default_factory=BoardCounters)
     last_reply: float | None = None
+    #: Marked silent after ``unresponsive_after`` failed requests in a row: then probed with a
+    #: single attempt once per reconnect period instead of being polled every cycle.
+    silent: bool = False
     next_probe: float = 0.0
 
 
@@ -307,6 +310,7 @@ class QbmoveBus:
             # Every board must prove itself again; the cycle reports them as recovered.
             for board in self.boards.values():
                 board.responding = False
+                board.silent = False
                 board.motors_on = None
                 board.next_probe = 0.0
             return True
@@ -380,6 +384,7 @@ class QbmoveBus:
         counters.replies += 1
         counters.consecutive_failures = 0
         board.last_reply = self.clock()
+        board.silent = False
         if not board.responding:
             board.responding = True
             self._recovered.append(self._index[board.device_id])
@@ -390,6 +395,7 @@ class QbmoveBus:
         counters.consecutive_failures += 1
         if counters.consecutive_failures >= self.unresponsive_after:
             board.responding = False
+            board.silent = True
             board.next_probe = self.clock() + self.reconnect_period
 
     def _read_reply(self, board: BoardStatus, command: int, reply_len: int) -> Frame | None:
@@ -764,7 +770,7 @@ class QbmoveBus:
                 for k, device_id in enumerate(self.device_ids):
                     board = self.boards[device_id]
                     attempts = None
-                    if not board.responding:
+                    if board.silent:
                         if t0 < board.next_probe:
                             continue
                         board.next_probe = t0 + self.reconnect_period
