@@ -5,10 +5,11 @@ stiffness_estimator:
   ros__parameters:
     frame_id: base_link           # frame of estimated_stiffness and the ellipse markers
     pairing_tolerance: 0.002      # largest stamp difference of a paired wrench and pose [s]
-    stale_timeout: 1.0            # drop messages whose stamp is further than this from now [s]
+    stale_timeout: 1.0            # [s] drop stamps this much older than the newest admitted one,
+                                  # or this much ahead of the node's clock
     window: 1000                  # newest samples used; 0 = no count limit
     forgetting: 1.0               # exponential forgetting per sample in (0, 1]; 1 = none
-    max_age: 0.0                  # drop samples older than this [s]; 0 = no age limit
+    max_age: 0.0                  # [s] forget samples this much older than the newest; 0 = keep
     min_samples: 50               # samples before the first estimate
     loss: linear                  # linear (eq. 18) | huber | soft_l1 | cauchy
     fit_bias: true                # fit a constant force offset (F/T bias, unknown equilibrium)
