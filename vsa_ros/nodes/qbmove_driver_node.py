@@ -15,6 +15,18 @@ Topics: pub ``joint_states`` (sensor_msgs/JointState, per board ``<name>_motor1`
 The serial I/O runs in its own thread (``BusWorker``) at ``rate``; callbacks only exchange the
 latest commands and measurements with it under a lock, so the executor never waits on the bus
 except inside the two services, which are bounded by the request timeouts.
+
+Decisions
+- Default ``rate`` 100 Hz: a cycle is SET_INPUTS + CMD 132 + CMD 133 per board, and through an
+  FTDI adapter every request/reply costs about 1 ms (latency timer, qbmove-protocol.md §3.10),
+  so four boards need ~8 ms; 100 Hz is also what the official joint_state_controller publishes.
+- Shaft effort is NaN (not measured): the official mean of the two motor currents (§3.3) is a
+  current, not a torque.  Velocities are empty (the v6 firmware never computes them, §8.2).
+- ``joint_states`` is stamped with the start of the bus cycle that read it, and not published
+  when no board answered in that cycle (a lost port shows in /diagnostics, not as NaN states).
+- Commands: NaN/inf or malformed messages are refused whole; values beyond ``motor_limits`` are
+  clamped (warned, throttled, counted in /diagnostics).  Motors are only powered at their
+  measured positions, also when a board comes back after an unplug.
 """
 
 from __future__ import annotations
