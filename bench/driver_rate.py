@@ -22,12 +22,14 @@ Usage: ``.venv/bin/python bench/driver_rate.py [--duration 60] [--rate 500] [--m
 import argparse
 import multiprocessing
 import os
+import select
 import sys
 import threading
 import time
 
 import numpy as np
 
+from vsa_ros.core import qbmove_protocol as qp
 from vsa_ros.io.qbmove_bus import BusWorker, QbmoveBus
 from vsa_ros.sim.pty_bus import BYTE_TIME_2MBAUD, PtyBus
 from vsa_ros.sim.qbmove_board import BoardConfig
@@ -131,6 +133,29 @@ class ChildProcessSim:
         self._process.join(timeout=10)
 
 
+def raw_round_trips(transport, requests, reply_lens, samples=1000):
+    """
+    Return the median round trip [s] of each request with bare os.write/select/os.read.
+
+    The baseline of this run: what one request/reply costs with no driver logic at all (the
+    simulator's wake-ups, its pacing and the pty), to compare the driver's cycle against.
+    """
+    fd = transport._fd
+    medians = []
+    for request, reply_len in zip(requests, reply_lens):
+        times = []
+        for _ in range(samples):
+            start = time.perf_counter()
+            os.write(fd, request)
+            data = b''
+            while len(data) < reply_len:
+                select.select([fd], [], [], 0.05)
+                data += os.read(fd, 64)
+            times.append(time.perf_counter() - start)
+        medians.append(float(np.median(times)))
+    return medians
+
+
 def run(mode, duration, rate, n_boards, timeout, pace, in_process, switch_interval=0.0):
     combined = mode == 'combined'
     ids = list(range(1, n_boards + 1))
@@ -144,6 +169,14 @@ def run(mode, duration, rate, n_boards, timeout, pace, in_process, switch_interv
         for device_id in ids:
             if not bus.activate(device_id, True):
                 raise SystemExit(f'board {device_id} did not activate')
+        if combined:
+            raw = raw_round_trips(bus.transport, [qp.encode_get_curr_and_meas(1)], [16])
+            raw_floor = n_boards * raw[0]
+        else:
+            raw = raw_round_trips(bus.transport, [qp.encode_get_measurements(1),
+                                                  qp.encode_get_currents(1)], [12, 10])
+            raw_floor = n_boards * (raw[0] + raw[1])
+        raw_floor += 10 * n_boards * BYTE_TIME_2MBAUD if pace else 0.0   # the SET_INPUTS
         durations = []
         oks = []
 
@@ -200,6 +233,8 @@ def run(mode, duration, rate, n_boards, timeout, pace, in_process, switch_interv
         print(f'cycle latency ms   p50 {p50:.3f}  p90 {p90:.3f}  p99 {p99:.3f}  '
               f'max {lat.max():.3f}')
     print(f'wire floor         {wire_floor(n_boards, combined) * 1e3:8.3f} ms per cycle')
+    print(f'raw request floor  {raw_floor * 1e3:8.3f} ms per cycle (median bare round trips '
+          f'{", ".join(f"{r * 1e6:.0f}" for r in raw)} us, no driver code; baseline)')
     totals = {k: sum(c[k] for c in counters.values()) for k in next(iter(counters.values()))}
     print(f'bus errors         timeouts {totals["timeouts"]}, checksum '
           f'{totals["checksum_errors"]}, malformed {totals["malformed"]}, retries '
