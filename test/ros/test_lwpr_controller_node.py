@@ -12,6 +12,8 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 from vsa_interfaces.msg import JointReferences, VsaJointState
 
+from vsa_test_support import wait_for
+
 from vsa_ros.core.lwpr import LWPR
 from vsa_ros.nodes.conversions import joint_state_from_measurements, seconds_to_stamp
 from vsa_ros.nodes.lwpr_controller_node import LwprControllerNode
@@ -24,16 +26,6 @@ K = 0.0223
 def nominal_preset(stiffness):
     """Preset of two nominal springs for a stiffness, from eq. (5): S = 2ak cosh(a p)."""
     return math.acosh(stiffness / (2 * A * K)) / A
-
-
-def wait_for(predicate, timeout=5.0):
-    """Poll until predicate() is true; return whether it became true."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(0.005)
-    return predicate()
 
 
 class Harness:

@@ -22,6 +22,8 @@ from std_srvs.srv import SetBool
 
 from vsa_interfaces.srv import GetInfo
 
+from vsa_test_support import wait_for
+
 from vsa_ros.nodes.qbmove_driver_node import QbmoveDriverNode
 from vsa_ros.sim.pty_bus import PtyBus
 from vsa_ros.sim.qbmove_board import BoardConfig
@@ -30,16 +32,6 @@ SUCCESS = TransitionCallbackReturn.SUCCESS
 FAILURE = TransitionCallbackReturn.FAILURE
 RAD_PER_INTERNAL_TICK = 2 * math.pi / 65536
 QUANTUM = 16 * RAD_PER_INTERNAL_TICK
-
-
-def wait_for(condition, timeout=10.0, period=0.01):
-    """Poll ``condition`` until it is truthy; return its last value."""
-    deadline = time.monotonic() + timeout
-    while True:
-        value = condition()
-        if value or time.monotonic() > deadline:
-            return value
-        time.sleep(period)
 
 
 def motor_truth(port, device_id):

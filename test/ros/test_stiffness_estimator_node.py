@@ -1,8 +1,6 @@
 """In-process tests of the stiffness_estimator node: synthetic wrench and pose in, K_c out."""
 
-import contextlib
 import math
-import threading
 import time
 
 from geometry_msgs.msg import PoseStamped, WrenchStamped
@@ -14,6 +12,8 @@ from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker
 from vsa_interfaces.msg import CartesianStiffness
+
+from vsa_test_support import spinning, wait_for
 
 from vsa_ros.nodes.conversions import (
     make_cartesian_stiffness,
@@ -27,28 +27,6 @@ K_TRUE = np.array([[300.0, 40.0], [40.0, 120.0]])
 EQUILIBRIUM = np.array([0.10, 0.30])
 BIAS = np.array([0.2, -0.1])
 K_COMMANDED = np.array([[310.0, 0.0], [0.0, 110.0]])
-
-
-@contextlib.contextmanager
-def spinning(executor):
-    """Spin the executor in a thread; shut it down and join the thread afterwards."""
-    thread = threading.Thread(target=executor.spin, daemon=True)
-    thread.start()
-    try:
-        yield
-    finally:
-        executor.shutdown(timeout_sec=2.0)
-        thread.join(timeout=5.0)
-        assert not thread.is_alive()
-
-
-def wait_for(predicate, timeout=10.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return predicate()
 
 
 class Harness:

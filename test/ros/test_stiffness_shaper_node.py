@@ -11,6 +11,8 @@ from rclpy.parameter import Parameter
 from vsa_interfaces.msg import CartesianStiffness, JointReferences
 from vsa_interfaces.srv import ShapeStiffness
 
+from vsa_test_support import wait_for
+
 from vsa_ros.core.kinematics import PlanarArm
 from vsa_ros.nodes.stiffness_shaper_node import LATCHED_QOS, StiffnessShaperNode
 
@@ -46,15 +48,6 @@ def call(client, **fields):
         assert time.monotonic() < deadline, 'shape_stiffness did not answer within 30 s'
         time.sleep(0.005)
     return future.result()
-
-
-def wait_for(condition, timeout=5.0):
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.01)
-    return True
 
 
 def test_article_table2_case_is_solved_and_applied(shaper):

@@ -5,7 +5,6 @@ The key check is the issue's: perturbing the simulated arm at a known configurat
 stiffness_estimator node's estimate is within 5 % of the simulator's true K_c.
 """
 
-import contextlib
 import json
 import math
 import os
@@ -24,6 +23,8 @@ import serial
 from std_srvs.srv import SetBool
 from vsa_interfaces.msg import CartesianStiffness
 
+from vsa_test_support import spinning, wait_for
+
 from vsa_ros.core import qbmove_protocol as proto
 from vsa_ros.nodes.stiffness_estimator_node import StiffnessEstimatorNode
 from vsa_ros.sim.vsa_sim_node import VsaSimNode
@@ -31,28 +32,6 @@ from vsa_ros.sim.vsa_sim_node import VsaSimNode
 # The article's initial configuration of case T2-4 (method.md, Table 2) [rad]; its EE is at the
 # case's desired point (0.2125, 0.2198) m.
 Q_T24 = np.array([0.3224, 0.0336, 0.3768, 1.3664])
-
-
-@contextlib.contextmanager
-def spinning(executor):
-    """Spin the executor in a thread; shut it down and join the thread afterwards."""
-    thread = threading.Thread(target=executor.spin, daemon=True)
-    thread.start()
-    try:
-        yield
-    finally:
-        executor.shutdown(timeout_sec=2.0)
-        thread.join(timeout=5.0)
-        assert not thread.is_alive()
-
-
-def wait_for(predicate, timeout=10.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return predicate()
 
 
 def eq10_stiffness(q, k, link=0.1):

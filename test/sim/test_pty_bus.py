@@ -11,6 +11,8 @@ import time
 import pytest
 import serial
 
+from vsa_test_support import wait_for
+
 from vsa_ros.core import qbmove_protocol as qp
 from vsa_ros.sim.pty_bus import BYTE_TIME_2MBAUD, FaultConfig, PtyBus
 from vsa_ros.sim.qbmove_board import BoardConfig
@@ -48,16 +50,6 @@ def read_until_silence(ser: serial.Serial, silence: float = 0.05, first: float =
             time.sleep(0.002)
         if not ser.in_waiting:
             return bytes(out)
-
-
-def wait_for(predicate, timeout: float = 5.0) -> bool:
-    # Real time on a loaded 2-core machine: poll for a condition instead of sleeping blindly.
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return predicate()
 
 
 def measure(ser: serial.Serial, device_id: int) -> qp.Measurements:

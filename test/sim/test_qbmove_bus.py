@@ -15,6 +15,8 @@ import time
 import numpy as np
 import pytest
 
+from vsa_test_support import wait_for
+
 from vsa_ros.core.qbmove_protocol import DeviceTimeoutError
 from vsa_ros.io.qbmove_bus import BusWorker, QbmoveBus
 from vsa_ros.io.serial_transport import SerialTransport, TransportError
@@ -24,16 +26,6 @@ from vsa_ros.sim.qbmove_board import BoardConfig
 RAD_PER_INTERNAL_TICK = 2 * math.pi / 65536
 # Encoder quantum: 16 internal ticks (12-bit sensor, §3.1).
 QUANTUM = 16 * RAD_PER_INTERNAL_TICK
-
-
-def wait_for(condition, timeout=10.0, period=0.005):
-    """Poll ``condition`` until it is truthy; return its last value."""
-    deadline = time.monotonic() + timeout
-    while True:
-        value = condition()
-        if value or time.monotonic() > deadline:
-            return value
-        time.sleep(period)
 
 
 def truth(port, board):

@@ -17,6 +17,8 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from vsa_interfaces.msg import JointReferences
 
+from vsa_test_support import wait_for
+
 from vsa_ros.core.joint_learner import JointLearner
 from vsa_ros.core.lwpr import LWPR
 from vsa_ros.core.training_patterns import training_sequence
@@ -29,16 +31,6 @@ from vsa_ros.tools.bag_record import BagRecorder
 
 ROOT = Path(__file__).resolve().parents[2]
 JS = 'sensor_msgs/msg/JointState'
-
-
-def wait_for(predicate, timeout=5.0):
-    """Poll until predicate() is true; return whether it became true."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(0.005)
-    return predicate()
 
 
 @pytest.fixture

@@ -1,0 +1,34 @@
+"""Helpers shared by the tests: polling for a condition, spinning an executor in a thread."""
+
+import contextlib
+import threading
+import time
+
+
+def wait_for(condition, timeout=10.0, period=0.01):
+    """
+    Poll ``condition`` until it is truthy or ``timeout`` [s] passes; return its last value.
+
+    Real time on a loaded 2-core machine: tests wait for what they expect instead of sleeping
+    for a fixed time.
+
+    """
+    deadline = time.monotonic() + timeout
+    while True:
+        value = condition()
+        if value or time.monotonic() > deadline:
+            return value
+        time.sleep(period)
+
+
+@contextlib.contextmanager
+def spinning(executor):
+    """Spin the executor in a thread; shut it down and join the thread afterwards."""
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        executor.shutdown(timeout_sec=2.0)
+        thread.join(timeout=5.0)
+        assert not thread.is_alive()
