@@ -74,13 +74,13 @@ from dataclasses import dataclass, field
 import io
 import math
 import os
-import tempfile
 from typing import Any, Callable, Mapping
 import zipfile
 
 import numpy as np
 import numpy.typing as npt
 
+from vsa_ros.core.atomic_file import write_bytes_atomically
 from vsa_ros.core.lwpr import LWPR
 from vsa_ros.core.qbmove_model import QbmoveModel
 from vsa_ros.core.stiffness_observer import StiffnessObserver
@@ -671,24 +671,6 @@ def observer_state_path(model_path: str | os.PathLike[str]) -> str:
     return os.fspath(model_path) + '.observer.npz'
 
 
-def _write_atomically(path: str, data: bytes) -> None:
-    directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix='.' + os.path.basename(path) + '-', suffix='.tmp',
-                               dir=directory)
-    try:
-        with os.fdopen(fd, 'wb') as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-
-
 def save_joint(path: str | os.PathLike[str], joint: ObservedJoint) -> None:
     """
     Save a joint's residual model (LWPR file) and its observer's tables, each atomically.
@@ -703,7 +685,7 @@ def save_joint(path: str | os.PathLike[str], joint: ObservedJoint) -> None:
     """
     buffer = io.BytesIO()
     np.savez(buffer, **joint.observer.get_state())
-    _write_atomically(observer_state_path(path), buffer.getvalue())
+    write_bytes_atomically(observer_state_path(path), buffer.getvalue())
     joint.learner.model.save(path)
 
 

@@ -40,12 +40,13 @@ import io
 import json
 import math
 import os
-import tempfile
 from typing import Any
 import zipfile
 
 import numpy as np
 import numpy.typing as npt
+
+from vsa_ros.core.atomic_file import write_bytes_atomically
 
 __all__ = ['LWPR', 'FORMAT_NAME', 'FORMAT_VERSION']
 
@@ -1378,31 +1379,7 @@ class LWPR:
         buf = io.BytesIO()
         np.savez(buf, **arrays)
         data = buf.getvalue()
-        path = os.fspath(path)
-        directory = os.path.dirname(os.path.abspath(path))
-        fd, tmp = tempfile.mkstemp(prefix='.lwpr-', suffix='.tmp', dir=directory)
-        try:
-            with os.fdopen(fd, 'wb') as f:
-                f.write(data)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
-            raise
-        try:
-            dfd = os.open(directory, os.O_RDONLY)
-        except OSError:
-            return
-        try:
-            os.fsync(dfd)
-        except OSError:
-            pass
-        finally:
-            os.close(dfd)
+        write_bytes_atomically(path, data)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> LWPR:

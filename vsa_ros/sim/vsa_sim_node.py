@@ -37,7 +37,6 @@ import json
 import math
 import os
 import sys
-import tempfile
 from typing import Any
 
 from geometry_msgs.msg import PoseStamped, WrenchStamped
@@ -53,6 +52,7 @@ from rclpy.parameter import Parameter
 from std_srvs.srv import SetBool
 from vsa_interfaces.msg import CartesianStiffness
 
+from vsa_ros.core.atomic_file import write_text_atomically
 from vsa_ros.core.kinematics import SingularConfigurationError
 from vsa_ros.nodes.conversions import make_cartesian_stiffness, make_pose, make_wrench
 from vsa_ros.nodes.runner import spin_node
@@ -267,10 +267,7 @@ class VsaSimNode(Node):
         directory = os.path.dirname(os.path.abspath(path))
         os.makedirs(directory, exist_ok=True)
         # Atomic: a reader polling for the file never sees it half written.
-        fd, tmp = tempfile.mkstemp(dir=directory, prefix='.vsa_sim_ports_')
-        with os.fdopen(fd, 'w') as stream:
-            json.dump(content, stream, indent=2)
-        os.replace(tmp, path)
+        write_text_atomically(path, json.dumps(content, indent=2))
         self._ports_file = path
 
     # -- perturbation -----------------------------------------------------------------------

@@ -53,6 +53,7 @@ from typing import Any, Callable, Iterable, Sequence
 import numpy as np
 
 import vsa_ros
+from vsa_ros.core.atomic_file import write_text_atomically
 
 #: The article's experiment (method.md, "Verification by perturbation"): commanded K_c.
 ARTICLE_TARGET_STIFFNESS = (77.0, 308.0)
@@ -1510,10 +1511,8 @@ def run_actuator_experiment(args: argparse.Namespace) -> int:
         result = actuator_experiment(Path(args.output).resolve(), args.quick, args.seed)
     except KeyboardInterrupt:
         return 130
-    path = Path(args.actuator_experiment)
-    tmp = path.with_suffix('.tmp')
-    tmp.write_text(json.dumps(result, indent=2, default=_json_default), encoding='utf-8')
-    os.replace(tmp, path)
+    write_text_atomically(args.actuator_experiment,
+                          json.dumps(result, indent=2, default=_json_default))
     return 0
 
 
@@ -1640,8 +1639,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         summary['ok'] = all(check['passed'] for check in checks)
         exit_code = EXIT_OK if summary['ok'] else EXIT_CHECK_FAILED
     summary['duration_s'] = time.monotonic() - started
-    (output / 'summary.json').write_text(json.dumps(summary, indent=2, default=_json_default),
-                                         encoding='utf-8')
+    write_text_atomically(output / 'summary.json',
+                          json.dumps(summary, indent=2, default=_json_default))
     if temporary_model is not None:
         shutil.rmtree(temporary_model, ignore_errors=True)
     say(f'finished in {summary["duration_s"]:.1f} s, exit status {exit_code}; summary in '
