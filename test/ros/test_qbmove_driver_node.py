@@ -395,3 +395,17 @@ def test_get_info_service_returns_the_boards_text(ros, sim):
     assert 'Max stiffness: 3000' in reply.info[0]      # §4.3, factory default
     reply = ros.call(node, GetInfo, 'get_info', GetInfo.Request(device_id=9))
     assert not reply.success and 'not on this bus' in reply.message
+
+
+def test_autostart_waits_for_a_port_that_appears_later(ros, sim):
+    # As under `ros2 launch` with the simulator (or an adapter plugged in late): the port is
+    # missing when the driver starts; autostart keeps trying and comes up once it is there.
+    port = sim.port()
+    port.unplug()
+    node = ros.driver(**base_params(sim, autostart=True))
+    node.start_autostart()
+    time.sleep(0.5)
+    assert node.config is None and ros.state_count() == 0
+    port.replug()
+    assert wait_for(lambda: ros.state_count() > 0, timeout=15.0), 'never became active'
+    assert node.worker is not None and node.config is not None

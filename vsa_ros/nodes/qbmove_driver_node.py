@@ -37,11 +37,10 @@ import threading
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.duration import Duration
 from rclpy.exceptions import ParameterUninitializedException
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import MultiThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
@@ -57,6 +56,7 @@ from vsa_ros.core.qbmove_protocol import DeviceTimeoutError, ProtocolError
 from vsa_ros.io.driver_config import DEFAULT_MOTOR_LIMIT, DriverConfig, MAX_WATCHDOG
 from vsa_ros.io.qbmove_bus import BusWorker, CycleResult, QbmoveBus, TransportError
 from vsa_ros.nodes import conversions
+from vsa_ros.nodes.runner import spin_node
 
 __all__ = ['QbmoveDriverNode', 'main']
 
@@ -122,8 +122,9 @@ _PARAMETERS = {
         description='Seconds between /diagnostics messages.',
         floating_point_range=_float_range(0.05, 60.0), read_only=True)),
     'autostart': (False, ParameterDescriptor(
-        description='main() configures and activates the node at start (no lifecycle manager '
-                    'needed).', read_only=True)),
+        description='Configure and activate at start without a lifecycle manager, retrying '
+                    'configure every reconnect_period until the port and a board answer.',
+        read_only=True)),
 }
 
 
@@ -531,32 +532,50 @@ class QbmoveDriverNode(LifecycleNode):
             statuses.append(status)
         return statuses
 
+    def start_autostart(self) -> None:
+        """
+        Configure and activate the node, retrying configure until it succeeds.
+
+        The port may not exist yet (a simulator starting alongside, an adapter plugged in
+        later), so a failed configure is retried every ``reconnect_period`` from a timer; the
+        executor keeps spinning meanwhile. Activation is tried once after a configure.
+        """
+        period = float(self.get_parameter('reconnect_period').value)
+        attempts = [0]
+
+        def attempt() -> None:
+            if self.config is not None:  # configured meanwhile (e.g. by a lifecycle manager)
+                timer.cancel()
+                return
+            attempts[0] += 1
+            if self.trigger_configure() != _SUCCESS:
+                if attempts[0] == 1:
+                    self.get_logger().warning(
+                        f'autostart: configure failed; retrying every {period:g} s')
+                return
+            timer.cancel()
+            if self.trigger_activate() != _SUCCESS:
+                self.get_logger().error('autostart: activate failed')
+            else:
+                self.get_logger().info(f'autostart: active after {attempts[0]} attempt(s)')
+
+        timer = self.create_timer(period, attempt)
+        attempt()
+
 
 def _key_values(values: dict) -> list[KeyValue]:
     return [KeyValue(key=key, value=str(value)) for key, value in values.items()]
 
 
-def main(args=None) -> None:
+def main(args: list[str] | None = None) -> None:
     """Run the driver (Jazzy pattern); with ``autostart`` it configures and activates."""
-    rclpy.init(args=args)
-    node = None
-    executor = MultiThreadedExecutor(num_threads=2)
-    try:
-        node = QbmoveDriverNode()
-        executor.add_node(node)
+    def autostart(node: QbmoveDriverNode) -> None:
         if node.get_parameter('autostart').value:
-            if node.trigger_configure() != _SUCCESS:
-                node.get_logger().error('autostart: configure failed')
-            elif node.trigger_activate() != _SUCCESS:
-                node.get_logger().error('autostart: activate failed')
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+            node.start_autostart()
+
+    # Two threads: the services may wait on the bus while the rest of the node carries on.
+    spin_node(QbmoveDriverNode, args, executor=MultiThreadedExecutor(num_threads=2),
+              on_start=autostart)
 
 
 if __name__ == '__main__':
