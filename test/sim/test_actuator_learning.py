@@ -15,82 +15,23 @@ import math
 import numpy as np
 import pytest
 
-from vsa_ros.core.joint_learner import JointLearner, ObservedJoint, save_joint
+from vsa_ros.core.joint_learner import JointLearner, save_joint
 from vsa_ros.core.lwpr import LWPR
-from vsa_ros.core.stiffness_observer import StiffnessObserver, StiffnessObserverConfig
-from vsa_ros.core.training_patterns import training_sequence
 from vsa_ros.io.bags import BagWriter, make_typestore
-from vsa_ros.sim.qbmove_physics import (
-    encoder_ticks, QbmovePhysics, QbmovePhysicsParams, RAD_PER_INTERNAL_TICK, SpringParams)
+from vsa_ros.sim.actuator_rig import ActuatorRig
 from vsa_ros.tools import relearn
 
-DT = 0.01  # the driver's 100 Hz
-K = 0.0223
 #: Patterns 1-5 with 10 deg steps held 0.4 s (68 s per pass) to keep the test short.
 PATTERNS = {'step_duration': 0.4, 'step_deg': 10.0}
 JS = 'sensor_msgs/msg/JointState'
 
 
-class Rig:
-    """One simulated board and the controller's learning path for it."""
-
-    def __init__(self, asymmetry=0.15, seed=1):
-        self.board = QbmovePhysics(QbmovePhysicsParams(
-            springs=(SpringParams(), SpringParams(k=K * (1 + asymmetry)))), seed=seed)
-        self.board.motors_enabled = True
-        self.joint = ObservedJoint(JointLearner(), StiffnessObserver(
-            StiffnessObserverConfig(torque_constant=1 / 1.5, bin_memory=10)))
-        self.t = 0.0
-
-    def measure(self):
-        """Return what the driver publishes: (t, q1, q2, x) from 12-bit encoders, currents."""
-        quantum = RAD_PER_INTERNAL_TICK
-        q = self.board.motor_positions
-        current = self.board.motor_currents
-        return (self.t, encoder_ticks(q[0]) * quantum, encoder_ticks(q[1]) * quantum,
-                encoder_ticks(self.board.shaft_position) * quantum, current[0], current[1])
-
-    def train(self, learn=True, record=None):
-        """Play the training patterns once as motor references; return samples learned."""
-        sequence = training_sequence(**PATTERNS)
-        start = self.t
-        learned = 0
-        while self.t - start < sequence.end_time - 1e-9:
-            q1, q2 = sequence.reference_at(self.t - start)
-            self.board.set_motor_references(float(q1), float(q2))
-            self.board.step(DT)
-            self.t += DT
-            sample = self.measure()
-            if record is not None:
-                record.append(sample)
-            if learn:
-                learned += self.joint.step(*sample).result.learned
-        return learned
-
-    def track(self, learner, duration=20.0):
-        """Feed-forward tracking of a slow (position, stiffness) reference; RMS errors."""
-        start = self.t
-        errors = []
-        while self.t - start < duration:
-            tau = self.t - start
-            x_ref = 0.8 * math.sin(2 * math.pi * tau / 20.0)
-            s_ref = 4.0 + 3.0 * math.sin(2 * math.pi * tau / 13.0)
-            command = learner.predict(x_ref, s_ref)
-            self.board.set_motor_references(command.motor1, command.motor2)
-            self.board.step(DT)
-            self.t += DT
-            if tau > 1.0:  # after the first transient
-                errors.append((self.board.shaft_position - x_ref, self.board.stiffness - s_ref))
-        errors = np.array(errors)
-        return tuple(float(v) for v in np.sqrt(np.mean(errors ** 2, axis=0)))
-
-
 @pytest.fixture(scope='module')
 def trained():
     """Return a rig after two passes of the training patterns with online learning."""
-    rig = Rig()
-    rig.train()
-    rig.train()
+    rig = ActuatorRig(asymmetry=0.15, seed=1)
+    rig.train(**PATTERNS)
+    rig.train(**PATTERNS)
     return rig
 
 
@@ -99,8 +40,10 @@ def test_fig5_learned_feed_forward_beats_the_static_model_on_an_asymmetric_board
     rig = copy.deepcopy(trained)
     assert rig.joint.learner.stats.learned > 200
     static = JointLearner()  # eq. (4)-(5), symmetric nominal springs
-    position_static, stiffness_static = rig.track(static)
-    position_learned, stiffness_learned = rig.track(rig.joint.learner)
+    static_run = rig.track(static)
+    learned_run = rig.track(rig.joint.learner)
+    position_static, stiffness_static = static_run.position_rms, static_run.stiffness_rms
+    position_learned, stiffness_learned = learned_run.position_rms, learned_run.stiffness_rms
     print(f'\nFig. 5: position RMS static {position_static * 1e3:.2f} mrad, learned '
           f'{position_learned * 1e3:.2f} mrad; stiffness RMS static {stiffness_static:.3f}, '
           f'learned {stiffness_learned:.3f} N*m/rad')
@@ -113,13 +56,13 @@ def test_fig5_learned_feed_forward_beats_the_static_model_on_an_asymmetric_board
 @pytest.mark.slow
 def test_fig6_incremental_learning_recovers_after_a_spring_changes(trained):
     rig = copy.deepcopy(trained)
-    _, before = rig.track(rig.joint.learner)
-    rig.board.set_spring(1, k=rig.board.params.springs[1].k * 0.7)  # 30 % softer spring 2
-    _, changed = rig.track(rig.joint.learner)
+    before = rig.track(rig.joint.learner).stiffness_rms
+    rig.change_spring(1, 0.7)  # 30 % softer spring 2
+    changed = rig.track(rig.joint.learner).stiffness_rms
     after = []
     for _ in range(4):
-        rig.train()
-        after.append(rig.track(rig.joint.learner)[1])
+        rig.train(**PATTERNS)
+        after.append(rig.track(rig.joint.learner).stiffness_rms)
         if after[-1] <= 1.2 * before:
             break
     print(f'\nFig. 6: stiffness RMS before {before:.3f}, after the change {changed:.3f}, after '
@@ -150,14 +93,14 @@ def serialized(rows):
 @pytest.mark.slow
 def test_bag_replay_relearn_recovers_after_a_spring_changes(trained, tmp_path):
     rig = copy.deepcopy(trained)
-    _, before = rig.track(rig.joint.learner)
+    before = rig.track(rig.joint.learner).stiffness_rms
     model = tmp_path / 'j1.lwpr'
     save_joint(model, rig.joint)
-    rig.board.set_spring(1, k=rig.board.params.springs[1].k * 0.7)
+    rig.change_spring(1, 0.7)
     rows = []
     for _ in range(2):  # recorded, not learned online
-        rig.train(learn=False, record=rows)
-    _, changed = rig.track(rig.joint.learner)
+        rig.train(**PATTERNS, learn=False, record=rows)
+    changed = rig.track(rig.joint.learner).stiffness_rms
     bag = tmp_path / 'after_change'
     with BagWriter(bag) as writer:
         writer.add_topic('/joint_states', JS)
@@ -165,7 +108,7 @@ def test_bag_replay_relearn_recovers_after_a_spring_changes(trained, tmp_path):
             writer.write('/joint_states', int(row[0] * 1e9), data)
     assert relearn.main([str(bag), '--model', str(model), '--quiet']) == 0
     rig.joint.learner.replace_model(LWPR.load(model))
-    _, relearned = rig.track(rig.joint.learner)
+    relearned = rig.track(rig.joint.learner).stiffness_rms
     print(f'\nbag replay: stiffness RMS before {before:.3f}, after the change {changed:.3f}, '
           f'after vsa_relearn {relearned:.3f} N*m/rad')
     assert changed > 2.0 * before

@@ -1250,167 +1250,57 @@ class Pipeline:
 # --------------------------------------------------------------------------------------------
 
 
-@dataclass
-class ActuatorRun:
-    """Feed-forward tracking of one reference by one model: what the board did."""
-
-    time: np.ndarray
-    position: np.ndarray
-    stiffness: np.ndarray
-    position_rms: float
-    stiffness_rms: float
-
-
-class ActuatorBench:
-    """
-    One simulated qbmove with the controller's learning path, stepped without ROS.
-
-    The board is method.md's asymmetric, frictional actuator; the learning path is
-    `ObservedJoint` (stiffness observer, quasi-static gate, LWPR residual).
-
-    The physics is `QbmovePhysics` stepped at the firmware's 1 kHz; the learner sees the
-    encoders and currents at `sample_period` (the driver's 100 Hz), as in lwpr_controller.
-
-    Parameters
-    ----------
-    seed : int
-        Seed of the current noise.
-    asymmetry : float
-        Spring 1 is (1 + asymmetry) times stiffer than nominal (issue 4: 15 %).
-
-    """
-
-    def __init__(self, seed: int, asymmetry: float = 0.15, sample_period: float = 0.01) -> None:
-        from vsa_ros.core.qbmove_model import QbmoveModel
-        from vsa_ros.sim.qbmove_physics import QbmovePhysics, QbmovePhysicsParams, SpringParams
-
-        nominal = SpringParams()
-        params = QbmovePhysicsParams(springs=(SpringParams(k=nominal.k * (1.0 + asymmetry),
-                                                           a=nominal.a), nominal))
-        self.physics = QbmovePhysics(params, seed=seed)
-        self.physics.motors_enabled = True
-        self.prior = QbmoveModel()
-        self.joint = self._new_joint()
-        self.static = self._new_joint()
-        self.static.learner.learning_enabled = False
-        self.dt = 1.0e-3
-        self.every = max(1, int(round(sample_period / self.dt)))
-        self.t = 0.0
-
-    def _new_joint(self) -> Any:
-        from vsa_ros.core.joint_learner import GateConfig, JointLearner, ObservedJoint
-        from vsa_ros.core.stiffness_observer import StiffnessObserver, StiffnessObserverConfig
-
-        # The values of config/lwpr_controller.param.yaml (1 / 1.5 N*m/A is the simulated
-        # boards' current per spring torque).
-        observer = StiffnessObserver(StiffnessObserverConfig(torque_constant=1.0 / 1.5,
-                                                             prior=self.prior))
-        learner = JointLearner(prior=self.prior, gate=GateConfig(min_duration=0.1))
-        return ObservedJoint(learner, observer)
-
-    def train(self, step_deg: float, step_duration: float) -> int:
-        """Play the five training patterns as motor references, learning; return samples used."""
-        from vsa_ros.core.training_patterns import training_sequence
-
-        sequence = training_sequence(step_duration=step_duration, step_deg=step_deg,
-                                     start_time=self.t)
-        self.joint.learner.learning_enabled = True
-        learned = 0
-        period = self.every * self.dt
-        n_samples = int(round((sequence.end_time - self.t) / period))
-        physics = self.physics
-        for _ in range(n_samples):
-            q1, q2 = sequence.reference_at(self.t)
-            physics.set_motor_references(float(q1), float(q2))
-            # One call per sample: the physics sub-steps itself (<= 1 ms, stiffness-sized).
-            physics.step(period)
-            self.t += period
-            m = physics.motor_positions
-            c = physics.motor_currents
-            step = self.joint.step(self.t, float(m[0]), float(m[1]), physics.shaft_position,
-                                   float(c[0]), float(c[1]))
-            learned += int(step.result.learned)
-        self.joint.learner.learning_enabled = False
-        return learned
-
-    @staticmethod
-    def reference(duration: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Return a slow reference: times [s], positions [rad], stiffnesses [N*m/rad]."""
-        t = np.arange(0.0, duration, 0.01)
-        position = 0.6 * np.sin(2.0 * np.pi * t / 10.0)
-        stiffness = 6.0 + 3.5 * np.sin(2.0 * np.pi * t / 7.0 + 0.5)
-        return t, position, stiffness
-
-    def track(self, joint: Any, duration: float = 20.0) -> ActuatorRun:
-        """Feed-forward tracking of `reference` with `joint`'s model (no learning)."""
-        t_ref, x_ref, s_ref = self.reference(duration)
-        physics = self.physics
-        # Start from rest at the first reference, as a tracking experiment would.
-        command = joint.learner.predict(float(x_ref[0]), float(s_ref[0]))
-        physics.set_motor_references(command.motor1, command.motor2)
-        physics.step(1.5)
-        self.t += 1.5
-        positions = np.empty_like(t_ref)
-        stiffnesses = np.empty_like(t_ref)
-        period = float(t_ref[1] - t_ref[0])
-        for index in range(len(t_ref)):
-            command = joint.learner.predict(float(x_ref[index]), float(s_ref[index]))
-            physics.set_motor_references(command.motor1, command.motor2)
-            physics.step(period)
-            self.t += period
-            positions[index] = physics.shaft_position
-            stiffnesses[index] = physics.stiffness
-        return ActuatorRun(t_ref, positions, stiffnesses,
-                           float(np.sqrt(np.mean((positions - x_ref) ** 2))),
-                           float(np.sqrt(np.mean((stiffnesses - s_ref) ** 2))))
-
-
 def actuator_experiment(output: Path, quick: bool, seed: int) -> dict[str, Any]:
     """
     Produce Fig. 5 and Fig. 6 on one simulated board; return their figures and file names.
 
-    Fig. 5: after learning from the training patterns, feed-forward tracking with the learned
-    model against the symmetric static model (eq. 4-5). Fig. 6: one spring 30 % stiffer, then
-    four incremental passes of the training patterns.
+    The experiment is `vsa_ros.sim.actuator_rig.ActuatorRig`'s, the one the issue's acceptance
+    test (test/sim/test_actuator_learning.py) checks: spring 2 15 % stiffer than nominal, the
+    learner fed 12-bit encoder angles and measured currents, scored against the true shaft
+    position and true stiffness. Fig. 5: after one pass of the training patterns, feed-forward
+    tracking with the learned model against the symmetric static model (eq. 4-5). Fig. 6:
+    spring 2 30 % softer, then four incremental passes of the patterns.
 
     """
+    from vsa_ros.core.joint_learner import JointLearner
+    from vsa_ros.sim.actuator_rig import ActuatorRig
     from vsa_ros.tools import demo_figures
 
     step_deg, step_duration = (10.0, 0.45) if quick else (5.0, 0.45)
-    bench = ActuatorBench(seed)
+    rig = ActuatorRig(asymmetry=0.15, seed=seed)
     started = time.monotonic()
-    learned = bench.train(step_deg, step_duration)
-    static = bench.track(bench.static)
-    lwpr = bench.track(bench.joint)
-    t_ref, x_ref, s_ref = bench.reference(20.0)
+    learned = rig.train(step_deg, step_duration)
+    static = rig.track(JointLearner())  # eq. 4-5 with nominal symmetric springs
+    lwpr = rig.track(rig.joint.learner)
     fig5 = demo_figures.plot_actuator_tracking(
-        output / 'fig5_actuator_tracking.png', t_ref, x_ref, s_ref,
+        output / 'fig5_actuator_tracking.png', lwpr.time, lwpr.position_reference,
+        lwpr.stiffness_reference,
         {f'static model (position RMS {np.degrees(static.position_rms):.2f} deg, stiffness RMS '
          f'{static.stiffness_rms:.2f} N m/rad)': (static.position, static.stiffness),
          f'LWPR model (position RMS {np.degrees(lwpr.position_rms):.2f} deg, stiffness RMS '
          f'{lwpr.stiffness_rms:.2f} N m/rad)': (lwpr.position, lwpr.stiffness)},
         title='Feed-forward tracking, one board with a 15 % stiffer spring (cf. article Fig. 5)')
-    # Fig. 6: spring 2 gets 30 % stiffer (wear of the other spring than the asymmetry's).
-    spring = bench.physics.params.springs[1]
-    bench.physics.set_spring(1, k=spring.k * 1.3)
-    after = bench.track(bench.joint)
+    # Fig. 6: wear of spring 2, the issue's 30 % softer (back below nominal).
+    rig.change_spring(1, 0.7)
+    after = rig.track(rig.joint.learner)
     labels = ['before change', 'after change']
     stiffness_rms = [lwpr.stiffness_rms, after.stiffness_rms]
     position_rms = [lwpr.position_rms, after.position_rms]
     for number in range(1, 5):
-        learned += bench.train(step_deg, step_duration)
-        run = bench.track(bench.joint)
+        learned += rig.train(step_deg, step_duration)
+        run = rig.track(rig.joint.learner)
         labels.append(f'after pass {number}')
         stiffness_rms.append(run.stiffness_rms)
         position_rms.append(run.position_rms)
     fig6 = demo_figures.plot_relearning(
         output / 'fig6_relearning.png', labels, stiffness_rms, position_rms,
         baseline=1.2 * lwpr.stiffness_rms,
-        title='Spring 2 made 30 % stiffer, then incremental learning passes (cf. article Fig. 6)')
+        title='Spring 2 made 30 % softer, then incremental learning passes (cf. article Fig. 6)')
     return {
         'source': 'a separate run on one simulated qbmove (its physics model, '
                   'vsa_ros.sim.qbmove_physics; no firmware, serial link or ROS) with the '
-                  "controller's learning path (vsa_ros.core.joint_learner.ObservedJoint), "
+                  "controller's learning path (vsa_ros.core.joint_learner.ObservedJoint) fed "
+                  '12-bit encoder angles and measured currents (vsa_ros.sim.actuator_rig), '
                   "stepped faster than real time; not the pipeline's four boards",
         'training_step_deg': step_deg,
         'samples_learned': learned,
