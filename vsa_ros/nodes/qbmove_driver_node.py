@@ -203,8 +203,9 @@ class QbmoveDriverNode(LifecycleNode):
         try:
             bus.open()
         except TransportError as error:
+            # Throttled: autostart retries configure every reconnect_period while it fails.
             self.get_logger().error(f'cannot configure: cannot open port {config.port!r}: '
-                                    f'{error}')
+                                    f'{error}', throttle_duration_sec=10.0)
             return _FAILURE
         silent = []
         try:
@@ -223,7 +224,7 @@ class QbmoveDriverNode(LifecycleNode):
             bus.close()
             self.get_logger().error(
                 f'cannot configure: no board answers on {config.port} (IDs {list(silent)}); '
-                'check the IDs, the baud rate and the power')
+                'check the IDs, the baud rate and the power', throttle_duration_sec=10.0)
             return _FAILURE
         if silent:
             self.get_logger().warning(f'boards {silent} do not answer on {config.port}; they '
@@ -574,7 +575,7 @@ def main(args: list[str] | None = None) -> None:
             node.start_autostart()
 
     # Two threads: the services may wait on the bus while the rest of the node carries on.
-    spin_node(QbmoveDriverNode, args, executor=MultiThreadedExecutor(num_threads=2),
+    spin_node(QbmoveDriverNode, args, make_executor=lambda: MultiThreadedExecutor(num_threads=2),
               on_start=autostart)
 
 

@@ -19,7 +19,7 @@ from rclpy.node import Node
 
 
 def spin_node(make_node: Callable[[], Node], args: list[str] | None = None, *,
-              executor: Executor | None = None,
+              make_executor: Callable[[], Executor] | None = None,
               on_start: Callable[[Node], None] | None = None) -> None:
     """
     Create a node, spin it until shutdown, and clean up.
@@ -30,14 +30,16 @@ def spin_node(make_node: Callable[[], Node], args: list[str] | None = None, *,
         Returns the node; called after ``rclpy.init``.
     args : list of str, optional
         Command-line arguments for ``rclpy.init`` (``--ros-args ...``).
-    executor : rclpy Executor, optional
-        Spin in this executor (shut down afterwards); default ``rclpy.spin``.
+    make_executor : callable, optional
+        Returns the executor to spin in (called after ``rclpy.init``, shut down afterwards);
+        default ``rclpy.spin``.
     on_start : callable, optional
         Called with the node before spinning (e.g. lifecycle autostart).
 
     """
     rclpy.init(args=args)
     node = None
+    executor = make_executor() if make_executor is not None else None
     try:
         node = make_node()
         if on_start is not None:
