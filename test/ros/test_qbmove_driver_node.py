@@ -409,3 +409,18 @@ def test_autostart_waits_for_a_port_that_appears_later(ros, sim):
     port.replug()
     assert wait_for(lambda: ros.state_count() > 0, timeout=15.0), 'never became active'
     assert node.worker is not None and node.config is not None
+
+
+def test_a_board_silent_at_configure_gets_the_watchdog_when_it_answers(ros, sim):
+    port = sim.port()
+    late = port.board(2)
+    assert late.watchdog_ticks == port.board(1).watchdog_ticks != 0  # the ADV power-up value
+    with port.lock:
+        port.boards.remove(late)             # board 2 is off while the driver configures
+    node = active_driver(ros, sim, watchdog=1.0)
+    configured = port.board(1).watchdog_ticks
+    assert configured != late.watchdog_ticks
+    with port.lock:
+        port.boards.append(late)
+    assert wait_for(lambda: node.bus.boards[2].responding, timeout=10.0)
+    assert wait_for(lambda: late.watchdog_ticks == configured, timeout=5.0)

@@ -141,6 +141,8 @@ class BoardStatus:
     #: single attempt once per reconnect period instead of being polled every cycle.
     silent: bool = False
     next_probe: float = 0.0
+    #: The watchdog period last set [s] (None: never set), re-sent when the board answers again.
+    watchdog: float | None = None
 
 
 @dataclasses.dataclass
@@ -638,9 +640,10 @@ class QbmoveBus:
         if not 0.0 <= seconds <= 5.0:
             raise ValueError(f'seconds must be in [0, 5], got {seconds}')
         with self.lock:
-            self._board(device_id)
+            board = self._board(device_id)
             self._write_unanswered(qp.encode_set_watchdog(device_id,
                                                           2 * round(seconds * 50.0)))
+            board.watchdog = seconds
 
     def _read_unframed(self, request: bytes) -> bytes:
         # Long replies (get-info text, §1.5/§4.3; the parameter list with its wrong LEN byte)
@@ -1118,6 +1121,13 @@ class BusWorker:
             except (DeviceTimeoutError, ProtocolError, TransportError) as error:
                 self._event('warn', f'board {device_id} answers but its configuration could '
                             f'not be read: {error}')
+        board = self.bus.boards[device_id]
+        if board.watchdog is not None:
+            # A board silent at configure never got it; a power-cycled one lost it.
+            try:
+                self.bus.set_watchdog(device_id, board.watchdog)
+            except TransportError as error:
+                self._event('warn', f'board {device_id}: watchdog not set: {error}')
         if not wanted:
             self._event('info', f'board {device_id} answers again')
             return

@@ -210,10 +210,12 @@ class QbmoveDriverNode(LifecycleNode):
         silent = []
         try:
             for device_id in config.device_ids:
+                # Unanswered, so a silent board is sent it too; the bus re-sends it whenever a
+                # board answers again (a late or power-cycled board).
+                bus.set_watchdog(device_id, config.watchdog)
                 try:
                     bus.read_board_config(device_id)
                     bus.activate(device_id, False, verify=False)
-                    bus.set_watchdog(device_id, config.watchdog)
                 except (DeviceTimeoutError, ProtocolError):
                     silent.append(device_id)
         except TransportError as error:

@@ -371,6 +371,11 @@ class QbmoveBoard:
         """Return True while CALIBRATE runs (RX is off from its first 10 Hz step to its end)."""
         return self._calibrating
 
+    @property
+    def watchdog_ticks(self) -> int:
+        """Return the watchdog period in counter ticks (0: off; §3.7)."""
+        return self._g_mem.watchdog_period
+
     def internal_positions(self) -> list[int]:
         """Return the current internal encoder readings (g_meas.pos) [internal ticks]."""
         return list(self._meas_pos)
