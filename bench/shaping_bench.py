@@ -25,7 +25,9 @@ Usage: .venv/bin/python bench/shaping_bench.py [--repeats N] [--random N] [--fd-
 from __future__ import annotations
 
 import argparse
+import json
 import math
+from pathlib import Path
 import statistics
 import time
 
@@ -35,17 +37,10 @@ from scipy.optimize import minimize
 from vsa_ros.core import shaping
 from vsa_ros.core.kinematics import PlanarArm, SingularConfigurationError
 
-TABLE_CASES = [
-    # name, target position [m], q0 [rad], target (kx, ky) [N/m], weights (A, B), article norm
-    ('T1-1', (0.0241, 0.3564), (1.1472, 1.1272, -0.2472, 0.7154), (1.0, 235.0), (0, 1), 2.8e-5),
-    ('T1-2', (0.0241, 0.3564), (0.9472, 0.8972, -0.2472, 0.9054), (1.0, 440.0), (0, 1), 6.7e-6),
-    ('T1-3', (0.1125, 0.3198), (1.1472, 1.1272, 0.0146, -0.8554), (1.0, 745.0), (0, 1), 6.1e-5),
-    ('T1-4', (0.1125, 0.3198), (0.9472, 0.8972, 0.0146, -0.0783), (1.0, 1350.0), (0, 1), 1.2e-5),
-    ('T2-1', (0.0241, 0.3564), (1.1472, 1.1272, -0.2472, 0.7154), (60.0, 350.0), (1, 1), 1.7e-4),
-    ('T2-2', (0.0241, 0.3564), (0.9472, 0.8972, -0.2472, 0.9054), (75.0, 2700.0), (1, 1), 9.0e-4),
-    ('T2-3', (0.1125, 0.3198), (1.1472, 1.1272, 0.0146, -0.8554), (150.0, 500.0), (1, 1), 1.4e-3),
-    ('T2-4', (0.2125, 0.2198), (0.3224, 0.0336, 0.3768, 1.3664), (500.0, 200.0), (1, 1), 1.3e-4),
-]
+# method.md Tables 1 and 2, the same file the tests read.
+TABLE_CASES = [tuple(tuple(v) if isinstance(v, list) else v for v in case) for case in
+               json.loads((Path(__file__).resolve().parents[1] / 'test' / 'data' /
+                           'article_tables.json').read_text())['cases']]
 K0 = 5.0
 
 

@@ -6,7 +6,9 @@ with PlanarArm (eq. 7-10) and the eq. 13 norm is evaluated here from its definit
 
 """
 
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,16 +22,9 @@ K0 = [5.0] * 4
 
 # method.md Tables 1 and 2: name, target position [m], q0 [rad], (kx, ky) [N/m], (A, B),
 # the article's norm (13). Table 1 shapes Y only (A = 0): its kx is ignored, any positive value.
-TABLE_CASES = [
-    ('T1-1', (0.0241, 0.3564), (1.1472, 1.1272, -0.2472, 0.7154), (1.0, 235.0), (0, 1), 2.8e-5),
-    ('T1-2', (0.0241, 0.3564), (0.9472, 0.8972, -0.2472, 0.9054), (1.0, 440.0), (0, 1), 6.7e-6),
-    ('T1-3', (0.1125, 0.3198), (1.1472, 1.1272, 0.0146, -0.8554), (1.0, 745.0), (0, 1), 6.1e-5),
-    ('T1-4', (0.1125, 0.3198), (0.9472, 0.8972, 0.0146, -0.0783), (1.0, 1350.0), (0, 1), 1.2e-5),
-    ('T2-1', (0.0241, 0.3564), (1.1472, 1.1272, -0.2472, 0.7154), (60.0, 350.0), (1, 1), 1.7e-4),
-    ('T2-2', (0.0241, 0.3564), (0.9472, 0.8972, -0.2472, 0.9054), (75.0, 2700.0), (1, 1), 9.0e-4),
-    ('T2-3', (0.1125, 0.3198), (1.1472, 1.1272, 0.0146, -0.8554), (150.0, 500.0), (1, 1), 1.4e-3),
-    ('T2-4', (0.2125, 0.2198), (0.3224, 0.0336, 0.3768, 1.3664), (500.0, 200.0), (1, 1), 1.3e-4),
-]
+_TABLES = Path(__file__).parents[1] / 'data' / 'article_tables.json'
+TABLE_CASES = [tuple(tuple(v) if isinstance(v, list) else v for v in case)
+               for case in json.loads(_TABLES.read_text())['cases']]
 # Starts used per case. A single local solve from the article's q0 reaches every case but T2-1,
 # where SLSQP from that q0 stops in a local minimum with two joint stiffnesses on their bounds
 # (norm ~1.9 N/m, the local-minimum trap the article describes); the multi-start default finds
