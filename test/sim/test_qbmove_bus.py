@@ -8,6 +8,7 @@ from the code under test.  The boards default to FW-ADV, whose sign quirk (§3.5
 frame the negated internal frame of the physics.
 """
 
+import ctypes
 import math
 import os
 import time
@@ -360,6 +361,24 @@ def test_worker_holds_position_on_activation_and_reactivates_after_replug(sim):
     finally:
         worker.stop()
         bus.close()
+
+
+def test_the_worker_thread_waits_with_1_us_of_timer_slack(sim):
+    # Linux's default of 50 us per timed wait would delay every 2 ms cycle's start.
+    pr_get_timerslack = 30
+    libc = ctypes.CDLL(None)
+    slack = []
+    bus = make_bus(sim.port(), [1])
+    worker = BusWorker(bus, rate=200.0, on_cycle=lambda _: slack.append(libc.prctl(
+        pr_get_timerslack, 0, 0, 0, 0)))
+    worker.start()
+    try:
+        assert wait_for(lambda: len(slack) >= 3)
+    finally:
+        worker.stop()
+        bus.close()
+    assert libc.prctl(pr_get_timerslack, 0, 0, 0, 0) == 50_000      # this thread: untouched
+    assert set(slack) == {1000}
 
 
 def test_a_swallowing_receiver_is_resynchronised_after_one_timeout(sim):

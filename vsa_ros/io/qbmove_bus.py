@@ -30,6 +30,7 @@ import numpy.typing as npt
 from vsa_ros.core import qbmove_protocol as qp
 from vsa_ros.core.qbmove_protocol import DeviceTimeoutError, Frame, ProtocolError
 from vsa_ros.io.serial_transport import SerialTransport, TransportError
+from vsa_ros.io.thread_timing import reduce_timer_slack
 
 __all__ = [
     'ACTIVATION_LIMIT', 'BoardCounters', 'BoardStatus', 'BusWorker', 'CycleResult', 'MotorFailure',
@@ -1049,6 +1050,7 @@ class BusWorker:
                 _log.exception('on_event failed')
 
     def _run(self) -> None:
+        reduce_timer_slack()         # each cycle starts on a timed wait
         bus = self.bus
         clock = bus.clock
         period = self.period

@@ -51,6 +51,7 @@ import time
 import tty
 from typing import Iterable, Sequence
 
+from vsa_ros.io.thread_timing import reduce_timer_slack
 from vsa_ros.sim.qbmove_board import BoardConfig, CYCLE_TIME, QbmoveBoard
 
 __all__ = ['BYTE_TIME_2MBAUD', 'FaultConfig', 'PortStats', 'PtyBus', 'PtyPort']
@@ -305,7 +306,7 @@ class PtyPort:
             self._inotify.close()
 
     def _run(self) -> None:
-        _reduce_timer_slack()
+        reduce_timer_slack()     # pacing at 5 us per byte
         while not self._stop.is_set():
             if self._unplug_requested.is_set():
                 with self.lock:
@@ -402,8 +403,11 @@ class PtyPort:
             if self.faults.latency > 0:
                 time.sleep(self.faults.latency)
             if self.pace:
-                # One sleep per reply, to when its last byte would have left the board.
-                tx_done = max(self._rx_free, time.perf_counter()) + len(reply) * BYTE_TIME_2MBAUD
+                # One sleep per reply, to when its last byte would have left the board.  The
+                # board starts sending as soon as the request is in (§3.10: a GET_MEASUREMENTS
+                # round trip is 90 us of wire), so this process's own time spent parsing and
+                # answering falls inside the reply's wire time instead of adding to it.
+                tx_done = self._rx_free + len(reply) * BYTE_TIME_2MBAUD
                 self._rx_free = tx_done     # half duplex: RS-485 carries one direction at once
                 _sleep_until(tx_done)
             self._send(self._corrupt(reply, inbound=False))
@@ -436,19 +440,17 @@ class PtyPort:
                     self.last_error = exc
 
 
-def _reduce_timer_slack() -> None:
-    # Linux adds up to 50 us of slack to every sleep of a normal thread; pacing at 5 us/byte
-    # needs less.  Best effort (prctl PR_SET_TIMERSLACK = 29, in ns).
-    try:
-        ctypes.CDLL(None, use_errno=True).prctl(29, 1000, 0, 0, 0)
-    except (OSError, AttributeError):
-        pass
+# A sleep on this VM wakes about 30 us late even with 1 us of timer slack, a third of a
+# GET_MEASUREMENTS round trip; the last stretch of a pacing wait is spun instead.
+_SPIN_TIME = 150e-6
 
 
 def _sleep_until(deadline: float) -> None:
     delay = deadline - time.perf_counter()
-    if delay > 0:
-        time.sleep(delay)
+    if delay > _SPIN_TIME:
+        time.sleep(delay - _SPIN_TIME)
+    while time.perf_counter() < deadline:
+        pass
 
 
 class PtyBus:
