@@ -69,6 +69,28 @@ _ADD = np.add.reduce
 _MAX = np.maximum.reduce
 _AND = np.logical_and.reduce
 _OR = np.logical_or.reduce
+_MIN = np.minimum.reduce
+_div = np.divide
+
+
+def _c(v: float) -> FloatArray:
+    """
+    Return v as a read-only 0-d array.
+
+    A 0-d array operand takes numpy's fast same-type path; a Python float is converted on every
+    call (about 0.2 us more per ufunc call on the hot paths).  The arithmetic is the same.
+    """
+    a = np.array(v, dtype=np.float64)
+    a.flags.writeable = False
+    return a
+
+
+_ONE = _c(1.0)
+_TWO = _c(2.0)
+_M05 = _c(-0.5)
+_P1 = _c(0.1)
+_P9 = _c(0.9)
+_EPS = _c(1e-10)
 
 _KERNELS = {'gaussian': 'Gaussian', 'bisquare': 'BiSquare'}
 
@@ -439,6 +461,14 @@ class LWPR:
             cm = np.ones((1, n, 1))
             cm[0, m, 0] = 2.0
             self._coef.append(cm)
+        # The common case gets a specialised update (_update_block_2d): two inputs (so every
+        # RF has R = 2 projections), diagonal distance metric, no meta-learning.
+        self._fast2 = n == 2 and self._diag_only and not self._meta
+        # mean_x, beta0 and var_x are adjacent rows (one multiplication scales all three).
+        self._s_mbv = slice(row['mean_x'], row['var_x'] + n)
+        self._pen2_c = _c(self._pen2)
+        self._tau_c = _c(self._tau)
+        self._lam_c_c = _c(self._lam_c)
         # Template of a fresh RF column (everything the C code sets to a non-zero value).
         self._fresh = self._fresh_column()
 
@@ -597,7 +627,7 @@ class LWPR:
             xn = xy[:self._n_in]
             q = self._activations(st, k, xn)[0]
             if self._gauss:
-                w = np.exp(-0.5 * q)
+                w = np.exp(_mul(q, _M05, q), out=q)      # q is not needed any more
             else:
                 t = 1.0 - 0.25 * q
                 np.maximum(t, 0.0, out=t)
@@ -608,7 +638,7 @@ class LWPR:
             if idx.size:
                 wa = w[idx]
                 if self._gauss:
-                    dwdq = -0.5 * wa
+                    dwdq = _mul(wa, _M05)
                     ddwdqdq = 0.25 * wa if self._meta else wa    # unused without meta
                 else:
                     dwdq = -0.5 * t[idx]
@@ -627,11 +657,19 @@ class LWPR:
                 for n_reg, gidx, gw, gdw, gddw in groups:
                     block = st.take(gidx, axis=1)
                     with np.errstate(all='ignore'):
-                        ypk = self._update_block(block, n_reg, xy, gw, gdw, gddw)
-                    finite = _AND(np.isfinite(block), 0)
+                        if self._fast2 and self._settled(block):
+                            ypk = self._update_block_2d(block, xy, gw, gdw)
+                        else:
+                            ypk = self._update_block(block, n_reg, xy, gw, gdw, gddw)
+                        # An inf or NaN anywhere makes the sum non-finite: one call instead of
+                        # isfinite and two reductions in the common, all-finite case.
+                        all_finite = math.isfinite(_ADD(block, None))
+                    if not all_finite:
+                        finite = _AND(np.isfinite(block), 0)
+                        all_finite = bool(_AND(finite))       # the sum may just have overflowed
                     # trustworthy is 0/1, so this sums w * yp_k over the trustworthy RFs.
                     wt = gw * block[r_tr]
-                    if _AND(finite):
+                    if all_finite:
                         st[:, gidx] = block
                     else:
                         # Guard (not in the reference, which would carry the inf/NaN on): an RF
@@ -647,6 +685,204 @@ class LWPR:
         if w_max <= self._w_gen or self._prune_on:
             self._add_prune(d, xy[:self._n_in], yn, w_max, i_max, w)
         return yp
+
+    def _settled(self, g: FloatArray) -> bool:
+        """
+        Return whether every RF of block g passes derivOk[0] and has no young projection.
+
+        These are the tests update_regression and update_distance_metric make per RF (the
+        same expressions, so the same decisions); when they hold for the whole block,
+        :meth:`_update_block_2d` can drop its masks.
+        """
+        r_nd = self._row['n_data']
+        gate = _mul(g[r_nd], _sub(_ONE, g[self._row['lambda']]))
+        # minimum.reduce propagates NaN, so a NaN fails both tests as it fails the comparison.
+        return bool(_MIN(gate) > 0.1) and bool(_MIN(g[r_nd + 1]) > self._two_n)
+
+    def _update_block_2d(self, g: FloatArray, xy: FloatArray, w: FloatArray,
+                         dwdq: FloatArray) -> FloatArray:
+        """
+        Update a settled block of RFs of a two-input model with diagonal D and no meta.
+
+        The same arithmetic as :meth:`_update_block` and :meth:`_update_dm` for n_in = R = 2,
+        diag_only and meta off, when :meth:`_settled` holds (derivOk of every projection, no
+        young last projection), which is all but the first few hundred updates of an RF.
+        Every expression keeps the C code's association order, so the state and yp_k are
+        bit-for-bit those of the general path; what differs is the number of numpy calls
+        (sums of two rows as one addition instead of a reduction, constants as 0-d arrays, no
+        masks, the mean/variance scaling as one multiplication).  Returns yp_k, shape (k,).
+        """
+        kk = g.shape[1]
+        (s_lam, s_sw, s_nd, s_s, s_beta, s_secv, s_H, s_r, s_U, s_P, s_ss, s_sx) = self._rs[2]
+        lam = g[s_lam]
+        sum_w = g[s_sw]
+        n_data = g[s_nd]
+        lam0 = lam[0]
+        lam1 = lam[1]
+
+        # --- update_means (§2.4): [mean_x; beta0] with xy = [xn; yn], then var_x
+        swl = _mul(sum_w[0], lam0)
+        inv = _add(swl, w)
+        _div(_ONE, inv, inv)
+        mbv = g[self._s_mbv]                    # rows mean_x (2), beta0, var_x (2)
+        sm = _mul(swl, mbv)
+        mb = mbv[:3]
+        t = sm[:3]
+        _add(t, _mul(w, xy), t)
+        _mul(t, inv, mb)
+        dmz = _sub(xy, mb)
+        xmz = dmz[:2]
+        ymz = dmz[2]
+        t = _mul(w, xmz)
+        _mul(t, xmz, t)
+        _add(sm[3:], t, t)
+        _mul(t, inv, mbv[3:])
+
+        # --- update_regression (§2.4), step (1) with the current U, P.
+        # buf rows: s (2) | ymz | e_cv (2) | e, so buf[:4] = [s; ytarget], buf[3:] = [e_cv; e].
+        U = g[s_U]                              # rows u_0 (2), u_1 (2)
+        P = g[s_P]
+        buf = np.empty((6, kk))
+        xres = np.empty((2, 2, kk))
+        xres[0] = xmz
+        t = _mul(U[0:2], xmz)
+        s0 = _add(t[0], t[1], buf[0])
+        _sub(xmz, _mul(P[0:2], s0), xres[1])
+        t = _mul(U[2:4], xres[1])
+        _add(t[0], t[1], buf[1])
+        beta = g[s_beta]
+        bs = _mul(beta, buf[0:2])
+        buf[2] = ymz
+        _sub(ymz, bs[0], buf[3])
+        _sub(ymz, _add(bs[1], bs[0]), buf[4])
+        e_cv = buf[3:5]
+        _add(_mul(sum_w, lam), w, sum_w)
+        wsv = _mul(w, buf[0:4])                 # [w s; w ytarget]
+        wsj = wsv[0:2]
+        # [SSs2; SSYres] = lambda [SSs2; SSYres] + [s; ytarget] w s
+        ss = g[s_ss].reshape(2, 2, kk)
+        _add(_mul(lam, ss), _mul(buf[0:4].reshape(2, 2, kk), wsj), ss)
+        # [SSXres; SXresYres] = [lambda; lambda_slow] [..] + [w s; w ytarget] xres
+        lm = np.empty((2, 2, kk))
+        lm[0] = lam
+        _add(_mul(lam, _P1, lm[1]), _P9, lm[1])
+        sx = g[s_sx].reshape(2, 2, 2, kk)
+        _add(_mul(lm[:, :, None, :], sx), _mul(wsv.reshape(2, 2, 1, kk), xres), sx)
+        sxy = sx[1]
+        t = _mul(sxy, sxy)
+        unorm = _add(t[:, 0], t[:, 1])
+        U3 = U.reshape(2, 2, kk)
+        if _MIN(unorm, None) > 1e-24:
+            t = np.sqrt(unorm)
+            _mul(sxy, _div(_ONE, t, t)[:, None, :], U3)
+        else:
+            ok_u = unorm > 1e-24
+            safe = np.where(ok_u, unorm, 1.0)
+            U3[...] = np.where(ok_u[:, None, :], sxy * (1.0 / np.sqrt(safe))[:, None, :], U3)
+        inv_s = _div(_ONE, ss[0])
+        _mul(ss[1], inv_s, beta)
+        _mul(sx[0], inv_s[:, None, :], P.reshape(2, 2, kk))
+        ssp = g[self._r_ssp]
+        t = _mul(wsj, wsj)
+        _mul(t, inv_s, t)
+        _add(_mul(lam1, ssp), _add(t[0], t[1]), ssp)
+
+        # step (3): re-project with the new U, P; no projection is young (settled block).
+        s = g[s_s]
+        t = _mul(U[0:2], xmz)
+        _add(t[0], t[1], s[0])
+        z = _sub(xmz, _mul(P[0:2], s[0]))
+        t = _mul(U[2:4], z)
+        _add(t[0], t[1], s[1])
+        bs = _mul(beta, s)
+        ypred = _add(bs[0], bs[1])
+        e = _sub(ymz, ypred, buf[5])
+        se2 = g[self._r_se2]
+        secv = g[s_secv]
+        ee = buf[3:6]
+        t = _mul(w, ee)                         # [w e_cv^2; w e^2]
+        _mul(t, ee, t)
+        _add(_mul(se2, lam1), t[2], se2)
+        _add(_mul(secv, lam), t[0:2], secv)
+        ypk = _add(ypred, mb[2])
+        tr = g[self._r_trust]
+        np.maximum(tr, n_data[0] > self._two_n, out=tr)
+
+        # --- update_distance_metric (§2.5): derivOk holds for every projection.
+        if self._update_D:
+            SSs2 = ss[0]
+            H = g[s_H]
+            rr = g[s_r]
+            ecv = e_cv[1]                       # e_cv of the last projection
+            ecv2 = _mul(ecv, ecv)
+            sq = _mul(s, s)
+            _div(sq, SSs2, sq)
+            Ps = _div(s, SSs2)
+            h = _add(sq[0], sq[1])
+            _mul(h, w, h)
+            W = sum_w[0]
+            E = secv[1]                         # n_data of the last projection > 2N
+            T = _add(E, _EPS)
+            _div(se2, T, T)
+            _mul(T, T, T)
+            _mul(T, T, T)
+            np.minimum(T, _ONE, out=T)
+            Pse = _mul(e, Ps)
+            terms = _mul(_TWO, Pse)
+            _mul(terms, H, terms)
+            t = _mul(_TWO, Ps)
+            _mul(t, Ps, t)
+            _mul(t, rr, t)
+            _add(terms, t, terms)
+            t = np.negative(E)
+            _div(t, W, t)
+            dj1 = _add(t, ecv2)
+            _sub(dj1, terms[0], dj1)
+            _sub(dj1, terms[1], dj1)
+            _div(dj1, W, dj1)
+            wW = _div(w, W)
+            dx = _sub(xy[:2], g[self._s_c])
+            Md = g[self._sl_Md]
+            Dd = g[self._sl_Dd]
+            ad = g[self._sl_ad]
+            aux = _mul(_TWO, Md)
+            dqdM = _mul(dx, dx)
+            _mul(dqdM, aux, dqdM)
+            dJdM = _mul(self._pen2_c, Dd)
+            _mul(dJdM, aux, dJdM)
+            _mul(wW, dJdM, dJdM)
+            _add(dJdM, _mul(_mul(dqdM, dwdq, dqdM), dj1), dJdM)    # dwdM = dqdM dwdq
+            am = np.abs(Md)
+            maxM = np.maximum(am[0], am[1])
+            delta = _mul(ad, T)
+            _mul(delta, dJdM, delta)
+            lim = np.greater(delta, _mul(_P1, maxM))
+            if _OR(lim, None):
+                ad[...] = np.where(lim, ad * 0.5, ad)
+                Md[...] = np.where(lim, Md, Md - delta)
+            else:
+                _sub(Md, delta, Md)
+            _mul(Md, Md, Dd)
+            # Memory terms of the LOO gradient.
+            omh = _sub(_ONE, h)
+            t = _div(w, omh)
+            t = _mul(t, s)
+            _mul(t, ecv, t)
+            _mul(t, T, t)
+            _add(_mul(lam, H), t, H)
+            t = _mul(w, w)
+            _mul(t, ecv2, t)
+            _div(t, omh, t)
+            t = _mul(t, s)
+            _mul(t, s, t)
+            _mul(t, T, t)
+            _add(_mul(lam, rr), t, rr)
+
+        # --- n_data and lambda (§2.3); R = n_in: no projection to add (§2.6)
+        _add(_mul(n_data, lam), _ONE, n_data)
+        _add(_mul(self._tau_c, lam), self._lam_c_c, lam)
+        g[self._r_dirty] = 1.0
+        return ypk
 
     def _update_block(self, g: FloatArray, R: int, xy: FloatArray, w: FloatArray,
                       dwdq: FloatArray, ddwdqdq: FloatArray) -> FloatArray:
