@@ -15,11 +15,17 @@ process: in the same process the simulator's Python threads (1 kHz physics of fo
 paced pty reader) compete with the driver for the GIL, whose switch interval (5 ms) then shows
 up in the driver's latency.  ``--in-process`` measures that case too.
 
+``--node`` runs the same cycle as a user does: the ``qbmove_driver`` lifecycle node with its
+executor, publishing ``joint_states`` over DDS to a subscriber in another process that
+also sends ``motor_commands`` at 100 Hz.  It prints the node's loop figures and the message rate
+and gaps the subscriber saw.
+
 Usage: ``.venv/bin/python bench/driver_rate.py [--duration 60] [--rate 500] [--mode both]
-[--in-process]``
+[--in-process] [--node]``
 """
 
 import argparse
+import math
 import multiprocessing
 import os
 from pathlib import Path
@@ -259,6 +265,132 @@ def run(mode, duration, rate, n_boards, timeout, pace, in_process, switch_interv
           f'(schedule >= {rate:g} Hz: {ok_rate}, < 0.5 % missed: {ok_missed})')
 
 
+def _subscriber_process(conn, n_boards, domain_id):
+    # A user's controller: counts joint_states, sends motor_commands at 100 Hz (slow sine).
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import JointState
+
+    rclpy.init(domain_id=domain_id)
+    node = rclpy.create_node('driver_rate_client')
+    arrivals = []
+    recording = [False]
+
+    def on_state(msg):
+        if recording[0]:
+            arrivals.append(time.monotonic())
+
+    node.create_subscription(JointState, 'joint_states', on_state, 100)
+    commands = node.create_publisher(JointState, 'motor_commands', 10)
+    names = [f'qbmove{i}_motor{m}' for i in range(1, n_boards + 1) for m in (1, 2)]
+    t0 = time.monotonic()
+
+    def send():
+        value = 0.3 * math.sin(2 * math.pi * 0.5 * (time.monotonic() - t0))
+        commands.publish(JointState(name=names, position=[value] * len(names)))
+
+    node.create_timer(0.01, send)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    conn.send('ready')
+    while True:
+        executor.spin_once(timeout_sec=0.01)
+        if conn.poll():
+            message = conn.recv()
+            if message == 'mark':
+                arrivals.clear()
+                recording[0] = True
+                conn.send(None)
+            elif message == 'report':
+                recording[0] = False
+                conn.send(list(arrivals))
+            else:
+                break
+    node.destroy_node()
+    rclpy.shutdown()
+
+
+def run_node(mode, duration, rate, n_boards, timeout, pace):
+    """Measure the qbmove_driver node (its executor publishing over DDS) instead of the loop."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.lifecycle import TransitionCallbackReturn
+    from rclpy.parameter import Parameter
+
+    from vsa_ros.nodes.qbmove_driver_node import QbmoveDriverNode
+
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    domain_id = int(os.environ.get('ROS_DOMAIN_ID', '73'))
+    sim = ChildProcessSim(n_boards, pace)
+    context = multiprocessing.get_context('spawn')
+    conn, child = context.Pipe()
+    client = context.Process(target=_subscriber_process, args=(child, n_boards, domain_id),
+                             daemon=True)
+    client.start()
+    assert conn.recv() == 'ready'
+    rclpy.init(domain_id=domain_id)
+    executor = SingleThreadedExecutor()         # as the qbmove_driver executable
+    params = {'port': sim.path, 'device_ids': list(range(1, n_boards + 1)), 'rate': rate,
+              'timeout': timeout, 'combined_read': mode == 'combined'}
+    node = QbmoveDriverNode(parameter_overrides=[Parameter(k, value=v)
+                                                 for k, v in params.items()])
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    try:
+        if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+            raise SystemExit('qbmove_driver did not configure')
+        if node.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+            raise SystemExit('qbmove_driver did not activate')
+        worker = node.worker
+        time.sleep(2.0)                     # discovery and warm-up, not counted
+        conn.send('mark')
+        conn.recv()
+        cycles0, missed0, accepted0 = worker.cycles, worker.missed, node.commands_accepted
+        counters0 = node.bus.counters()
+        cpu0 = thread_cpu_seconds()
+        t0 = time.monotonic()
+        time.sleep(duration)
+        elapsed = time.monotonic() - t0
+        cpu1 = thread_cpu_seconds()
+        counters1 = node.bus.counters()
+        cycles, missed = worker.cycles - cycles0, worker.missed - missed0
+        accepted = node.commands_accepted - accepted0
+        conn.send('report')
+        arrivals = np.asarray(conn.recv())
+        node.trigger_deactivate()
+        node.trigger_cleanup()
+    finally:
+        conn.send('stop')
+        client.join(timeout=10)
+        executor.shutdown(timeout_sec=2.0)
+        node.destroy_node()
+        rclpy.shutdown()
+        sim.close()
+    slots = cycles + missed
+    print(f'\n== node qbmove_driver, mode {mode}: {n_boards} boards, rate {rate:g} Hz, '
+          f'{elapsed:.1f} s, pace {"2 Mbaud" if pace else "off"}, sim and client in child '
+          'processes')
+    print(f'bus loop           {cycles / elapsed:8.1f} Hz completed, '
+          f'{100.0 * missed / max(slots, 1):.3f} % of {slots} slots missed')
+    print(f'joint_states seen  {arrivals.size / elapsed:8.1f} Hz by the subscriber '
+          f'({arrivals.size} messages)')
+    if arrivals.size > 2:
+        gaps = np.diff(arrivals) * 1e3
+        p50, p99 = np.percentile(gaps, [50, 99])
+        print(f'message gaps ms    p50 {p50:.3f}  p99 {p99:.3f}  max {gaps.max():.3f}')
+    print(f'motor_commands     {accepted / elapsed:8.1f} Hz accepted')
+    totals = {k: sum(c[k] - counters0[i][k] for i, c in counters1.items())
+              for k in ('requests', 'timeouts', 'retries', 'failures')}
+    print('bus                ' + ', '.join(f'{k} {v}' for k, v in totals.items()))
+    print('thread CPU         ' + ', '.join(
+        f'{name} {100.0 * (cpu1[name] - cpu0.get(name, 0.0)) / elapsed:.0f} %'
+        for name in sorted(cpu1) if cpu1[name] - cpu0.get(name, 0.0) > 0.005 * elapsed))
+    ok = slots / elapsed >= 0.999 * rate and missed / max(slots, 1) < 0.005
+    print(f'target             {"MET" if ok else "NOT MET"} (schedule >= {rate:g} Hz, '
+          '< 0.5 % missed)')
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--duration', type=float, default=60.0, help='seconds per mode')
@@ -272,9 +404,14 @@ def main():
                         help='run the simulated boards in this process (shares the GIL)')
     parser.add_argument('--sim-switch-interval', type=float, default=0.0,
                         help='sys.setswitchinterval of the simulator process [s] (0: default)')
+    parser.add_argument('--node', action='store_true',
+                        help='measure the qbmove_driver node over DDS instead of the bare loop')
     args = parser.parse_args()
     modes = ('separate', 'combined') if args.mode == 'both' else (args.mode,)
     for mode in modes:
+        if args.node:
+            run_node(mode, args.duration, args.rate, args.boards, args.timeout, not args.no_pace)
+            continue
         run(mode, args.duration, args.rate, args.boards, args.timeout, not args.no_pace,
             args.in_process, args.sim_switch_interval)
 

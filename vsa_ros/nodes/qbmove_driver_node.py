@@ -12,8 +12,12 @@ Topics: pub ``joint_states`` (sensor_msgs/JointState, per board ``<name>_motor1`
 (sensor_msgs/JointState, ``<name>_motor1|2`` positions [rad]).  Services: ``~/activate``
 (std_srvs/SetBool), ``~/get_info`` (vsa_interfaces/srv/GetInfo).
 
-The serial I/O runs in its own thread (``BusWorker``) at ``rate``; callbacks only exchange the
-latest commands and measurements with it under a lock, so the executor never waits on the bus
+The serial I/O runs in its own thread (``BusWorker``) at ``rate``, and that thread also publishes
+``joint_states`` after each cycle (rclpy publishers are thread-safe).  Handing every cycle to the
+executor instead cost an executor wake-up per cycle, and one wake-up rebuilds the wait set over
+all of this lifecycle node's services in Python: about a millisecond of GIL on these machines,
+which the bus thread then waited for after each serial read (bench/driver_rate.py --node).
+Callbacks only hand commands to the thread under a lock, so the executor never waits on the bus
 except inside the two services, which are bounded by the request timeouts.
 
 Decisions
@@ -40,7 +44,6 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.duration import Duration
 from rclpy.exceptions import ParameterUninitializedException
-from rclpy.executors import MultiThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
@@ -148,9 +151,7 @@ class QbmoveDriverNode(LifecycleNode):
         self.config: DriverConfig | None = None
         self.bus: QbmoveBus | None = None
         self.worker: BusWorker | None = None
-        self._lock = threading.Lock()
-        self._latest: CycleResult | None = None
-        self._published: CycleResult | None = None
+        self._publish_lock = threading.Lock()     # _active, _joint_pub and _msg vs the thread
         self._active = False
         self._command_index: dict[str, tuple[int, int]] = {}
         self._msg: JointState | None = None
@@ -161,7 +162,6 @@ class QbmoveDriverNode(LifecycleNode):
         self._entities: list = []
         self._joint_pub = None
         self._diag_pub = None
-        self._guard = None
 
     # ------------------------------------------------------------------- parameters
 
@@ -255,7 +255,6 @@ class QbmoveDriverNode(LifecycleNode):
         services = MutuallyExclusiveCallbackGroup()
         self._joint_pub = self.create_lifecycle_publisher(JointState, 'joint_states', 10)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self._guard = self.create_guard_condition(self._publish_latest)
         self._entities = [
             self.create_subscription(JointState, 'motor_commands', self._on_motor_commands,
                                      qos_profile_sensor_data),
@@ -275,12 +274,10 @@ class QbmoveDriverNode(LifecycleNode):
             elif isinstance(entity, Timer):
                 self.destroy_timer(entity)
         self._entities = []
-        if self._guard is not None:
-            self.destroy_guard_condition(self._guard)
-            self._guard = None
-        if self._joint_pub is not None:
-            self.destroy_lifecycle_publisher(self._joint_pub)
-            self._joint_pub = None
+        with self._publish_lock:
+            joint_pub, self._joint_pub = self._joint_pub, None
+        if joint_pub is not None:
+            self.destroy_lifecycle_publisher(joint_pub)
         if self._diag_pub is not None:
             self.destroy_publisher(self._diag_pub)
             self._diag_pub = None
@@ -299,13 +296,16 @@ class QbmoveDriverNode(LifecycleNode):
             for failure in failures.values():
                 self.get_logger().warning(f'motors will be powered when the board answers: '
                                           f'{failure.text}')
-        self._active = True
+        result = super().on_activate(state)          # enables the lifecycle publisher
+        with self._publish_lock:
+            self._active = True
         self.get_logger().info('active: publishing joint_states'
                                + (', motors on' if config.power_on_activate else ''))
-        return super().on_activate(state)
+        return result
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self._active = False
+        with self._publish_lock:
+            self._active = False
         self._power_off('deactivate')
         return super().on_deactivate(state)
 
@@ -341,8 +341,6 @@ class QbmoveDriverNode(LifecycleNode):
             self.bus = None
         self._destroy_entities()
         self.config = None
-        with self._lock:
-            self._latest = self._published = None
 
     def destroy_node(self) -> None:
         """Stop the bus thread (motors off) before the node goes."""
@@ -355,13 +353,18 @@ class QbmoveDriverNode(LifecycleNode):
     # --------------------------------------------------------------- bus thread side
 
     def _on_cycle(self, result: CycleResult) -> None:
-        # Worker thread: hand the result over and wake the executor (guard conditions are
-        # thread-safe); the executor publishes.
-        with self._lock:
-            self._latest = result
-            guard = self._guard
-        if guard is not None and self._active:
-            guard.trigger()
+        # Worker thread, after every cycle (see the module docstring for why not the executor).
+        with self._publish_lock:
+            if not self._active or self._joint_pub is None or self.config is None:
+                return
+            if not result.ok.any():
+                # Port lost or every board silent: no fresh measurement, so nothing to publish
+                # (consumers see the gap in the stamps; /diagnostics says why).
+                return
+            self._msg = conversions.joint_state_from_measurements(
+                self.config.joint_names, result.positions, result.currents,
+                stamp=self._stamp(result), msg=self._msg)
+            self._joint_pub.publish(self._msg)
 
     def _on_worker_event(self, level: str, text: str) -> None:
         # One call site per severity: rclpy loggers refuse a severity change at one site.
@@ -373,29 +376,12 @@ class QbmoveDriverNode(LifecycleNode):
         else:
             logger.error(text)
 
-    # ------------------------------------------------------------------ executor side
-
     def _stamp(self, result: CycleResult):
         # The measurement happened ``age`` seconds ago on the bus clock (monotonic).
         age = max(0.0, self.bus.clock() - result.stamp) if self.bus is not None else 0.0
         return (self.get_clock().now() - Duration(nanoseconds=int(age * 1e9))).to_msg()
 
-    def _publish_latest(self) -> None:
-        with self._lock:
-            result = self._latest
-            if result is None or result is self._published:
-                return
-            self._published = result
-        if not self._active or self._joint_pub is None or self.config is None:
-            return
-        if not result.ok.any():
-            # Port lost or every board silent: no fresh measurement, so nothing to publish
-            # (consumers see the gap in the stamps; /diagnostics says why).
-            return
-        self._msg = conversions.joint_state_from_measurements(
-            self.config.joint_names, result.positions, result.currents,
-            stamp=self._stamp(result), msg=self._msg)
-        self._joint_pub.publish(self._msg)
+    # ------------------------------------------------------------------ executor side
 
     def _on_motor_commands(self, msg: JointState) -> None:
         config, worker = self.config, self.worker
@@ -576,9 +562,12 @@ def main(args: list[str] | None = None) -> None:
         if node.get_parameter('autostart').value:
             node.start_autostart()
 
-    # Two threads: the services may wait on the bus while the rest of the node carries on.
-    spin_node(QbmoveDriverNode, args, make_executor=lambda: MultiThreadedExecutor(num_threads=2),
-              on_start=autostart)
+    # A single-threaded executor, although ~/get_info then holds commands back for its ~0.3 s:
+    # rclpy 7.1's MultiThreadedExecutor spins without waiting while a callback sits in its pool
+    # queue (ros2/rclpy#1452), and that loop took the GIL from the bus thread: at 100 Hz with
+    # 4 boards it ran 63-98 Hz against 100 Hz here (bench/driver_rate.py --node).  The bus
+    # thread holds the motors at their last references meanwhile.
+    spin_node(QbmoveDriverNode, args, on_start=autostart)
 
 
 if __name__ == '__main__':

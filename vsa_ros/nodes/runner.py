@@ -14,12 +14,11 @@ import sys
 
 import rclpy
 from rclpy.exceptions import ParameterException
-from rclpy.executors import Executor, ExternalShutdownException
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 
 def spin_node(make_node: Callable[[], Node], args: list[str] | None = None, *,
-              make_executor: Callable[[], Executor] | None = None,
               on_start: Callable[[Node], None] | None = None) -> None:
     """
     Create a node, spin it until shutdown, and clean up.
@@ -30,25 +29,18 @@ def spin_node(make_node: Callable[[], Node], args: list[str] | None = None, *,
         Returns the node; called after ``rclpy.init``.
     args : list of str, optional
         Command-line arguments for ``rclpy.init`` (``--ros-args ...``).
-    make_executor : callable, optional
-        Returns the executor to spin in (called after ``rclpy.init``, shut down afterwards);
-        default ``rclpy.spin``.
     on_start : callable, optional
         Called with the node before spinning (e.g. lifecycle autostart).
 
     """
     rclpy.init(args=args)
     node = None
-    executor = make_executor() if make_executor is not None else None
     try:
         node = make_node()
         if on_start is not None:
             on_start(node)
-        if executor is None:
-            rclpy.spin(node)
-        else:
-            executor.add_node(node)
-            executor.spin()
+        # rclpy.spin: a SingleThreadedExecutor (see qbmove_driver_node.main for why not more).
+        rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, ParameterException) as error:
@@ -57,8 +49,6 @@ def spin_node(make_node: Callable[[], Node], args: list[str] | None = None, *,
         print(f'error: {error}', file=sys.stderr)
         raise SystemExit(1)
     finally:
-        if executor is not None:
-            executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
