@@ -483,7 +483,7 @@ class DemoClient:
     def __init__(self, domain_id: int) -> None:
         import rclpy
         from rclpy.context import Context
-        from rclpy.executors import MultiThreadedExecutor
+        from rclpy.executors import SingleThreadedExecutor
         from rclpy.signals import SignalHandlerOptions
 
         self._rclpy = rclpy
@@ -492,7 +492,9 @@ class DemoClient:
         rclpy.init(context=self.context, domain_id=domain_id,
                    signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node('vsa_demo', context=self.context)
-        self.executor = MultiThreadedExecutor(num_threads=3, context=self.context)
+        # Its callbacks only record messages; rclpy 7.1's MultiThreadedExecutor would busy-loop
+        # (ros2/rclpy#1452) and take CPU from the processes the demo measures.
+        self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, name='vsa_demo_spin', daemon=True)
         self._thread.start()
