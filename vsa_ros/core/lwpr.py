@@ -467,6 +467,7 @@ class LWPR:
         # mean_x, beta0 and var_x are adjacent rows (one multiplication scales all three).
         self._s_mbv = slice(row['mean_x'], row['var_x'] + n)
         self._pen2_c = _c(self._pen2)
+        self._two_n_c = _c(self._two_n)
         self._tau_c = _c(self._tau)
         self._lam_c_c = _c(self._lam_c)
         # Template of a fresh RF column (everything the C code sets to a non-zero value).
@@ -549,9 +550,12 @@ class LWPR:
 
         q = dx^T D dx with dx = xn - c, summed as in lwpr_aux_update_one_T.
         """
-        dx = xn - st[self._sl['c'], :k]
+        dx = _sub(xn, st[self._s_c, :k])
         if self._diag_q:
-            q = (st[self._sl_Dd, :k] * dx * dx).sum(0)
+            t = _mul(st[self._sl_Dd, :k], dx)
+            _mul(t, dx, t)
+            # Two rows: one addition is the sum over axis 0 and cheaper than a reduction.
+            q = _add(t[0], t[1]) if self._n_in == 2 else _ADD(t, 0)
         else:
             n = self._n_in
             dmat = st[self._sl['D'], :k].reshape(n, n, k)
@@ -561,7 +565,7 @@ class LWPR:
 
     def _kernel(self, q: FloatArray) -> FloatArray:
         if self._gauss:
-            return np.exp(-0.5 * q)
+            return np.exp(_mul(q, _M05))
         t = 1.0 - 0.25 * q
         np.maximum(t, 0.0, out=t)
         return t * t
@@ -730,21 +734,20 @@ class LWPR:
         t = sm[:3]
         _add(t, _mul(w, xy), t)
         _mul(t, inv, mb)
-        dmz = _sub(xy, mb)
-        xmz = dmz[:2]
-        ymz = dmz[2]
+        # buf rows: s (2) | ymz | e_cv (2) | e, so buf[:4] = [s; ytarget], buf[3:] = [e_cv; e];
+        # xres = [xmz; xres_1], the residuals of the input before each projection.
+        buf = np.empty((6, kk))
+        xres = np.empty((2, 2, kk))
+        xmz = _sub(xy[:2], mb[:2], xres[0])
+        ymz = _sub(xy[2], mb[2], buf[2])
         t = _mul(w, xmz)
         _mul(t, xmz, t)
         _add(sm[3:], t, t)
         _mul(t, inv, mbv[3:])
 
         # --- update_regression (§2.4), step (1) with the current U, P.
-        # buf rows: s (2) | ymz | e_cv (2) | e, so buf[:4] = [s; ytarget], buf[3:] = [e_cv; e].
         U = g[s_U]                              # rows u_0 (2), u_1 (2)
         P = g[s_P]
-        buf = np.empty((6, kk))
-        xres = np.empty((2, 2, kk))
-        xres[0] = xmz
         t = _mul(U[0:2], xmz)
         s0 = _add(t[0], t[1], buf[0])
         _sub(xmz, _mul(P[0:2], s0), xres[1])
@@ -752,7 +755,6 @@ class LWPR:
         _add(t[0], t[1], buf[1])
         beta = g[s_beta]
         bs = _mul(beta, buf[0:2])
-        buf[2] = ymz
         _sub(ymz, bs[0], buf[3])
         _sub(ymz, _add(bs[1], bs[0]), buf[4])
         e_cv = buf[3:5]
@@ -806,18 +808,18 @@ class LWPR:
         _add(_mul(secv, lam), t[0:2], secv)
         ypk = _add(ypred, mb[2])
         tr = g[self._r_trust]
-        np.maximum(tr, n_data[0] > self._two_n, out=tr)
+        np.maximum(tr, np.greater(n_data[0], self._two_n_c), out=tr)
 
         # --- update_distance_metric (§2.5): derivOk holds for every projection.
         if self._update_D:
             SSs2 = ss[0]
-            H = g[s_H]
-            rr = g[s_r]
+            Hr = g[s_H.start:s_r.stop].reshape(2, 2, kk)     # [H; r], adjacent rows
             ecv = e_cv[1]                       # e_cv of the last projection
             ecv2 = _mul(ecv, ecv)
             sq = _mul(s, s)
             _div(sq, SSs2, sq)
-            Ps = _div(s, SSs2)
+            pp = np.empty((2, 2, kk))               # [Pse; Ps]
+            Ps = _div(s, SSs2, pp[1])
             h = _add(sq[0], sq[1])
             _mul(h, w, h)
             W = sum_w[0]
@@ -827,13 +829,12 @@ class LWPR:
             _mul(T, T, T)
             _mul(T, T, T)
             np.minimum(T, _ONE, out=T)
-            Pse = _mul(e, Ps)
-            terms = _mul(_TWO, Pse)
-            _mul(terms, H, terms)
-            t = _mul(_TWO, Ps)
-            _mul(t, Ps, t)
-            _mul(t, rr, t)
-            _add(terms, t, terms)
+            _mul(e, Ps, pp[0])
+            # terms = 2 Pse H + 2 Ps Ps r, each product in the C order
+            t = _mul(_TWO, pp)
+            _mul(t[1], Ps, t[1])
+            _mul(t, Hr, t)
+            terms = _add(t[0], t[1])
             t = np.negative(E)
             _div(t, W, t)
             dj1 = _add(t, ecv2)
@@ -863,20 +864,19 @@ class LWPR:
             else:
                 _sub(Md, delta, Md)
             _mul(Md, Md, Dd)
-            # Memory terms of the LOO gradient.
+            # Memory terms of the LOO gradient, [H; r] as one stack:
+            # H = lam H + (w / omh) s e_cv T,  r = lam r + (w w e_cv^2 / omh) s s T.
             omh = _sub(_ONE, h)
-            t = _div(w, omh)
-            t = _mul(t, s)
-            _mul(t, ecv, t)
-            _mul(t, T, t)
-            _add(_mul(lam, H), t, H)
-            t = _mul(w, w)
+            a = np.empty((2, 1, kk))
+            _div(w, omh, a[0, 0])
+            t = _mul(w, w, a[1, 0])
             _mul(t, ecv2, t)
             _div(t, omh, t)
-            t = _mul(t, s)
-            _mul(t, s, t)
+            t = _mul(a, s)
+            _mul(t[0], ecv, t[0])
+            _mul(t[1], s, t[1])
             _mul(t, T, t)
-            _add(_mul(lam, rr), t, rr)
+            _add(_mul(lam, Hr), t, Hr)
 
         # --- n_data and lambda (§2.3); R = n_in: no projection to add (§2.6)
         _add(_mul(n_data, lam), _ONE, n_data)
@@ -1269,12 +1269,20 @@ class LWPR:
             return 0.0, 1e20, (np.zeros(n) if jac else None)
         ws = w[idx]
         sw = _ADD(ws)
-        if not conf and (jac or self._pred_version == self._version
-                         or not _OR(st[self._r_dirty].take(idx) > 0.0)):
-            self._ensure_slopes(st, idx)
+        if jac or self._pred_version == self._version:
+            slopes = not conf
+        elif conf:
+            slopes = False
+        else:
+            # Right after an update: the slopes only if none of these RFs changed.
+            slopes = not _OR(st[self._r_dirty].take(idx) > 0.0)
+        if slopes:
+            if jac or self._pred_version == self._version:     # else every cache is fresh
+                self._ensure_slopes(st, idx)
             so = st[self._s_so].take(idx, axis=1)           # rows: slope (n), offset
             slope = so[:n]
-            yk = so[n] + _ADD(slope * xn, 0)
+            t = _mul(slope, xn)
+            yk = so[n] + (_add(t[0], t[1]) if n == 2 else _ADD(t, 0))
             swy = _ADD(ws * yk)
             y = float(swy / sw)
             if not jac:
@@ -1294,6 +1302,8 @@ class LWPR:
             acc = _ADD(yk * dwdx, 1) + _ADD(ws * slope, 1)
             return y, 0.0, -y / sw * sum_dwdx + acc / sw
         g = st.take(idx, axis=1)
+        if not conf and n == 2 and self._all_projections_used(g):
+            return self._predict_projections_2d(g, xn, ws, sw), 0.0, None
         kk = idx.size
         row = self._row
         z = xn - g[self._sl['mean_x']]
@@ -1324,6 +1334,32 @@ class LWPR:
         sigma2 = secv / (sumw - g[self._r_ssp]) * (1.0 + ws * sig)
         val = float(_ADD(ws * sigma2)) + float(_ADD(ws * yk * yk)) - float(swy) * y
         return y, math.sqrt(abs(val)) / float(sw), None
+
+    def _all_projections_used(self, g: FloatArray) -> bool:
+        """Return whether every RF of block g has R = n_in = 2 and no young projection."""
+        return (bool(_MIN(g[self._row['n_data'] + 1]) > self._two_n)
+                and bool(_MIN(g[self._r_nreg]) >= 2.0))
+
+    def _predict_projections_2d(self, g: FloatArray, xn: FloatArray, ws: FloatArray,
+                                sw: FloatArray) -> float:
+        """
+        Return the prediction through the projections of a two-input block using both.
+
+        The projection path of :meth:`_predict_one` for n_in = 2 when
+        :meth:`_all_projections_used` holds (then beta' = beta), with the same arithmetic in
+        the same order and the sums over the two inputs as one addition.
+        """
+        U = g[self._sl['U']]                    # rows u_0 (2), u_1 (2)
+        P = g[self._sl['P']]
+        beta = g[self._sl['beta']]
+        z = _sub(xn, g[self._sl['mean_x']])
+        t = _mul(U[0:2], z)
+        s0 = _add(t[0], t[1])
+        yk = _add(g[self._row['beta0']], _mul(s0, beta[0]))
+        z = _sub(z, _mul(P[0:2], s0))
+        t = _mul(U[2:4], z)
+        _add(yk, _mul(_add(t[0], t[1]), beta[1]), yk)
+        return float(_ADD(_mul(ws, yk)) / sw)
 
     def _ensure_slopes(self, st: FloatArray, idx: FloatArray) -> None:
         """Recompute the cached local linear models of the RFs in idx that changed."""
