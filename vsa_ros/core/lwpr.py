@@ -92,6 +92,8 @@ _P1 = _c(0.1)
 _P9 = _c(0.9)
 _EPS = _c(1e-10)
 
+_NO_INDEX = np.zeros(0, dtype=np.intp)
+
 _KERNELS = {'gaussian': 'Gaussian', 'bisquare': 'BiSquare'}
 
 _DEFAULTS: dict[str, Any] = {
@@ -613,82 +615,163 @@ class LWPR:
         np.divide(x, self._norm_in, out=xy[:n, 0])
         yn = y / self._norm_out
         out = np.empty(self._n_out)
-        for d in range(self._n_out):
-            xy[n, 0] = yn[d]
-            out[d] = self._update_one(d, xy, float(yn[d])) * self._norm_out[d]
+        if self._fast2 and self._n_out > 1:
+            self._update_outputs_2d(xy, yn, out)
+        else:
+            for d in range(self._n_out):
+                xy[n, 0] = yn[d]
+                out[d] = self._update_one(d, xy, float(yn[d]))
+        out *= self._norm_out
         self._version += 1
         return out
 
     def _update_one(self, d: int, xy: FloatArray, yn: float) -> float:
         """One output's part of lwpr_update (lwpr_aux_update_one_T and add_prune)."""
+        sel = self._select(d, xy[:self._n_in])
+        yp = self._learn(d, xy, sel) if sel[3].size else 0.0
+        if sel[2] <= self._w_gen or self._prune_on:
+            self._add_prune(d, xy[:self._n_in], yn, sel[2], sel[1], sel[0])
+        return yp
+
+    def _select(self, d: int, xn: FloatArray) -> tuple[Any, ...]:
+        """
+        Return the activations of output d's RFs at xn and the RFs to update.
+
+        A tuple (w, i_max, w_max, idx, w[idx], dw/dq[idx], d2w/dq2[idx]); w is None and idx
+        empty when there is no RF yet.
+        """
         st = self._state[d]
         k = self._k[d]
-        yp = 0.0
-        w_max = 0.0
-        i_max = -1
-        w = None
-        if k > 0:
-            xn = xy[:self._n_in]
-            q = self._activations(st, k, xn)[0]
-            if self._gauss:
-                w = np.exp(_mul(q, _M05, q), out=q)      # q is not needed any more
-            else:
-                t = 1.0 - 0.25 * q
-                np.maximum(t, 0.0, out=t)
-                w = t * t
-            i_max = int(w.argmax())
-            w_max = float(w[i_max])
-            idx = (w > _W_UPDATE).nonzero()[0]
-            if idx.size:
-                wa = w[idx]
-                if self._gauss:
-                    dwdq = _mul(wa, _M05)
-                    ddwdqdq = 0.25 * wa if self._meta else wa    # unused without meta
+        if k == 0:
+            return None, -1, 0.0, _NO_INDEX, None, None, None
+        q = self._activations(st, k, xn)[0]
+        if self._gauss:
+            w = np.exp(_mul(q, _M05, q), out=q)      # q is not needed any more
+        else:
+            t = 1.0 - 0.25 * q
+            np.maximum(t, 0.0, out=t)
+            w = t * t
+        i_max = int(w.argmax())
+        w_max = float(w[i_max])
+        idx = (w > _W_UPDATE).nonzero()[0]
+        if not idx.size:
+            return w, i_max, w_max, idx, None, None, None
+        wa = w[idx]
+        if self._gauss:
+            dwdq = _mul(wa, _M05)
+            ddwdqdq = 0.25 * wa if self._meta else wa    # unused without meta
+        else:
+            dwdq = -0.5 * t[idx]
+            ddwdqdq = np.full(idx.size, 0.125)
+        return w, i_max, w_max, idx, wa, dwdq, ddwdqdq
+
+    def _learn(self, d: int, xy: FloatArray, sel: tuple[Any, ...],
+               block: FloatArray | None = None, settled: bool | None = None) -> float:
+        """
+        Update output d's RFs selected by :meth:`_select`; return the fit at x (§2.3).
+
+        ``block`` and ``settled`` may pass in the gathered block and its :meth:`_settled`
+        (two inputs only, where all RFs form one group).
+        """
+        st = self._state[d]
+        idx, wa, dwdq, ddwdqdq = sel[3:]
+        if self._fixed_r:
+            groups = [(self._n_in, idx, wa, dwdq, ddwdqdq)]
+        else:
+            nreg = st[self._r_nreg, idx]
+            groups = []
+            for rr in np.unique(nreg):
+                m = nreg == rr
+                groups.append((int(rr), idx[m], wa[m], dwdq[m], ddwdqdq[m]))
+        num = 0.0
+        den = 0.0
+        for n_reg, gidx, gw, gdw, gddw in groups:
+            if block is None:
+                block = st.take(gidx, axis=1)
+            with np.errstate(all='ignore'):
+                if self._fast2 and (self._settled(block) if settled is None else settled):
+                    ypk = self._update_block_2d(block, xy, gw, gdw)
                 else:
-                    dwdq = -0.5 * t[idx]
-                    ddwdqdq = np.full(idx.size, 0.125)
-                if self._fixed_r:
-                    groups = [(self._n_in, idx, wa, dwdq, ddwdqdq)]
-                else:
-                    nreg = st[self._r_nreg, idx]
-                    groups = []
-                    for rr in np.unique(nreg):
-                        sel = nreg == rr
-                        groups.append((int(rr), idx[sel], wa[sel], dwdq[sel], ddwdqdq[sel]))
-                num = 0.0
-                den = 0.0
-                r_tr = self._r_trust
-                for n_reg, gidx, gw, gdw, gddw in groups:
-                    block = st.take(gidx, axis=1)
-                    with np.errstate(all='ignore'):
-                        if self._fast2 and self._settled(block):
-                            ypk = self._update_block_2d(block, xy, gw, gdw)
-                        else:
-                            ypk = self._update_block(block, n_reg, xy, gw, gdw, gddw)
-                        # An inf or NaN anywhere makes the sum non-finite: one call instead of
-                        # isfinite and two reductions in the common, all-finite case.
-                        all_finite = math.isfinite(_ADD(block, None))
-                    if not all_finite:
-                        finite = _AND(np.isfinite(block), 0)
-                        all_finite = bool(_AND(finite))       # the sum may just have overflowed
-                    # trustworthy is 0/1, so this sums w * yp_k over the trustworthy RFs.
-                    wt = gw * block[r_tr]
-                    if all_finite:
-                        st[:, gidx] = block
-                    else:
-                        # Guard (not in the reference, which would carry the inf/NaN on): an RF
-                        # whose update overflowed or divided by zero (1 - h = 0 in §2.5) keeps
-                        # its previous state and does not count towards the fit.
-                        st[:, gidx[finite]] = block[:, finite]
-                        wt = wt * finite
-                        ypk = np.where(finite, ypk, 0.0)
-                    num += float(_ADD(wt * ypk))
-                    den += float(_ADD(wt))
-                if den > 0.0:
-                    yp = num / den
-        if w_max <= self._w_gen or self._prune_on:
-            self._add_prune(d, xy[:self._n_in], yn, w_max, i_max, w)
-        return yp
+                    ypk = self._update_block(block, n_reg, xy, gw, gdw, gddw)
+                # An inf or NaN anywhere makes the sum non-finite: one call instead of
+                # isfinite and two reductions in the common, all-finite case.
+                all_finite = math.isfinite(_ADD(block, None))
+            part_num, part_den = self._store(st, gidx, gw, block, ypk, all_finite)
+            num += part_num
+            den += part_den
+            block = None
+        return num / den if den > 0.0 else 0.0
+
+    def _store(self, st: FloatArray, gidx: FloatArray, gw: FloatArray, block: FloatArray,
+               ypk: FloatArray, all_finite: bool) -> tuple[float, float]:
+        """
+        Write an updated block back; return sum w yp_k and sum w over its trustworthy RFs.
+
+        ``all_finite`` False means "maybe not": the block is then tested column by column.
+        """
+        if not all_finite:
+            finite = _AND(np.isfinite(block), 0)
+            all_finite = bool(_AND(finite))       # the sum may just have overflowed
+        # trustworthy is 0/1, so this sums w * yp_k over the trustworthy RFs.
+        wt = gw * block[self._r_trust]
+        if all_finite:
+            st[:, gidx] = block
+        else:
+            # Guard (not in the reference, which would carry the inf/NaN on): an RF whose
+            # update overflowed or divided by zero (1 - h = 0 in §2.5) keeps its previous
+            # state and does not count towards the fit.
+            st[:, gidx[finite]] = block[:, finite]
+            wt = wt * finite
+            ypk = np.where(finite, ypk, 0.0)
+        return float(_ADD(wt * ypk)), float(_ADD(wt))
+
+    def _update_outputs_2d(self, xy: FloatArray, yn: FloatArray, out: FloatArray) -> None:
+        """
+        Update every output of a model with the :meth:`_update_block_2d` case at once.
+
+        The outputs' sub-models are independent, and so are the columns of a block, so when
+        the RFs to update of every output are settled they are updated as one block (their
+        columns side by side, the target row of xy per column): the numbers are those of one
+        output after the other, for half (with two outputs) of the numpy calls.  Writes the
+        fits, in normalised units, into ``out``.
+        """
+        n = self._n_in
+        xn = xy[:n]
+        sels = [self._select(d, xn) for d in range(self._n_out)]
+        active = [d for d in range(self._n_out) if sels[d][3].size]
+        blocks = [self._state[d].take(sels[d][3], axis=1) for d in active]
+        settled = [self._settled(b) for b in blocks]
+        out[:] = 0.0
+        if len(active) > 1 and all(settled):
+            g = np.concatenate(blocks, axis=1)
+            xyc = np.empty((n + 1, g.shape[1]))
+            xyc[:n] = xn
+            a = 0
+            for d, b in zip(active, blocks):
+                xyc[n, a:a + b.shape[1]] = yn[d]
+                a += b.shape[1]
+            w = np.concatenate([sels[d][4] for d in active])
+            dwdq = np.concatenate([sels[d][5] for d in active])
+            with np.errstate(all='ignore'):
+                ypk = self._update_block_2d(g, xyc, w, dwdq)
+                all_finite = math.isfinite(_ADD(g, None))
+            a = 0
+            for d, b in zip(active, blocks):
+                e = a + b.shape[1]
+                sel = sels[d]
+                num, den = self._store(self._state[d], sel[3], sel[4], g[:, a:e], ypk[a:e],
+                                       all_finite)
+                # 0.0 + num as in _learn, so that a fit of -0.0 comes out the same.
+                out[d] = (0.0 + num) / (0.0 + den) if 0.0 + den > 0.0 else 0.0
+                a = e
+        else:
+            for d, b, s in zip(active, blocks, settled):
+                xy[n, 0] = yn[d]
+                out[d] = self._learn(d, xy, sels[d], b, s)
+        for d in range(self._n_out):
+            sel = sels[d]
+            if sel[2] <= self._w_gen or self._prune_on:
+                self._add_prune(d, xn, float(yn[d]), sel[2], sel[1], sel[0])
 
     def _settled(self, g: FloatArray) -> bool:
         """
