@@ -806,27 +806,39 @@ class LWPR:
         n_data = g[s_nd]
         lam0 = lam[0]
         lam1 = lam[1]
+        # A ufunc call that broadcasts costs about three times one on equal shapes, so xy, w,
+        # 1 / (swl + w) and lambda are repeated once into the shapes they meet below.
+        sc = np.empty((14, kk))
+        xyk = sc[0:3]                           # xy for every RF
+        xyk[...] = xy
+        w4 = sc[3:7]
+        w4[...] = w
+        inv3 = sc[7:10]
+        dwdq2 = sc[10:12]
+        dwdq2[...] = dwdq
+        dj2 = sc[12:14]
 
         # --- update_means (§2.4): [mean_x; beta0] with xy = [xn; yn], then var_x
         swl = _mul(sum_w[0], lam0)
-        inv = _add(swl, w)
+        inv = _add(swl, w, inv3[0])
         _div(_ONE, inv, inv)
+        inv3[1:] = inv
         mbv = g[self._s_mbv]                    # rows mean_x (2), beta0, var_x (2)
         sm = _mul(swl, mbv)
         mb = mbv[:3]
         t = sm[:3]
-        _add(t, _mul(w, xy), t)
-        _mul(t, inv, mb)
+        _add(t, _mul(w4[0:3], xyk), t)
+        _mul(t, inv3, mb)
         # buf rows: s (2) | ymz | e_cv (2) | e, so buf[:4] = [s; ytarget], buf[3:] = [e_cv; e];
         # xres = [xmz; xres_1], the residuals of the input before each projection.
         buf = np.empty((6, kk))
         xres = np.empty((2, 2, kk))
-        xmz = _sub(xy[:2], mb[:2], xres[0])
-        ymz = _sub(xy[2], mb[2], buf[2])
-        t = _mul(w, xmz)
+        xmz = _sub(xyk[:2], mb[:2], xres[0])
+        ymz = _sub(xyk[2], mb[2], buf[2])
+        t = _mul(w4[0:2], xmz)
         _mul(t, xmz, t)
         _add(sm[3:], t, t)
-        _mul(t, inv, mbv[3:])
+        _mul(t, inv3[0:2], mbv[3:])
 
         # --- update_regression (§2.4), step (1) with the current U, P.
         U = g[s_U]                              # rows u_0 (2), u_1 (2)
@@ -841,16 +853,19 @@ class LWPR:
         _sub(ymz, bs[0], buf[3])
         _sub(ymz, _add(bs[1], bs[0]), buf[4])
         e_cv = buf[3:5]
-        _add(_mul(sum_w, lam), w, sum_w)
-        wsv = _mul(w, buf[0:4])                 # [w s; w ytarget]
+        _add(_mul(sum_w, lam), w4[0:2], sum_w)
+        wsv = _mul(w4, buf[0:4])                # [w s; w ytarget]
         wsj = wsv[0:2]
+        # lams = [lambda; lambda; lambda_slow] with lambda_slow = 0.9 + 0.1 lambda for U
+        lams = np.empty((3, 2, kk))
+        lams[0:2] = lam
+        _add(_mul(lam, _P1, lams[2]), _P9, lams[2])
+        lam2 = lams[0:2]
         # [SSs2; SSYres] = lambda [SSs2; SSYres] + [s; ytarget] w s
         ss = g[s_ss].reshape(2, 2, kk)
-        _add(_mul(lam, ss), _mul(buf[0:4].reshape(2, 2, kk), wsj), ss)
+        _add(_mul(lam2, ss), _mul(buf[0:4].reshape(2, 2, kk), wsj), ss)
         # [SSXres; SXresYres] = [lambda; lambda_slow] [..] + [w s; w ytarget] xres
-        lm = np.empty((2, 2, kk))
-        lm[0] = lam
-        _add(_mul(lam, _P1, lm[1]), _P9, lm[1])
+        lm = lams[1:3]
         sx = g[s_sx].reshape(2, 2, 2, kk)
         _add(_mul(lm[:, :, None, :], sx), _mul(wsv.reshape(2, 2, 1, kk), xres), sx)
         sxy = sx[1]
@@ -885,13 +900,16 @@ class LWPR:
         se2 = g[self._r_se2]
         secv = g[s_secv]
         ee = buf[3:6]
-        t = _mul(w, ee)                         # [w e_cv^2; w e^2]
+        t = _mul(w4[0:3], ee)                   # [w e_cv^2; w e^2]
         _mul(t, ee, t)
         _add(_mul(se2, lam1), t[2], se2)
         _add(_mul(secv, lam), t[0:2], secv)
         ypk = _add(ypred, mb[2])
         tr = g[self._r_trust]
-        np.maximum(tr, np.greater(n_data[0], self._two_n_c), out=tr)
+        if _MIN(n_data[0]) > self._two_n:
+            np.maximum(tr, _ONE, out=tr)        # what the mask does where it is all true
+        else:
+            np.maximum(tr, n_data[0] > self._two_n, out=tr)
 
         # --- update_distance_metric (§2.5): derivOk holds for every projection.
         if self._update_D:
@@ -912,6 +930,8 @@ class LWPR:
             _mul(T, T, T)
             _mul(T, T, T)
             np.minimum(T, _ONE, out=T)
+            T4 = np.empty((2, 2, kk))
+            T4[...] = T
             _mul(e, Ps, pp[0])
             # terms = 2 Pse H + 2 Ps Ps r, each product in the C order
             t = _mul(_TWO, pp)
@@ -924,8 +944,9 @@ class LWPR:
             _sub(dj1, terms[0], dj1)
             _sub(dj1, terms[1], dj1)
             _div(dj1, W, dj1)
+            dj2[...] = dj1
             wW = _div(w, W)
-            dx = _sub(xy[:2], g[self._s_c])
+            dx = _sub(xyk[:2], g[self._s_c])
             Md = g[self._sl_Md]
             Dd = g[self._sl_Dd]
             ad = g[self._sl_ad]
@@ -935,10 +956,10 @@ class LWPR:
             dJdM = _mul(self._pen2_c, Dd)
             _mul(dJdM, aux, dJdM)
             _mul(wW, dJdM, dJdM)
-            _add(dJdM, _mul(_mul(dqdM, dwdq, dqdM), dj1), dJdM)    # dwdM = dqdM dwdq
+            _add(dJdM, _mul(_mul(dqdM, dwdq2, dqdM), dj2), dJdM)  # dwdM = dqdM dwdq
             am = np.abs(Md)
             maxM = np.maximum(am[0], am[1])
-            delta = _mul(ad, T)
+            delta = _mul(ad, T4[0])
             _mul(delta, dJdM, delta)
             lim = np.greater(delta, _mul(_P1, maxM))
             if _OR(lim, None):
@@ -958,8 +979,8 @@ class LWPR:
             t = _mul(a, s)
             _mul(t[0], ecv, t[0])
             _mul(t[1], s, t[1])
-            _mul(t, T, t)
-            _add(_mul(lam, Hr), t, Hr)
+            _mul(t, T4, t)
+            _add(_mul(lam2, Hr), t, Hr)
 
         # --- n_data and lambda (§2.3); R = n_in: no projection to add (§2.6)
         _add(_mul(n_data, lam), _ONE, n_data)
