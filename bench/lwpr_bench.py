@@ -7,6 +7,8 @@ of 1000 fresh samples (about 55 RFs), then prints the median time per update, pe
 per predict_conf (median of batches of single calls), and queries per second of predict_batch
 on 10 000 inputs.  Targets: update <= 50 us, predict <= 20 us, batch >= 1e6 queries/s.
 As a same-run baseline for this noisy shared machine it also times one small numpy operation.
+Last, the same for a model with two outputs (the cross and -0.5 times it), the shape of the
+controller's residual models (LWPR(2, 2)), whose outputs are updated together.
 
 Usage: bench/lwpr_bench.py [--seed N] [--full]   (--full: P2 settings, full D + meta)
 """
@@ -62,9 +64,11 @@ def main():
         params = {'init_D': 50.0 * np.eye(2), 'init_alpha': 250.0, 'w_gen': 0.2}
     model = LWPR(2, 1, **params)
     t0 = time.perf_counter()
+    train_data = []
     for _ in range(20):
         x = rng.uniform(-1.0, 1.0, size=(1000, 2))
         y = cross(x) + rng.uniform(-0.05, 0.05, size=1000)
+        train_data.append((x, y))
         for xi, yi in zip(x, y):
             model.update(xi, [yi])
     train = time.perf_counter() - t0
@@ -110,6 +114,16 @@ def main():
     model.predict_batch(xb)
     cold = time.process_time() - t0
     print(f'predict_batch after an update (cache rebuilt): {10000 / cold:,.0f} queries/s')
+
+    model2 = LWPR(2, 2, **params)
+    for xt, yt in train_data:
+        for xi, yi in zip(xt, yt):
+            model2.update(xi, [yi, -0.5 * yi])
+    upd2 = [(xi, [yi, -0.5 * yi]) for xi, yi in zip(x, y)]
+    med, lo = per_call(model2.update, upd2, batches=5)
+    print(f'two outputs, {model2.num_rfs} RFs: update median {med:7.2f} us  (min {lo:.2f})')
+    med, lo = per_call(model2.predict, qry)
+    print(f'two outputs: predict median {med:7.2f} us  (min {lo:.2f})')
 
 
 if __name__ == '__main__':
