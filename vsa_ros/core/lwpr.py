@@ -70,6 +70,7 @@ _MAX = np.maximum.reduce
 _AND = np.logical_and.reduce
 _OR = np.logical_or.reduce
 _MIN = np.minimum.reduce
+_FMAX = np.fmax.reduce
 _div = np.divide
 
 
@@ -1467,9 +1468,11 @@ class LWPR:
 
     def _ensure_slopes(self, st: FloatArray, idx: FloatArray) -> None:
         """Recompute the cached local linear models of the RFs in idx that changed."""
-        stale = idx[st[self._r_dirty].take(idx) > 0.0]
-        if stale.size == 0:
+        dirty = st[self._r_dirty].take(idx)
+        # fmax ignores NaN as the comparison does: "none > 0" in one call, the common case.
+        if not idx.size or not _FMAX(dirty) > 0.0:
             return
+        stale = idx[dirty > 0.0]
         g = st.take(stale, axis=1)
         slope = self._slopes(g, stale.size)
         off = g[self._row['beta0']] - _ADD(slope * g[self._sl['mean_x']], 0)
