@@ -27,11 +27,16 @@ different order (lwpr_math.c), so results agree to rounding only.
 reference does once its ``slopeReady`` flag is set; this differs from the projection path by
 rounding only.  ``predict_conf`` goes through the projections, as the reference does.
 
-Cost: with a handful of active RFs the time is the number of numpy calls (~0.4 us each, more
-when broadcasting), not arithmetic.  An update of the 2-D cross model (about 55 RFs, 7-8 of them
-active) makes about 200 calls: 135-175 us of CPU time on the shared 2-core machine, far from
-the reference's 2.5 us; a prediction about 20 calls (~18 us); ``predict_batch`` uses matrix
-products and runs at about 1.7e6 queries/s (bench/lwpr_bench.py).
+Cost: with a handful of active RFs the time is the number of numpy calls (~0.35 us each, ~1 us
+when one operand is broadcast), not arithmetic.  The common case -- two inputs, diagonal D, no
+meta-learning, RFs that pass derivOk (after ~100 updates with the default lambdas) -- has its
+own update (``_update_block_2d``, about 110 calls) and, with several outputs, updates all
+outputs' RFs as one block; it computes the same bits as the general path.  Measured on the
+shared 2-core machine (CPU time, in the same run as the previous code): an update of the 2-D
+cross model of bench/lwpr_bench.py (58 RFs, 7-8 of them active) ~117-133 us (was ~141-161 us),
+far from the reference's 2.5 us; with two outputs (joint_learner's settings) ~143 us (was
+~285 us); a prediction ~20 us; ``predict_batch`` uses matrix products and runs at about 1.7e6
+queries/s or more.
 """
 
 from __future__ import annotations
