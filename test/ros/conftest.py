@@ -6,7 +6,7 @@ import os
 import pytest
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 
 _domain_offsets = itertools.cycle(range(10))
 
@@ -26,12 +26,14 @@ def ros_context():
 @pytest.fixture
 def ros_executor(ros_context):
     """
-    Yield a MultiThreadedExecutor on the test's context; its nodes are destroyed afterwards.
+    Yield a SingleThreadedExecutor on the test's context; its nodes are destroyed afterwards.
 
-    Nodes left alive would stay in later tests' graphs (ros2-from-pip.md), so every node added to
-    the executor is destroyed before the context shuts down.
+    Single-threaded as the nodes' executables spin (rclpy 7.1's MultiThreadedExecutor busy-loops
+    while a callback waits in its pool, ros2/rclpy#1452). Nodes left alive would stay in later
+    tests' graphs (ros2-from-pip.md), so every node added to the executor is destroyed before the
+    context shuts down.
     """
-    executor = MultiThreadedExecutor(num_threads=4, context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
     try:
         yield executor
     finally:
