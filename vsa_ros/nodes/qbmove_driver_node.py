@@ -14,9 +14,9 @@ Topics: pub ``joint_states`` (sensor_msgs/JointState, per board ``<name>_motor1`
 
 The serial I/O runs in its own thread (``BusWorker``) at ``rate``, and that thread also publishes
 ``joint_states`` after each cycle (rclpy publishers are thread-safe).  Handing every cycle to the
-executor instead cost an executor wake-up per cycle, and one wake-up rebuilds the wait set over
-all of this lifecycle node's services in Python: about a millisecond of GIL on these machines,
-which the bus thread then waited for after each serial read (bench/driver_rate.py --node).
+executor instead cost an executor wake-up per cycle, about 0.2 ms of Python each on these
+machines, during which the bus thread waits for the GIL after every serial read
+(bench/driver_rate.py --node).
 Callbacks only hand commands to the thread under a lock, so the executor never waits on the bus
 except inside the two services, which are bounded by the request timeouts.
 
