@@ -165,51 +165,6 @@ def test_adapts_after_a_30_percent_spring_change():
     assert np.mean(errors_after) < 0.03
 
 
-def _holds(levels, k2, cycles, start, rng, hold=10):
-    # Motor holds whose deflections are the given levels [rad] (up then down, so both friction
-    # tables are used), 10 samples each as a training-pattern hold gives, currents from eq. (5)
-    # over the torque constant plus noise. Shaft at 0 (a spring's curve depends only on its own
-    # deflection); the caller's gate marks every sample quasi-static.
-    rows, t = [], start
-    for _ in range(cycles):
-        for level in np.concatenate([levels, levels[::-1]]):
-            for _ in range(hold):
-                rows.append((t, level, -level, 0.0,
-                             K * math.sinh(A * level) / KT + rng.normal(0.0, 0.002),
-                             -k2 * math.sinh(A * level) / KT + rng.normal(0.0, 0.002)))
-                t += 1.0 / RATE
-    return rows, t
-
-
-def test_bins_the_worn_patterns_no_longer_reach_stop_biasing_the_fit():
-    # Wear shifts the deflections the pattern holds produce: after spring 2 loses 30 % the holds
-    # land between the old ones, further than forgetting_radius from them, so local fading never
-    # touches the old bins (the Fig. 6 rig shows the same: old bins left at full weight after
-    # two passes). They must fade out of the fit, yet still count for the span.
-    rng = np.random.default_rng(12)
-    observer = StiffnessObserver(StiffnessObserverConfig(torque_constant=KT))
-    before, t = _holds(np.linspace(-0.5, 0.5, 5), K, 5, 0.0, rng)
-    after, _ = _holds(np.array([-0.5, -0.375, -0.125, 0.125, 0.375, 0.5]), 0.7 * K, 80,
-                      t + 1.0, rng)
-    assert len(after) > 5 * 1000  # five default stale_memory spans
-    for row in before + after:
-        observer.update(*row, quasi_static=True)
-    observer.fit()
-    estimate = observer.estimate()
-    assert estimate.identified
-    deflection = np.linspace(-0.45, 0.45, 10)
-    truth = A * 0.7 * K * np.cosh(A * deflection)  # eq. (5), the worn spring
-    observed = np.array([estimate.model.spring2.stiffness(d) for d in deflection])
-    errors = np.abs(observed - truth) / truth
-    assert np.max(errors) < 0.02, f'max relative error {np.max(errors):.3f}'
-    assert estimate.model.spring2.k == pytest.approx(0.7 * K, rel=0.02)
-    # The unchanged spring stays right, and the faded bins still give the full span.
-    truth1 = A * K * np.cosh(A * deflection)
-    observed1 = np.array([estimate.model.spring1.stiffness(d) for d in deflection])
-    assert np.max(np.abs(observed1 - truth1) / truth1) < 0.02
-    assert estimate.fits[1].deflection_span == pytest.approx((-0.5, 0.5), abs=0.01)
-
-
 def test_torque_constant_ratio_from_the_balance():
     samples, _ = simulate_board(ASYMMETRIC, seed=5, kt=(KT, 1.2 * KT))
     fixed = StiffnessObserver(StiffnessObserverConfig(torque_constant=KT))
@@ -250,11 +205,6 @@ def test_input_validation():
         StiffnessObserverConfig()  # the torque constant has no default
     with pytest.raises(ValueError, match='exponent_range'):
         StiffnessObserverConfig(torque_constant=KT, exponent_range=(8.0, 4.0))
-    with pytest.raises(ValueError, match='stale_memory'):
-        StiffnessObserverConfig(torque_constant=KT, stale_memory=0)
-    for floor in (0.0, 11.0, float('nan')):
-        with pytest.raises(ValueError, match='stale_floor'):
-            StiffnessObserverConfig(torque_constant=KT, stale_floor=floor)
     observer = StiffnessObserver(StiffnessObserverConfig(torque_constant=KT))
     with pytest.raises(ValueError, match='current2'):
         observer.update(0.0, 0.0, 0.0, 0.0, 0.0, float('nan'))

@@ -30,17 +30,12 @@ Quasi-static samples (all three filtered velocities below ``max_velocity``, or t
 gate) go into per-spring tables of deflection bins (width ``bin_width``), one per motion
 direction. Each bin keeps the running mean of deflection and current over at most ``bin_memory``
 samples, and a new sample also fades the bins within ``forgetting_radius`` of it by
-(1 - 1 / bin_memory), so a worn spring is re-learnt quickly wherever it is used again. Every
-accepted sample also fades all bins by (1 - 1 / stale_memory), down to the weight
-``stale_floor``: wear shifts the deflections a given motor pattern produces, and a bin the
-patterns no longer reach (or reach too rarely for the local fading) would otherwise keep the old
-spring at full weight forever (measured on the Fig. 6 rig: about a sixth of the worn spring's
-bin weight after two passes, its stiffness estimate then about 4 % high instead of 2 %). At the
-floor such a bin still counts for the span and bins checks but hardly pulls the fit, so a joint
-held at one stiffness keeps its identification; the curve elsewhere is then weighted
-``stale_floor`` against the held bins. The model above is fitted to the bins by weighted least
-squares: linear in (c, f, b) for a fixed a, with a profiled over ``exponent_range`` (grid, then
-bounded scalar refinement).
+(1 - 1 / bin_memory). Old data are thus forgotten only where new data arrive: a joint held at one
+stiffness does not erase what was learned elsewhere on the curve, and a worn spring is re-learnt
+wherever it is used again, even though wear shifts the deflections a given motor pattern
+produces (the training patterns revisit the whole curve). The model above is fitted to the bins by
+weighted least squares: linear in (c, f, b) for a fixed a, with a profiled over
+``exponent_range`` (grid, then bounded scalar refinement).
 
 Absolute scale
 --------------
@@ -68,9 +63,6 @@ Limits
 - The firmware's current filter (§3.3) must have settled, which the velocity gate and the
   training pattern holds provide.
 - Spring curves are assumed of the sinh form of eq. (5) (a_i and the scale free per spring).
-- After wear that narrows a spring's deflection range (a stiffer spring), the bins beyond the new
-  range fade only through ``stale_memory``; their large currents give them leverage on the fit,
-  so the estimate needs a few ``stale_memory`` samples to settle there.
 
 """
 
@@ -147,13 +139,6 @@ class StiffnessObserverConfig:
         Accepted samples between automatic refits (call fit() to refit at once).
     balance_buffer : int
         Number of recent unloaded (d_1, d_2) pairs kept for the torque-ratio estimate.
-    stale_memory : int
-        Accepted samples over which a bin that is not refreshed fades by 1/e (each accepted
-        sample scales every bin by 1 - 1 / stale_memory) [samples]; the default is about one
-        pass of the training patterns (10 deg steps held 0.4 s at 100 Hz: ~870 accepted).
-    stale_floor : float
-        Weight no bin fades below through ``stale_memory`` [samples], in (0.001, bin_memory]
-        (0.001: the weight under which a bin counts as empty).
 
     """
 
@@ -173,15 +158,13 @@ class StiffnessObserverConfig:
     forgetting_radius: float = 0.1
     refit_every: int = 200
     balance_buffer: int = 2000
-    stale_memory: int = 1000
-    stale_floor: float = 0.1
 
     def __post_init__(self) -> None:
         for name in ('torque_constant', 'torque_constant_ratio', 'deflection_range', 'bin_width',
                      'min_deflection_span', 'max_velocity', 'velocity_time_constant',
                      'direction_threshold', 'forgetting_radius'):
             object.__setattr__(self, name, _positive(getattr(self, name), name))
-        for name in ('bin_memory', 'min_bins', 'refit_every', 'balance_buffer', 'stale_memory'):
+        for name in ('bin_memory', 'min_bins', 'refit_every', 'balance_buffer'):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise ValueError(f'{name} must be an int >= 1, got {value!r}')
@@ -190,10 +173,6 @@ class StiffnessObserverConfig:
             raise ValueError(f'exponent_range must be (low, high) with low < high, got '
                              f'{self.exponent_range!r}')
         object.__setattr__(self, 'exponent_range', (low, high))
-        floor = _finite(self.stale_floor, 'stale_floor')
-        if not _EMPTY < floor <= self.bin_memory:
-            raise ValueError(f'stale_floor must be in ({_EMPTY}, bin_memory], got {floor!r}')
-        object.__setattr__(self, 'stale_floor', floor)
         if not isinstance(self.prior, QbmoveModel):
             raise TypeError(f'prior must be a QbmoveModel, got {type(self.prior).__name__}')
         if self.bin_width * 4 > self.deflection_range:
@@ -366,12 +345,6 @@ class StiffnessObserver:
         if not quasi_static or np.any(np.abs(deflection) >= cfg.deflection_range):
             return False
         bins = np.floor((deflection + cfg.deflection_range) / cfg.bin_width).astype(int)
-        # Slow global forgetting towards a floor: a bin the patterns no longer reach (wear shifts
-        # the deflections a pattern produces) would otherwise keep the old spring at full weight
-        # forever; at the floor it still counts for the span and bins checks but hardly pulls
-        # the fit. Bins at or under the floor are left as they are.
-        np.maximum(self._weight * (1.0 - 1.0 / cfg.stale_memory),
-                   np.minimum(self._weight, cfg.stale_floor), out=self._weight)
         decay = 1.0 - 1.0 / cfg.bin_memory
         for spring in range(2):
             table = self._direction[spring] + 1
