@@ -562,7 +562,8 @@ def main(args: list[str] | None = None) -> None:
         if node.get_parameter('autostart').value:
             node.start_autostart()
 
-    # A single-threaded executor, although ~/get_info then holds commands back for its ~0.3 s:
+    # A single-threaded executor, although ~/get_info then holds commands back while it reads
+    # (~20 ms on the simulator, up to its timeouts on a slow board):
     # rclpy 7.1's MultiThreadedExecutor spins without waiting while a callback sits in its pool
     # queue (ros2/rclpy#1452), and that loop took the GIL from the bus thread: at 100 Hz with
     # 4 boards it ran 63-98 Hz against 100 Hz here (bench/driver_rate.py --node).  The bus
