@@ -1,9 +1,9 @@
 """
 Driver cycle rate: four simulated boards on one bus at wire-paced 2 Mbaud.
 
-The full cycle of the driver (``BusWorker`` running ``QbmoveBus.cycle``): SET_INPUTS to every
-board, then positions (CMD 132) and currents (CMD 133) of every board, or CMD 134 with
-``--mode combined``.  Target (issue 2): >= 500 Hz with < 0.5 % missed cycles over 60 s.
+The full cycle of the driver (``BusWorker`` running ``QbmoveBus.cycle``): positions (CMD 132)
+and currents (CMD 133) of every board, or CMD 134 with ``--mode combined``, then SET_INPUTS to
+every board in one write.  Target (issue 2): >= 500 Hz with < 0.5 % missed cycles over 60 s.
 
 Prints the achieved rate, missed and incomplete cycles, the cycle latency percentiles, the
 wire-time floor of one cycle, and the CPU used by each thread (driver loop, pty reader, 1 kHz
@@ -64,7 +64,7 @@ def thread_cpu_seconds():
 
 
 def wire_floor(n_boards, combined):
-    """Return the wire time of one cycle at 2 Mbaud [s] (frame sizes of §2)."""
+    """Return the bus time one cycle occupies at 2 Mbaud [s] (frame sizes of §2)."""
     set_inputs = 10 * n_boards
     if combined:
         per_board = 6 + 16
@@ -186,7 +186,7 @@ def run(mode, duration, rate, n_boards, timeout, pace, in_process, switch_interv
             raw = raw_round_trips(bus.transport, [qp.encode_get_measurements(1),
                                                   qp.encode_get_currents(1)], [12, 10])
             raw_floor = n_boards * (raw[0] + raw[1])
-        raw_floor += 10 * n_boards * BYTE_TIME_2MBAUD if pace else 0.0   # the SET_INPUTS
+        # The SET_INPUTS leave after the reads and nothing waits for them: not in this floor.
         durations = []
         oks = []
 
@@ -243,7 +243,9 @@ def run(mode, duration, rate, n_boards, timeout, pace, in_process, switch_interv
         p50, p90, p99 = np.percentile(lat, [50, 90, 99])
         print(f'cycle latency ms   p50 {p50:.3f}  p90 {p90:.3f}  p99 {p99:.3f}  '
               f'max {lat.max():.3f}')
-    print(f'wire floor         {wire_floor(n_boards, combined) * 1e3:8.3f} ms per cycle')
+    print(f'wire floor         {wire_floor(n_boards, combined) * 1e3:8.3f} ms of bus per cycle '
+          f'({10 * n_boards * BYTE_TIME_2MBAUD * 1e3:.3f} of it SET_INPUTS, sent last and not '
+          'waited for)')
     print(f'raw request floor  {raw_floor * 1e3:8.3f} ms per cycle (median bare round trips '
           f'{", ".join(f"{r * 1e6:.0f}" for r in raw)} us, no driver code; baseline)')
     totals = {k: sum(c[k] for c in counters.values()) for k in next(iter(counters.values()))}

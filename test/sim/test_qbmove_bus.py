@@ -240,7 +240,9 @@ def test_default_cycle_reads_positions_and_currents_as_two_requests(sim):
         assert after['get_meas'] == before['get_meas'] + 1
         assert after['get_curr'] == before['get_curr'] + 1
         assert after['get_curr_meas'] == before['get_curr_meas']
-        assert after['set_inputs'] == before['set_inputs'] + 1
+        # The references leave last, in a write the cycle does not wait for.
+        assert wait_for(lambda: port.board(1).counters['set_inputs'] == before['set_inputs'] + 1,
+                        timeout=1.0)
         assert result.ok.all() and np.all(np.isfinite(result.currents))
     finally:
         bus.close()

@@ -1210,6 +1210,10 @@ def parse_info(text: str | bytes) -> DeviceInfo:
 
 # --------------------------------------------------------------------------- units §3.1/3.3
 
+#: pi / 2**(15 - r) for every resolution shift r = 0..15 (§3.1), looked up per board and cycle.
+_RAD_PER_TICK = tuple(math.pi / float(1 << (15 - r)) for r in range(16))
+
+
 def _check_resolution(resolution: int) -> None:
     if not 0 <= int(resolution) <= 15:
         raise ValueError(f'resolution must be in 0..15, got {resolution}')
@@ -1226,7 +1230,7 @@ def rad_per_tick(resolution: int = 1) -> float:
 
     """
     _check_resolution(resolution)
-    return math.pi / float(1 << (15 - int(resolution)))
+    return _RAD_PER_TICK[int(resolution)]
 
 
 def ticks_to_rad(ticks: int | npt.ArrayLike, resolution: int | npt.ArrayLike = 1
@@ -1242,6 +1246,10 @@ def ticks_to_rad(ticks: int | npt.ArrayLike, resolution: int | npt.ArrayLike = 1
         Resolution shift(s), broadcast against ``ticks`` (e.g. one per sensor).
 
     """
+    # Python scalars first: the driver converts every reading of every cycle this way, and
+    # np.ndim costs more than the conversion itself.
+    if type(resolution) is int and 0 <= resolution <= 15 and type(ticks) in (int, float):
+        return ticks * _RAD_PER_TICK[resolution]
     if np.ndim(ticks) == 0 and np.ndim(resolution) == 0:
         return float(ticks) * rad_per_tick(int(resolution))
     res = np.asarray(resolution, dtype=np.int64)
@@ -1263,8 +1271,9 @@ def rad_to_ticks(angle: float | npt.ArrayLike, resolution: int | npt.ArrayLike =
         Resolution shift(s).
 
     """
-    if np.ndim(angle) == 0 and np.ndim(resolution) == 0:
-        value = float(angle) / rad_per_tick(int(resolution))
+    scalar = type(angle) in (int, float) and type(resolution) is int
+    if scalar or (np.ndim(angle) == 0 and np.ndim(resolution) == 0):
+        value = float(angle) / rad_per_tick(resolution if scalar else int(resolution))
         if not math.isfinite(value):
             raise ValueError(f'angle must be finite, got {angle}')
         ticks = round(value)
@@ -1286,6 +1295,8 @@ def rad_to_ticks(angle: float | npt.ArrayLike, resolution: int | npt.ArrayLike =
 
 def ma_to_amp(milliamps: int | npt.ArrayLike) -> float | npt.NDArray[np.float64]:
     """Convert motor current from mA (wire) to A (§3.3)."""
+    if type(milliamps) is int:
+        return milliamps * 0.001
     if np.ndim(milliamps) == 0:
         return float(milliamps) * 0.001
     return np.asarray(milliamps, dtype=np.float64) * 0.001

@@ -56,6 +56,8 @@ _LEN_SET_INPUTS_ACK = 4 + 2 + 1
 # is unloaded, as LEN it is > 128 (dropped), and as CMD it is unknown (ignored); 130 of them
 # complete any pending packet: 0.65 ms of wire at 2 Mbaud.
 _RESYNC = b'\xff' * 130
+_NAN3 = (math.nan, math.nan, math.nan)
+_NAN2 = (math.nan, math.nan)
 
 
 @dataclasses.dataclass
@@ -268,7 +270,6 @@ class QbmoveBus:
         # Inter-byte gap after which a partial or corrupted reply is given up (it costs a retry,
         # not a whole timeout).  At 2 Mbaud a byte takes 5 us; 2 ms tolerates scheduling noise.
         self._gap = min(self.timeout, 0.002)
-        self._resolution = np.ones((len(ids), 3), dtype=np.int64)
         self._req_meas = [qp.encode_get_measurements(i) for i in ids]
         self._req_curr = [qp.encode_get_currents(i) for i in ids]
         self._req_both = [qp.encode_get_curr_and_meas(i) for i in ids]
@@ -350,13 +351,8 @@ class QbmoveBus:
             self._dirty = False
 
     def _transact(self, board: BoardStatus, request: bytes, command: int, reply_len: int,
-                  attempts: int | None = None, prefix: bytes = b'') -> Frame:
-        """
-        Send ``request`` and return the board's valid reply to ``command``.
-
-        ``prefix`` (unanswered frames such as SET_INPUTS) goes out with the first attempt only,
-        in the same write.
-        """
+                  attempts: int | None = None) -> Frame:
+        """Send ``request`` and return the board's valid reply to ``command``."""
         counters = board.counters
         counters.requests += 1
         attempts = self.attempts if attempts is None else attempts
@@ -365,8 +361,7 @@ class QbmoveBus:
                 if attempt:
                     counters.retries += 1
                 self._flush_if_dirty()
-                self.transport.write(self._resync_prefix() + prefix + request)
-                prefix = b''
+                self.transport.write(self._resync_prefix() + request)
                 timeouts = counters.timeouts
                 frame = self._read_reply(board, command, reply_len)
                 if frame is not None:
@@ -718,7 +713,6 @@ class QbmoveBus:
                     continue
                 self._replied(board)
                 board.resolutions = tuple(int(r) for r in resolutions)  # type: ignore
-                self._resolution[self._index[device_id]] = board.resolutions
                 res = [board.resolutions[0], board.resolutions[0],
                        board.resolutions[1], board.resolutions[1]]
                 board.position_limits = tuple(float(v) for v in
@@ -743,13 +737,16 @@ class QbmoveBus:
 
     def cycle(self, commands: npt.ArrayLike | None = None) -> CycleResult:
         """
-        Set the motor references of every board, then read its positions (and currents).
+        Read every board's positions (and currents), then send its motor references.
 
-        Unanswered SET_INPUTS frames of all boards travel in one write together with the first
-        read request; the reads then go board by board (replies must not collide on the bus,
-        §2 notes).  A board that stopped answering is probed once per reconnect period only.
-        A lost port is reopened at most once per reconnect period; the result then says
-        ``port_open=False``.  Never raises for board or port trouble.
+        The reads go board by board (replies must not collide on the bus, §2 notes).  The
+        unanswered SET_INPUTS frames of all boards then leave in one write that nothing waits
+        for: their wire time (50 us per board at 2 Mbaud) passes while the loop waits for its
+        next slot, instead of delaying the first read request queued behind them.  With
+        ``use_ack`` each board's SET_INPUTS_ACK is a round trip before its read, as before.  A
+        board that stopped answering is probed once per reconnect period only.  A lost port is
+        reopened at most once per reconnect period; the result then says ``port_open=False``.
+        Never raises for board or port trouble.
 
         Parameters
         ----------
@@ -761,15 +758,14 @@ class QbmoveBus:
         with self.lock:
             t0 = self.clock()
             n = len(self.device_ids)
-            pos_ticks = np.zeros((n, 3), dtype=np.int64)
-            cur_ma = np.zeros((n, 2), dtype=np.int64)
-            ok = np.zeros(n, dtype=bool)
-            cur_ok = np.zeros(n, dtype=bool)
+            # Python lists, not arrays: per-element numpy stores cost more than the reads' own
+            # bookkeeping, and every microsecond here delays the next board's request.
+            pos_ticks: list[tuple[int, int, int] | None] = [None] * n
+            cur_ma: list[tuple[int, int] | None] = [None] * n
             if not self.ensure_open():
-                return self._result(t0, pos_ticks, cur_ma, ok, cur_ok, False)
+                return self._result(t0, pos_ticks, cur_ma, False)
             try:
                 rows = self._encode_commands(commands)
-                # Unanswered SET_INPUTS of every board ride in front of the first read request.
                 batch = b''.join(rows) if rows and not self.use_ack else b''
                 for k, device_id in enumerate(self.device_ids):
                     board = self.boards[device_id]
@@ -786,36 +782,28 @@ class QbmoveBus:
                         if self.combined_read:
                             frame = self._transact(board, self._req_both[k],
                                                    qp.Command.GET_CURR_AND_MEAS,
-                                                   _LEN_CURR_AND_MEAS, attempts, batch)
-                            batch = b''
+                                                   _LEN_CURR_AND_MEAS, attempts)
                             c1, c2, p1, p2, p3 = self._decode(board, qp.decode_curr_and_meas,
                                                               frame)
                             pos_ticks[k] = (p1, p2, p3)
                             cur_ma[k] = (c1, c2)
-                            ok[k] = cur_ok[k] = True
                         else:
                             frame = self._transact(board, self._req_meas[k],
                                                    qp.Command.GET_MEASUREMENTS,
-                                                   _LEN_MEASUREMENTS, attempts, batch)
-                            batch = b''
+                                                   _LEN_MEASUREMENTS, attempts)
                             pos_ticks[k] = self._decode(board, qp.decode_measurements, frame)
-                            ok[k] = True
                             if self.read_currents:
                                 frame = self._transact(board, self._req_curr[k],
                                                        qp.Command.GET_CURRENTS,
                                                        _LEN_CURRENTS, attempts)
                                 cur_ma[k] = self._decode(board, qp.decode_currents, frame)
-                                cur_ok[k] = True
                     except (DeviceTimeoutError, ProtocolError):
-                        # The batch went out with the first attempt, answered or not.
-                        batch = b''
                         self._dirty = True
                 if batch:
-                    # No board was polled this cycle: the references still go out.
                     self._write_unanswered(batch)
             except TransportError:
-                return self._result(t0, pos_ticks, cur_ma, ok, cur_ok, False)
-            return self._result(t0, pos_ticks, cur_ma, ok, cur_ok, True)
+                return self._result(t0, pos_ticks, cur_ma, False)
+            return self._result(t0, pos_ticks, cur_ma, True)
 
     def _encode_commands(self, commands: npt.ArrayLike | None) -> list[bytes] | None:
         if commands is None:
@@ -840,15 +828,27 @@ class QbmoveBus:
                                qp.rad_to_ticks(min(max(motor2, low), high), res[1])))
         return rows
 
-    def _result(self, t0: float, pos_ticks: np.ndarray, cur_ma: np.ndarray, ok: np.ndarray,
-                cur_ok: np.ndarray, port_open: bool) -> CycleResult:
-        positions = np.asarray(qp.ticks_to_rad(pos_ticks, self._resolution), dtype=np.float64)
-        positions[~ok] = np.nan
-        currents = np.asarray(qp.ma_to_amp(cur_ma), dtype=np.float64)
-        currents[~cur_ok] = np.nan
+    def _result(self, t0: float, pos_ticks: list[tuple[int, int, int] | None],
+                cur_ma: list[tuple[int, int] | None], port_open: bool) -> CycleResult:
+        to_rad, to_amp = qp.ticks_to_rad, qp.ma_to_amp
+        positions = []
+        currents = []
+        for device_id, ticks, milliamps in zip(self.device_ids, pos_ticks, cur_ma):
+            if ticks is None:
+                positions.append(_NAN3)
+            else:
+                r1, r2, r3 = self.boards[device_id].resolutions
+                positions.append((to_rad(ticks[0], r1), to_rad(ticks[1], r2),
+                                  to_rad(ticks[2], r3)))
+            currents.append(_NAN2 if milliamps is None
+                            else (to_amp(milliamps[0]), to_amp(milliamps[1])))
+        ok = np.fromiter((ticks is not None for ticks in pos_ticks), dtype=bool,
+                         count=len(pos_ticks))
         recovered = tuple(sorted(set(self._recovered)))
         self._recovered.clear()
-        return CycleResult(t0, positions, currents, ok, port_open, recovered, self.clock() - t0)
+        return CycleResult(t0, np.array(positions, dtype=np.float64),
+                           np.array(currents, dtype=np.float64), ok, port_open, recovered,
+                           self.clock() - t0)
 
     def forget_recovered(self) -> None:
         """Drop pending 'answers again' reports (after the first contact at configure)."""
