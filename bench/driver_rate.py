@@ -20,8 +20,14 @@ executor, publishing ``joint_states`` over DDS to a subscriber in another proces
 also sends ``motor_commands`` at 100 Hz.  It prints the node's loop figures and the message rate
 and gaps the subscriber saw.
 
+``--pin CPU`` places the driver's bus thread and the simulator's pty reader on one CPU.  Every
+round trip wakes the simulator and then the driver; on this kind of virtual machine a wake-up
+on another, idle CPU costs about 35 us more (a bare pty echo between two processes: 61 us
+unpinned, 25 us on one CPU), eight times a cycle: a cost of simulating the boards on the host
+that real boards do not have.
+
 Usage: ``.venv/bin/python bench/driver_rate.py [--duration 60] [--rate 500] [--mode both]
-[--in-process] [--node]``
+[--in-process] [--node] [--pin CPU]``
 """
 
 import argparse
@@ -73,12 +79,20 @@ def wire_floor(n_boards, combined):
     return (set_inputs + per_board * n_boards) * BYTE_TIME_2MBAUD
 
 
+def sim_placement(pin):
+    """Return PtyBus keyword arguments for ``--pin``: reader on ``pin``, physics elsewhere."""
+    if pin is None:
+        return {}
+    others = sorted(os.sched_getaffinity(0) - {pin})
+    return {'reader_cpus': (pin,), 'physics_cpus': tuple(others)}
+
+
 class InProcessSim:
     """The simulated boards in this process (threads)."""
 
-    def __init__(self, n_boards, pace):
+    def __init__(self, n_boards, pace, pin=None):
         configs = [BoardConfig(device_id=i, seed=i) for i in range(1, n_boards + 1)]
-        self.sim = PtyBus([configs], pace=pace).start()
+        self.sim = PtyBus([configs], pace=pace, **sim_placement(pin)).start()
         self.path = self.sim.port().path
         self._cpu0 = {}
         self._skipped0 = 0
@@ -97,12 +111,12 @@ class InProcessSim:
         self.sim.stop()
 
 
-def _sim_process(n_boards, pace, conn, switch_interval):
+def _sim_process(n_boards, pace, conn, switch_interval, pin):
     if switch_interval:
         # The pty reader must not wait for the physics thread's GIL time slice (5 ms default).
         sys.setswitchinterval(switch_interval)
     configs = [BoardConfig(device_id=i, seed=i) for i in range(1, n_boards + 1)]
-    with PtyBus([configs], pace=pace) as sim:
+    with PtyBus([configs], pace=pace, **sim_placement(pin)) as sim:
         conn.send(sim.port().path)
         cpu0, skipped0 = {}, 0
         while True:
@@ -121,11 +135,11 @@ def _sim_process(n_boards, pace, conn, switch_interval):
 class ChildProcessSim:
     """The simulated boards in a child process, like boards outside the driver's process."""
 
-    def __init__(self, n_boards, pace, switch_interval=0.0):
+    def __init__(self, n_boards, pace, switch_interval=0.0, pin=None):
         context = multiprocessing.get_context('spawn')
         self._conn, child = context.Pipe()
         self._process = context.Process(target=_sim_process,
-                                        args=(n_boards, pace, child, switch_interval),
+                                        args=(n_boards, pace, child, switch_interval, pin),
                                         daemon=True)
         self._process.start()
         self.path = self._conn.recv()
@@ -166,19 +180,24 @@ def raw_round_trips(transport, requests, reply_lens, samples=1000):
     return medians
 
 
-def run(mode, duration, rate, n_boards, timeout, pace, in_process, switch_interval=0.0):
+def run(mode, duration, rate, n_boards, timeout, pace, in_process, switch_interval=0.0,
+        pin=None):
     combined = mode == 'combined'
     ids = list(range(1, n_boards + 1))
     if in_process:
-        sim = InProcessSim(n_boards, pace)
+        sim = InProcessSim(n_boards, pace, pin)
     else:
-        sim = ChildProcessSim(n_boards, pace, switch_interval)
+        sim = ChildProcessSim(n_boards, pace, switch_interval, pin)
     try:
         bus = QbmoveBus(sim.path, ids, timeout=timeout, combined_read=combined)
         bus.open()
         for device_id in ids:
             if not bus.activate(device_id, True):
                 raise SystemExit(f'board {device_id} did not activate')
+        # The baseline runs where the bus thread will run.
+        placement = os.sched_getaffinity(0)
+        if pin is not None:
+            os.sched_setaffinity(0, {pin})
         if combined:
             raw = raw_round_trips(bus.transport, [qp.encode_get_curr_and_meas(1)], [16])
             raw_floor = n_boards * raw[0]
@@ -186,6 +205,7 @@ def run(mode, duration, rate, n_boards, timeout, pace, in_process, switch_interv
             raw = raw_round_trips(bus.transport, [qp.encode_get_measurements(1),
                                                   qp.encode_get_currents(1)], [12, 10])
             raw_floor = n_boards * (raw[0] + raw[1])
+        os.sched_setaffinity(0, placement)
         # The SET_INPUTS leave after the reads and nothing waits for them: not in this floor.
         durations = []
         oks = []
@@ -194,7 +214,8 @@ def run(mode, duration, rate, n_boards, timeout, pace, in_process, switch_interv
             durations.append(result.duration)
             oks.append(bool(result.ok.all()))
 
-        worker = BusWorker(bus, rate, on_cycle=on_cycle)
+        worker = BusWorker(bus, rate, on_cycle=on_cycle,
+                           cpu_affinity=() if pin is None else (pin,))
         assert worker.set_motors(True) == {}
         # A slow sine on every motor, so SET_INPUTS carries changing references.
         worker.start()
@@ -231,8 +252,11 @@ def run(mode, duration, rate, n_boards, timeout, pace, in_process, switch_interv
     slots = cycles + missed
     lat = np.array(durations) * 1e3
     where = 'same process' if in_process else 'child process'
+    placement = ('threads not pinned' if pin is None else
+                 f'bus thread and sim reader pinned to CPU {pin}, sim physics elsewhere')
     print(f'\n== mode {mode}: {n_boards} boards, target {rate:g} Hz, {elapsed:.1f} s, '
-          f'pace {"2 Mbaud" if pace else "off"}, timeout {timeout * 1e3:g} ms, sim in {where}')
+          f'pace {"2 Mbaud" if pace else "off"}, timeout {timeout * 1e3:g} ms, sim in {where}, '
+          f'{placement}')
     print(f'achieved rate      {slots / elapsed:8.1f} Hz schedule, {cycles / elapsed:.1f} Hz '
           f'completed ({cycles} cycles; a missed slot is skipped, not caught up)')
     print(f'missed cycles      {100.0 * missed / max(slots, 1):8.3f} % ({missed} of {slots} '
@@ -312,7 +336,7 @@ def _subscriber_process(conn, n_boards, domain_id):
     rclpy.shutdown()
 
 
-def run_node(mode, duration, rate, n_boards, timeout, pace):
+def run_node(mode, duration, rate, n_boards, timeout, pace, pin=None):
     """Measure the qbmove_driver node (its executor publishing over DDS) instead of the loop."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -323,7 +347,7 @@ def run_node(mode, duration, rate, n_boards, timeout, pace):
 
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     domain_id = int(os.environ.get('ROS_DOMAIN_ID', '73'))
-    sim = ChildProcessSim(n_boards, pace)
+    sim = ChildProcessSim(n_boards, pace, pin=pin)
     context = multiprocessing.get_context('spawn')
     conn, child = context.Pipe()
     client = context.Process(target=_subscriber_process, args=(child, n_boards, domain_id),
@@ -334,6 +358,8 @@ def run_node(mode, duration, rate, n_boards, timeout, pace):
     executor = SingleThreadedExecutor()         # as the qbmove_driver executable
     params = {'port': sim.path, 'device_ids': list(range(1, n_boards + 1)), 'rate': rate,
               'timeout': timeout, 'combined_read': mode == 'combined'}
+    if pin is not None:
+        params['cpu_affinity'] = [pin]
     node = QbmoveDriverNode(parameter_overrides=[Parameter(k, value=v)
                                                  for k, v in params.items()])
     executor.add_node(node)
@@ -372,7 +398,7 @@ def run_node(mode, duration, rate, n_boards, timeout, pace):
     slots = cycles + missed
     print(f'\n== node qbmove_driver, mode {mode}: {n_boards} boards, rate {rate:g} Hz, '
           f'{elapsed:.1f} s, pace {"2 Mbaud" if pace else "off"}, sim and client in child '
-          'processes')
+          f'processes, {"not pinned" if pin is None else f"cpu_affinity [{pin}]"}')
     print(f'bus loop           {cycles / elapsed:8.1f} Hz completed, '
           f'{100.0 * missed / max(slots, 1):.3f} % of {slots} slots missed')
     print(f'joint_states seen  {arrivals.size / elapsed:8.1f} Hz by the subscriber '
@@ -408,14 +434,21 @@ def main():
                         help='sys.setswitchinterval of the simulator process [s] (0: default)')
     parser.add_argument('--node', action='store_true',
                         help='measure the qbmove_driver node over DDS instead of the bare loop')
+    parser.add_argument('--pin', type=int, default=None, metavar='CPU',
+                        help="pin the driver's bus thread and the simulator's pty reader to CPU "
+                             '(the physics thread to the others): the simulated boards then cost '
+                             'no cross-CPU wake-ups, as real boards cost none')
     args = parser.parse_args()
+    if args.pin is not None and args.pin not in os.sched_getaffinity(0):
+        parser.error(f'--pin {args.pin}: allowed CPUs are {sorted(os.sched_getaffinity(0))}')
     modes = ('separate', 'combined') if args.mode == 'both' else (args.mode,)
     for mode in modes:
         if args.node:
-            run_node(mode, args.duration, args.rate, args.boards, args.timeout, not args.no_pace)
+            run_node(mode, args.duration, args.rate, args.boards, args.timeout, not args.no_pace,
+                     args.pin)
             continue
         run(mode, args.duration, args.rate, args.boards, args.timeout, not args.no_pace,
-            args.in_process, args.sim_switch_interval)
+            args.in_process, args.sim_switch_interval, args.pin)
 
 
 if __name__ == '__main__':

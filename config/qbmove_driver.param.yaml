@@ -29,4 +29,5 @@ qbmove_driver:
     use_ack: false             # CMD_SET_INPUTS_ACK, firmware >= 6.2 only
     reconnect_period: 0.5      # [s] between reopen attempts / probes of a silent board
     diagnostics_period: 1.0    # [s]
+    # cpu_affinity: [1]        # pin the bus thread to these CPUs; default not pinned
     autostart: false

@@ -177,6 +177,7 @@ def test_out_of_range_parameter_is_refused_at_construction(ros):
     ({'watchdog': 0.02}, 'watchdog must be 0 (off) or at least 3 cycle periods'),
     ({'port': '/nonexistent/ttyUSB9'}, "cannot open port '/nonexistent/ttyUSB9'"),
     ({'device_ids': [5, 6]}, 'no board answers'),
+    ({'cpu_affinity': [4096]}, 'cpu_affinity lists CPU(s) [4096] this process may not run on'),
 ])
 def test_bad_parameters_are_refused_at_configure(ros, sim, capfd, extra, message):
     node = ros.driver(**base_params(sim, **extra))

@@ -236,3 +236,21 @@ def test_two_ports_and_clean_shutdown():
 def test_duplicate_ids_on_one_port_are_refused():
     with pytest.raises(ValueError):
         PtyBus([boards(1, 1)])
+
+
+def test_reader_and_physics_threads_are_pinned_where_asked():
+    allowed = sorted(os.sched_getaffinity(0))
+    reader_cpu, physics_cpu = allowed[0], allowed[-1]
+    with PtyBus([boards(1), boards(2)], reader_cpus=[reader_cpu],
+                physics_cpus=[physics_cpu]) as bus:
+        def placement():
+            threads = {t.name: t.native_id for t in threading.enumerate()}
+            readers = [os.sched_getaffinity(tid) for name, tid in threads.items()
+                       if name.startswith('pty-')]
+            return readers, os.sched_getaffinity(threads['qbmove-physics'])
+        # Each thread pins itself as it starts.
+        assert wait_for(lambda: placement() == ([{reader_cpu}] * 2, {physics_cpu}))
+        assert wait_for(lambda: bus.cycles > 0)     # the pinned physics thread steps
+    assert os.sched_getaffinity(0) == set(allowed)
+    with pytest.raises(ValueError, match='may not run on'):
+        PtyBus([boards(3)], reader_cpus=[4096])

@@ -383,6 +383,34 @@ def test_the_worker_thread_waits_with_1_us_of_timer_slack(sim):
     assert set(slack) == {1000}
 
 
+def test_the_worker_thread_alone_is_pinned_to_its_cpu_affinity(sim):
+    cpu = max(os.sched_getaffinity(0))
+    before = os.sched_getaffinity(0)
+    seen = []
+    bus = make_bus(sim.port(), [1])
+    worker = BusWorker(bus, rate=200.0, cpu_affinity=[cpu],
+                       on_cycle=lambda _: seen.append(os.sched_getaffinity(0)))
+    worker.start()
+    try:
+        assert wait_for(lambda: len(seen) >= 3)
+    finally:
+        worker.stop()
+        bus.close()
+    assert all(cpus == {cpu} for cpus in seen)
+    assert os.sched_getaffinity(0) == before
+
+
+def test_a_cpu_the_process_may_not_use_is_refused(sim):
+    bus = make_bus(sim.port(), [1])
+    try:
+        with pytest.raises(ValueError, match=r'CPU\(s\) \[4096\].*allowed: \['):
+            BusWorker(bus, rate=100.0, cpu_affinity=[0, 4096])
+        with pytest.raises(ValueError, match='ints'):
+            BusWorker(bus, rate=100.0, cpu_affinity=[0.5])
+    finally:
+        bus.close()
+
+
 def test_a_swallowing_receiver_is_resynchronised_after_one_timeout(sim):
     # A request whose LEN byte was corrupted to 100 makes every board on the bus swallow the
     # next 100 bytes (RECEIVE / UNLOAD, §1.6): without resynchronisation the next 16 pings

@@ -12,6 +12,8 @@ import math
 import re
 from typing import Sequence
 
+from vsa_ros.io.thread_timing import check_cpu_affinity
+
 __all__ = [
     'DEFAULT_MOTOR_LIMIT', 'DriverConfig', 'default_joint_names', 'MAX_WATCHDOG',
 ]
@@ -82,6 +84,8 @@ class DriverConfig:
         answering.
     diagnostics_period : float
         Seconds between ``/diagnostics`` messages.
+    cpu_affinity : tuple of int
+        CPUs the bus thread is pinned to; empty: not pinned.
 
     """
 
@@ -100,6 +104,7 @@ class DriverConfig:
     use_ack: bool = False
     reconnect_period: float = 0.5
     diagnostics_period: float = 1.0
+    cpu_affinity: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         if not isinstance(self.port, str) or not self.port.strip():
@@ -156,6 +161,7 @@ class DriverConfig:
                              f'got {self.watchdog}')
         _check_range('reconnect_period', self.reconnect_period, 0.01, 60.0)
         _check_range('diagnostics_period', self.diagnostics_period, 0.05, 60.0)
+        object.__setattr__(self, 'cpu_affinity', check_cpu_affinity(self.cpu_affinity))
 
     @property
     def attempts(self) -> int:

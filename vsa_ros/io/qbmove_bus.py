@@ -30,7 +30,7 @@ import numpy.typing as npt
 from vsa_ros.core import qbmove_protocol as qp
 from vsa_ros.core.qbmove_protocol import DeviceTimeoutError, Frame, ProtocolError
 from vsa_ros.io.serial_transport import SerialTransport, TransportError
-from vsa_ros.io.thread_timing import reduce_timer_slack
+from vsa_ros.io.thread_timing import check_cpu_affinity, pin_current_thread, reduce_timer_slack
 
 __all__ = [
     'ACTIVATION_LIMIT', 'BoardCounters', 'BoardStatus', 'BusWorker', 'CycleResult', 'MotorFailure',
@@ -891,14 +891,19 @@ class BusWorker:
     on_event : callable, optional
         Called in the worker thread with (level, text) for things worth logging
         ('info', 'warn', 'error').
+    cpu_affinity : sequence of int
+        CPUs the worker thread is pinned to (empty: wherever the kernel puts it).  Raises
+        ValueError for a CPU this process may not use.
 
     """
 
     def __init__(self, bus: QbmoveBus, rate: float,
                  on_cycle: Callable[[CycleResult], None] | None = None,
-                 on_event: Callable[[str, str], None] | None = None) -> None:
+                 on_event: Callable[[str, str], None] | None = None,
+                 cpu_affinity: Sequence[int] = ()) -> None:
         if not rate > 0:
             raise ValueError(f'rate must be positive, got {rate}')
+        self.cpu_affinity = check_cpu_affinity(cpu_affinity)
         self.bus = bus
         self.period = 1.0 / float(rate)
         self.on_cycle = on_cycle
@@ -1051,6 +1056,7 @@ class BusWorker:
 
     def _run(self) -> None:
         reduce_timer_slack()         # each cycle starts on a timed wait
+        pin_current_thread(self.cpu_affinity)
         bus = self.bus
         clock = bus.clock
         period = self.period

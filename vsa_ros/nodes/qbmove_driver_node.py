@@ -124,6 +124,9 @@ _PARAMETERS = {
     'diagnostics_period': (1.0, ParameterDescriptor(
         description='Seconds between /diagnostics messages.',
         floating_point_range=_float_range(0.05, 60.0), read_only=True)),
+    'cpu_affinity': (Parameter.Type.INTEGER_ARRAY, ParameterDescriptor(
+        description='CPUs to pin the bus thread to (e.g. [3], an isolated core). Unset or '
+                    'empty: not pinned.', read_only=True)),
     'autostart': (False, ParameterDescriptor(
         description='Configure and activate at start without a lifecycle manager, retrying '
                     'configure every reconnect_period until the port and a board answer.',
@@ -185,7 +188,8 @@ class QbmoveDriverNode(LifecycleNode):
             power_on_activate=values['power_on_activate'],
             watchdog=float(values['watchdog']), use_ack=values['use_ack'],
             reconnect_period=float(values['reconnect_period']),
-            diagnostics_period=float(values['diagnostics_period']))
+            diagnostics_period=float(values['diagnostics_period']),
+            cpu_affinity=tuple(values['cpu_affinity'] or ()))
 
     # -------------------------------------------------------------------- lifecycle
 
@@ -245,7 +249,8 @@ class QbmoveDriverNode(LifecycleNode):
         self._msg = None
         self._create_entities(config)
         self.worker = BusWorker(bus, config.rate, on_cycle=self._on_cycle,
-                                on_event=self._on_worker_event)
+                                on_event=self._on_worker_event,
+                                cpu_affinity=config.cpu_affinity)
         self.worker.start()
         self.get_logger().info(f'configured: {len(config.device_ids)} boards on '
                                f'{config.port} at {config.rate:g} Hz')

@@ -51,7 +51,7 @@ import time
 import tty
 from typing import Iterable, Sequence
 
-from vsa_ros.io.thread_timing import reduce_timer_slack
+from vsa_ros.io.thread_timing import check_cpu_affinity, pin_current_thread, reduce_timer_slack
 from vsa_ros.sim.qbmove_board import BoardConfig, CYCLE_TIME, QbmoveBoard
 
 __all__ = ['BYTE_TIME_2MBAUD', 'FaultConfig', 'PortStats', 'PtyBus', 'PtyPort']
@@ -169,7 +169,7 @@ class PtyPort:
     """
 
     def __init__(self, boards: Sequence[QbmoveBoard], path: str, pace: bool,
-                 faults: FaultConfig) -> None:
+                 faults: FaultConfig, cpus: tuple[int, ...] = ()) -> None:
         ids = [b.device_id for b in boards]
         if len(set(ids)) != len(ids):
             raise ValueError(f'boards on one port must have distinct IDs, got {ids}')
@@ -177,6 +177,7 @@ class PtyPort:
         self.path = path
         self.pace = pace
         self.faults = faults
+        self._cpus = cpus
         self.stats = PortStats()
         #: The last exception raised while serving bytes or stepping (None if none).
         self.last_error: BaseException | None = None
@@ -307,6 +308,7 @@ class PtyPort:
 
     def _run(self) -> None:
         reduce_timer_slack()     # pacing at 5 us per byte
+        pin_current_thread(self._cpus)
         while not self._stop.is_set():
             if self._unplug_requested.is_set():
                 with self.lock:
@@ -471,6 +473,10 @@ class PtyBus:
         Template for every port's faults (each port gets its own copy).
     max_catchup : int
         Most 1 ms cycles run per physics wake-up when behind (beyond: skipped, counted).
+    reader_cpus, physics_cpus : sequence of int
+        CPUs to pin the port reader threads and the physics thread to (empty: not pinned).
+        A reader on the same CPU as the host's bus thread saves a cross-CPU wake-up per
+        request and per reply (``bench/driver_rate.py --pin``).
 
     Examples
     --------
@@ -481,9 +487,12 @@ class PtyBus:
 
     def __init__(self, ports: Iterable[Sequence[BoardConfig | QbmoveBoard]] = (),
                  link_dir: str | None = None, pace: bool = False,
-                 faults: FaultConfig | None = None, max_catchup: int = 100) -> None:
+                 faults: FaultConfig | None = None, max_catchup: int = 100,
+                 reader_cpus: Sequence[int] = (), physics_cpus: Sequence[int] = ()) -> None:
         if max_catchup < 1:
             raise ValueError(f'max_catchup must be >= 1, got {max_catchup}')
+        self._reader_cpus = check_cpu_affinity(reader_cpus)
+        self._physics_cpus = check_cpu_affinity(physics_cpus)
         self._own_dir = link_dir is None
         self.link_dir = tempfile.mkdtemp(prefix='vsa_qbmove_') if link_dir is None else link_dir
         os.makedirs(self.link_dir, exist_ok=True)
@@ -534,7 +543,8 @@ class PtyBus:
         if faults is None:
             faults = dataclasses.replace(self._fault_template,
                                          seed=self._fault_template.seed + index)
-        port = PtyPort(made, path, self.pace if pace is None else pace, faults)
+        port = PtyPort(made, path, self.pace if pace is None else pace, faults,
+                       self._reader_cpus)
         with self._ports_lock:
             self.ports.append(port)
         if self._running:
@@ -588,6 +598,7 @@ class PtyBus:
         self.stop()
 
     def _physics_loop(self) -> None:
+        pin_current_thread(self._physics_cpus)
         t0 = time.perf_counter()
         done = 0
         while not self._stop.is_set():
