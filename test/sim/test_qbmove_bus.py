@@ -18,6 +18,7 @@ import pytest
 
 from vsa_test_support import wait_for
 
+from vsa_ros.core import qbmove_protocol as qp
 from vsa_ros.core.qbmove_protocol import DeviceTimeoutError
 from vsa_ros.io.qbmove_bus import BusWorker, QbmoveBus
 from vsa_ros.io.serial_transport import SerialTransport, TransportError
@@ -246,6 +247,25 @@ def test_default_cycle_reads_positions_and_currents_as_two_requests(sim):
         assert result.ok.all() and np.all(np.isfinite(result.currents))
     finally:
         bus.close()
+
+
+def test_the_references_leave_after_every_read_in_one_write(sim4):
+    # Nothing waits for SET_INPUTS (no reply), so its wire time must not delay the reads.
+    port = sim4.port()
+    bus = make_bus(port, [1, 2, 3, 4], combined_read=True)
+    writes = []
+    write = bus.transport.write
+    bus.transport.write = lambda data: (writes.append(bytes(data)), write(data))[1]
+    commands = np.array([[0.1, -0.1], [0.2, 0.0], [0.0, 0.3], [-0.2, 0.1]])
+    try:
+        result = bus.cycle(commands)
+    finally:
+        bus.close()
+    assert result.ok.all()
+    assert writes[:4] == [qp.encode_get_curr_and_meas(i) for i in (1, 2, 3, 4)]
+    ticks = qp.rad_to_ticks(commands, 1)
+    assert writes[4:] == [b''.join(qp.encode_set_inputs(i, int(a), int(b))
+                                  for i, (a, b) in zip((1, 2, 3, 4), ticks))]
 
 
 def test_one_percent_byte_corruption_is_survived_and_counted(sim4):
