@@ -264,8 +264,9 @@ def test_the_references_leave_after_every_read_in_one_write(sim4):
     assert result.ok.all()
     assert writes[:4] == [qp.encode_get_curr_and_meas(i) for i in (1, 2, 3, 4)]
     ticks = qp.rad_to_ticks(commands, 1)
-    assert writes[4:] == [b''.join(qp.encode_set_inputs(i, int(a), int(b))
-                                  for i, (a, b) in zip((1, 2, 3, 4), ticks))]
+    batch = b''.join(qp.encode_set_inputs(i, int(a), int(b))
+                     for i, (a, b) in zip((1, 2, 3, 4), ticks))
+    assert writes[4:] == [batch]
 
 
 def test_one_percent_byte_corruption_is_survived_and_counted(sim4):
