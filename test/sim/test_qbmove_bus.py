@@ -386,20 +386,26 @@ def test_worker_holds_position_on_activation_and_reactivates_after_replug(sim):
         bus.close()
 
 
+def seen_by_the_worker_thread(sim, probe, **worker_kwargs):
+    """Return what ``probe()`` gave inside the worker thread over its first cycles."""
+    seen = []
+    bus = make_bus(sim.port(), [1])
+    worker = BusWorker(bus, rate=200.0, on_cycle=lambda _: seen.append(probe()),
+                       **worker_kwargs)
+    worker.start()
+    try:
+        assert wait_for(lambda: len(seen) >= 3)
+    finally:
+        worker.stop()
+        bus.close()
+    return seen
+
+
 def test_the_worker_thread_waits_with_1_us_of_timer_slack(sim):
     # Linux's default of 50 us per timed wait would delay every 2 ms cycle's start.
     pr_get_timerslack = 30
     libc = ctypes.CDLL(None)
-    slack = []
-    bus = make_bus(sim.port(), [1])
-    worker = BusWorker(bus, rate=200.0, on_cycle=lambda _: slack.append(libc.prctl(
-        pr_get_timerslack, 0, 0, 0, 0)))
-    worker.start()
-    try:
-        assert wait_for(lambda: len(slack) >= 3)
-    finally:
-        worker.stop()
-        bus.close()
+    slack = seen_by_the_worker_thread(sim, lambda: libc.prctl(pr_get_timerslack, 0, 0, 0, 0))
     assert libc.prctl(pr_get_timerslack, 0, 0, 0, 0) == 50_000      # this thread: untouched
     assert set(slack) == {1000}
 
@@ -407,16 +413,7 @@ def test_the_worker_thread_waits_with_1_us_of_timer_slack(sim):
 def test_the_worker_thread_alone_is_pinned_to_its_cpu_affinity(sim):
     cpu = max(os.sched_getaffinity(0))
     before = os.sched_getaffinity(0)
-    seen = []
-    bus = make_bus(sim.port(), [1])
-    worker = BusWorker(bus, rate=200.0, cpu_affinity=[cpu],
-                       on_cycle=lambda _: seen.append(os.sched_getaffinity(0)))
-    worker.start()
-    try:
-        assert wait_for(lambda: len(seen) >= 3)
-    finally:
-        worker.stop()
-        bus.close()
+    seen = seen_by_the_worker_thread(sim, lambda: os.sched_getaffinity(0), cpu_affinity=[cpu])
     assert all(cpus == {cpu} for cpus in seen)
     assert os.sched_getaffinity(0) == before
 
