@@ -35,6 +35,24 @@ def test_gate_opens_after_window_plus_min_duration_at_rest():
     assert all(opened[opened.index(True):])
 
 
+@pytest.mark.parametrize('origin_ns', [0, 100_000_000_000, 1_797_706_653_353_260_544])
+@pytest.mark.parametrize('jitter_ns', [0, 3_000_000])
+def test_gate_opens_on_stamps_at_any_epoch_periodic_or_jittered(origin_ns, jitter_ns):
+    # Stamps as a rosbag2 or the driver gives them: integer nanoseconds, 10 ms apart, turned
+    # into float seconds. At epoch scale (1.8e9 s) a float's quantum is 2.4e-7 s, so a window of
+    # ten periods can measure a little under 0.1 s.
+    rng = np.random.default_rng(3)
+    offsets = np.arange(60) * 10_000_000 + rng.integers(-jitter_ns, jitter_ns + 1, 60)
+    times = [(origin_ns + int(offset)) * 1e-9 for offset in offsets]
+    gate = QuasiStaticGate(GateConfig(min_duration=0.1, velocity_window=0.1))
+    opened = [gate.update(t, 0.1, 0.3, -0.1) for t in times]
+    # Open after about window + min_duration (0.2 s) and stay open while at rest.
+    assert True in opened
+    first = opened.index(True)
+    assert 18 <= first <= 24
+    assert all(opened[first:])
+
+
 def test_gate_closes_on_motion_of_any_signal_and_reopens_later():
     config = GateConfig(max_shaft_speed=0.05, max_motor_speed=0.05, min_duration=0.1,
                         velocity_window=0.1)

@@ -87,8 +87,12 @@ from vsa_ros.core.stiffness_observer import StiffnessObserver
 
 FloatArray = npt.NDArray[np.float64]
 
-# Sample times are often sums of a float period; a nanosecond of slack keeps 0.1 + 0.2 >= 0.3.
-_TIME_EPS = 1e-9
+# Slack of the gate's time comparisons [s]. Sample times are often sums of a float period
+# (0.1 + 0.2 < 0.3), and a ROS stamp as float seconds at epoch scale (1.7e9 s) is quantised to
+# 2.4e-7 s, so ten 10 ms periods can measure 0.09999976 s: a nanosecond of slack rejected such
+# windows and the gate never opened on a real recording. One microsecond is above that
+# quantum and far below any sample period.
+_TIME_EPS = 1e-6
 
 #: LWPR settings of the residual model (see the module docstring for their reasoning).
 DEFAULT_LWPR_PARAMS: dict[str, Any] = {
@@ -173,6 +177,7 @@ class QuasiStaticGate:
             raise TypeError(f'config must be GateConfig, got {type(config).__name__}')
         self._history: deque[tuple[float, FloatArray]] = deque()
         self._quiet_since: float | None = None
+        self._origin: float | None = None
         #: Last estimated speeds (shaft, motor 1, motor 2) [rad/s], NaN before a full window.
         self.speeds = np.full(3, np.nan)
 
@@ -180,6 +185,7 @@ class QuasiStaticGate:
         """Forget the history (after a gap, a time jump or a bad sample)."""
         self._history.clear()
         self._quiet_since = None
+        self._origin = None
         self.speeds = np.full(3, np.nan)
 
     def update(self, t: float, shaft: float, motor1: float, motor2: float) -> bool:
@@ -201,8 +207,13 @@ class QuasiStaticGate:
         if not (math.isfinite(t) and np.all(np.isfinite(values))):
             self.reset()
             return False
-        if self._history and t <= self._history[-1][0]:
+        if self._history and t - self._origin <= self._history[-1][0]:
             self.reset()
+        if self._origin is None:
+            self._origin = t
+        # Times relative to the first sample since a reset: the difference of two nearby floats
+        # is exact (Sterbenz), so windows are measured on the stamps' own values.
+        t -= self._origin
         self._history.append((t, values))
         window = self.config.velocity_window
         # Keep the newest sample at least one window old as the reference of the difference.
