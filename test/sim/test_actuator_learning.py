@@ -15,7 +15,7 @@ import math
 import numpy as np
 import pytest
 
-from vsa_ros.core.joint_learner import JointLearner, save_joint
+from vsa_ros.core.joint_learner import JointLearner, load_observer_state, save_joint
 from vsa_ros.core.lwpr import LWPR
 from vsa_ros.io.bags import BagWriter, make_typestore
 from vsa_ros.sim.actuator_rig import ActuatorRig
@@ -107,7 +107,10 @@ def test_bag_replay_relearn_recovers_after_a_spring_changes(trained, tmp_path):
         for row, data in zip(rows, serialized(rows)):
             writer.write('/joint_states', int(row[0] * 1e9), data)
     assert relearn.main([str(bag), '--model', str(model), '--quiet']) == 0
+    # What the controller does at start: load the model and the observer tables beside it.
     rig.joint.learner.replace_model(LWPR.load(model))
+    assert load_observer_state(model, rig.joint.observer)
+    rig.joint.refresh_prior()
     relearned = rig.track(rig.joint.learner).stiffness_rms
     print(f'\nbag replay: stiffness RMS before {before:.3f}, after the change {changed:.3f}, '
           f'after vsa_relearn {relearned:.3f} N*m/rad')

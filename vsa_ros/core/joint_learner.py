@@ -11,35 +11,37 @@ The motor references are
 
     (q1, q2) = inverse_prior(x, S) + r(x, S)
 
-with ``inverse_prior`` the analytic inverse of the static model (eq. 4-5, ``QbmoveModel``; nominal
-symmetric springs unless configured) and ``r`` an LWPR model with inputs (x [rad], S [N*m/rad])
-and outputs the motor residuals (r1, r2) [rad]. Before any data LWPR predicts zero, so the
-controller starts as the static feed-forward controller; every quasi-static sample teaches LWPR
-the measured inverse map, since its target is the measured motors minus the prior at the
-measured (x, S). The prior takes the strongly non-linear part (the arccosh of eq. 5) so LWPR only
-has to learn what asymmetry, friction and wear change, which is small and smooth; this needs far
-fewer receptive fields than learning (q1, q2) from scratch, and the fit degrades gracefully to the
-static model where no data was seen.
+with ``inverse_prior`` the analytic inverse of a static model (eq. 4-5, ``QbmoveModel``) and ``r``
+an LWPR model with inputs (x [rad], S [N*m/rad]) and outputs the motor residuals (r1, r2) [rad].
+The prior starts as the nominal symmetric springs (or the configured ones); once the stiffness
+observer has identified the joint's two springs, ``ObservedJoint`` makes them the prior. Every
+quasi-static sample teaches LWPR the measured inverse map, since its target is the measured
+motors minus the prior at the measured (x, S). The prior takes the strongly non-linear part (the
+arccosh of eq. 5) and, once identified, the asymmetry of the springs, so LWPR only learns what
+the spring model cannot explain (shaft friction, the model's own error), which is small and
+smooth. A worn spring changes the feed-forward as soon as the observer has re-identified it (its
+bins forget within a few samples each), without waiting for LWPR to forget. Before any data, and
+where no receptive field supports a query (``support_cutoff``), LWPR contributes nothing and the
+prior alone is commanded.
 
 Default LWPR settings (``DEFAULT_LWPR_PARAMS``) for these units:
 
 - ``norm_in = (1.0, 2.0)``: positions in rad, stiffness in units of 2 N*m/rad, so one normalised
   unit is 57 deg or 2 N*m/rad; the training patterns (method.md: mean -90..90 deg, difference
   up to 70 deg, S 0.3..10 N*m/rad) span about 3 x 5 normalised units.
-- ``init_D = 4 I`` (normalised): a receptive field's standard width 1/sqrt(4) = 0.5 unit, i.e.
-  about 0.5 rad in position and 1 N*m/rad in stiffness; ``w_gen = 0.2`` adds a field where no
-  existing one is activated above 0.2. A few dozen fields cover the training range. Wider and
-  narrower fields (init_D 16, 50) and a learning rate of 100 tracked worse on synthetic data of a
-  15 % asymmetric actuator (test/core/test_joint_learner.py).
-- ``norm_out = (0.05, 0.05)`` rad: the expected size of the residuals (a 15 % stiffer spring
-  moves the motors by a few hundredths of a radian).
-- ``init_lambda = final_lambda = 0.98``: a short memory (about 50 updates per field) so the
-  model follows a spring that changes (the issue's Fig. 6: one spring 30 % softer) within two or
-  three passes of the training patterns on the simulated board
-  (test/sim/test_actuator_learning.py); 0.99 needed four passes and 0.998 did not recover in
-  four. To keep a long hold from flooding the fields around one point with copies of one sample
-  (and forgetting their slopes), at most ``max_samples_per_rest`` samples of one rest period
-  are learned.
+- ``init_D = 4 I`` (normalised), not adapted (``update_D = False``): a receptive field's
+  standard width 1/sqrt(4) = 0.5 unit, i.e. about 0.5 rad in position and 1 N*m/rad in
+  stiffness; ``w_gen = 0.2`` adds a field where no existing one is activated above 0.2. About
+  ten fields per output cover the training range. With distance-metric updates the fields of
+  the training data's few stiffness levels shrank and the fit between them worsened.
+- ``norm_out = (0.05, 0.05)`` rad: the expected size of the residuals.
+- ``init_lambda = final_lambda = 0.999``: a long memory (about 1000 updates per field). Rest
+  samples come in bursts of up to ``max_samples_per_rest`` copies of one point; with the
+  earlier 0.98 (about 50 updates) two or three rests erased what a field had learnt elsewhere,
+  and on the arm's slowly settling joints the fit after a training run was worse than the
+  static model (position error 40 against 10 mrad, measured on the rig with the arm's link
+  inertia). Following wear is the observer's job (see above), so the residual need not forget
+  quickly.
 
 Quasi-static gate
 -----------------
@@ -102,11 +104,11 @@ DEFAULT_LWPR_PARAMS: dict[str, Any] = {
     'init_alpha': np.full((2, 2), 20.0),
     'w_gen': 0.2,
     'diag_only': True,
-    'update_D': True,
+    'update_D': False,
     'meta': False,
-    'init_lambda': 0.98,
+    'init_lambda': 0.999,
     'tau_lambda': 0.99,
-    'final_lambda': 0.98,
+    'final_lambda': 0.999,
     'penalty': 1e-4,
 }
 
@@ -302,6 +304,8 @@ class LearnerStats:
     quasi_static: int = 0
     learned: int = 0
     rejected: dict[str, int] = field(default_factory=dict)
+    #: Residual models restarted because the springs they were learnt against changed.
+    restarts: int = 0
 
 
 class JointLearner:
@@ -326,6 +330,13 @@ class JointLearner:
     max_samples_per_rest : int
         Samples learned per rest period at most (the gate open without interruption); 0 for no
         limit. 20 is one training-pattern hold at the driver's 100 Hz.
+    support_cutoff : float
+        Receptive fields activated at most this much at a query do not contribute to its
+        residual (LWPR's predict cutoff), in [0, 1). LWPR's prediction is a normalised mean, so
+        far from any data the nearest field's linear model extrapolates at full weight: with
+        the reference's 0.001 a query two field widths beyond the data got residuals of
+        0.1-0.5 rad. At 0.1 (about two widths from a centre) the prior alone is commanded
+        where nothing was learned.
 
     """
 
@@ -333,7 +344,8 @@ class JointLearner:
                  gate: GateConfig | None = None,
                  lwpr_params: Mapping[str, Any] | None = None,
                  stiffness_bounds: tuple[float, float] = (0.05, 50.0),
-                 branch_tolerance: float = 0.02, max_samples_per_rest: int = 20) -> None:
+                 branch_tolerance: float = 0.02, max_samples_per_rest: int = 20,
+                 support_cutoff: float = 0.1) -> None:
         self.prior = QbmoveModel() if prior is None else prior
         if not isinstance(self.prior, QbmoveModel):
             raise TypeError(f'prior must be QbmoveModel, got {type(prior).__name__}')
@@ -358,6 +370,9 @@ class JointLearner:
             raise ValueError(f'max_samples_per_rest must be an int >= 0, got '
                              f'{max_samples_per_rest!r}')
         self.max_samples_per_rest = int(max_samples_per_rest)
+        self.support_cutoff = _positive(support_cutoff, 'support_cutoff', allow_zero=True)
+        if self.support_cutoff >= 1.0:
+            raise ValueError(f'support_cutoff must be in [0, 1), got {support_cutoff!r}')
         self._rest_learned = 0
         self.learning_enabled = True
         self.stats = LearnerStats()
@@ -373,6 +388,28 @@ class JointLearner:
     def num_rfs(self) -> int:
         """Receptive fields of the residual model, summed over both outputs."""
         return int(np.sum(self.model.num_rfs))
+
+    def set_prior(self, prior: QbmoveModel) -> None:
+        """
+        Use another static model as the prior (e.g. the springs the observer identified).
+
+        Parameters
+        ----------
+        prior : QbmoveModel
+            Its inverse gives the motors before the residual; its motor limits and max preset
+            bound the commands.
+
+        """
+        if not isinstance(prior, QbmoveModel):
+            raise TypeError(f'prior must be QbmoveModel, got {type(prior).__name__}')
+        self.prior = prior
+
+    def restart_model(self) -> None:
+        """Replace the residual model by an empty one with the same settings."""
+        # init_M is derived from init_D by the constructor.
+        params = {k: v for k, v in self.model.params.items() if k != 'init_M'}
+        self.model = LWPR(2, 2, **params)
+        self.stats.restarts += 1
 
     def replace_model(self, model: LWPR) -> None:
         """
@@ -411,7 +448,8 @@ class JointLearner:
         prior = self.prior.inverse(position, stiffness)
         x = float(prior.position)
         s = float(prior.stiffness)
-        residual = np.asarray(self.model.predict(np.array([x, s])), dtype=np.float64)
+        residual = np.asarray(self.model.predict(np.array([x, s]), cutoff=self.support_cutoff),
+                              dtype=np.float64)
         residual_valid = bool(np.all(np.isfinite(residual)))
         if not residual_valid:
             # A degenerate receptive field must never send a NaN to the motors: the static
@@ -598,11 +636,25 @@ class ObservedJoint:
         the nominal prior's, which would teach the model the static model back).
     model_refresh_period : float
         Seconds between reads of the observer's identified springs, >= 0.
+    follow_observer : bool
+        Once the observer has identified both springs, make them the learner's prior (its
+        static inverse, eq. 4-5 with the identified asymmetric springs), so that LWPR learns only
+        what the spring model cannot explain (friction, model error) and a worn spring changes
+        the feed-forward as soon as the observer has re-identified it; the configured prior
+        is used until then.
+    spring_change : float
+        Drift test: when either identified spring's stiffness (at deflections 0.2, 0.4, 0.6
+        rad) has moved by more than this fraction from the springs the residual was learnt
+        against, the residual restarts empty (0 switches it off). A residual holds the old
+        springs' errors and, with its long memory, kept a worn joint's position error at 1.7
+        times its level before the change for three passes (rig, 30 % softer spring); the
+        observer's own scatter between refits is about 1 %.
 
     """
 
     def __init__(self, learner: JointLearner, observer: StiffnessObserver,
-                 require_identified: bool = True, model_refresh_period: float = 0.5) -> None:
+                 require_identified: bool = True, model_refresh_period: float = 0.5,
+                 follow_observer: bool = True, spring_change: float = 0.05) -> None:
         if not isinstance(learner, JointLearner):
             raise TypeError(f'learner must be JointLearner, got {type(learner).__name__}')
         if not isinstance(observer, StiffnessObserver):
@@ -610,12 +662,38 @@ class ObservedJoint:
         self.learner = learner
         self.observer = observer
         self.require_identified = bool(require_identified)
+        self.follow_observer = bool(follow_observer)
+        self.spring_change = _positive(spring_change, 'spring_change', allow_zero=True)
+        self._learnt_against: QbmoveModel | None = None
+        self._learnt_model: LWPR | None = None
+        self._base_prior = learner.prior
         self.model_refresh_period = _positive(model_refresh_period, 'model_refresh_period',
                                               allow_zero=True)
         self._springs: QbmoveModel | None = None
         self._identified = False
         self._refreshed_at = -math.inf
         self._last_t = -math.inf
+        # An observer restored from a file commands with its springs from the start.
+        self.refresh_prior()
+
+    def refresh_prior(self) -> None:
+        """Make the observer's identified springs the learner's prior now (follow_observer)."""
+        if not self.follow_observer:
+            return
+        springs, identified = self.observer.model()
+        self.learner.set_prior(springs if identified else self._base_prior)
+        if not identified:
+            return
+        if self._learnt_against is None or self._learnt_model is not self.learner.model:
+            # A new or replaced model (e.g. reloaded after vsa_relearn) was learnt against the
+            # springs identified now.
+            self._learnt_against = springs
+            self._learnt_model = self.learner.model
+        elif self.spring_change and _spring_change(self._learnt_against, springs) > \
+                self.spring_change:
+            self.learner.restart_model()
+            self._learnt_against = springs
+            self._learnt_model = self.learner.model
 
     def observed_stiffness(self, t: float, shaft: float, motor1: float,
                            motor2: float) -> tuple[float, bool]:
@@ -634,6 +712,7 @@ class ObservedJoint:
                 t < self._refreshed_at:
             self._springs, self._identified = self.observer.model()
             self._refreshed_at = t
+            self.refresh_prior()
         return float(self._springs.stiffness(shaft, motor1, motor2)), self._identified
 
     def step(self, t: float, motor1: float, motor2: float, shaft: float, current1: float,
@@ -675,6 +754,17 @@ class ObservedJoint:
             result = self.learner.observe(t, shaft, motor1, motor2, stiffness,
                                           quasi_static=quasi_static)
         return JointStep(stiffness, identified, quasi_static, result)
+
+
+def _spring_change(old: QbmoveModel, new: QbmoveModel) -> float:
+    """Return the largest relative change of either spring's stiffness at 0.2-0.6 rad."""
+    deflections = np.array([0.2, 0.4, 0.6])
+    change = 0.0
+    for before, after in ((old.spring1, new.spring1), (old.spring2, new.spring2)):
+        ratio = np.asarray(after.stiffness(deflections)) / np.asarray(
+            before.stiffness(deflections))
+        change = max(change, float(np.max(np.abs(ratio - 1.0))))
+    return change
 
 
 def observer_state_path(model_path: str | os.PathLike[str]) -> str:

@@ -139,6 +139,14 @@ class StiffnessObserverConfig:
         Accepted samples between automatic refits (call fit() to refit at once).
     balance_buffer : int
         Number of recent unloaded (d_1, d_2) pairs kept for the torque-ratio estimate.
+    stale_after : int
+        A bin not updated for this many accepted samples is stale; at each fit, stale bins that
+        disagree with a fit of the fresh bins alone are emptied (0: never).
+    stale_tolerance : float
+        How far off the fresh fit a stale bin's mean current may be, in residual scales of
+        that fit (times the square root of the bin's weight).
+    stale_current_floor : float
+        Smallest residual scale of that test [A] (about the noise of one bin mean).
 
     """
 
@@ -158,6 +166,9 @@ class StiffnessObserverConfig:
     forgetting_radius: float = 0.1
     refit_every: int = 200
     balance_buffer: int = 2000
+    stale_after: int = 1000
+    stale_tolerance: float = 4.0
+    stale_current_floor: float = 0.002
 
     def __post_init__(self) -> None:
         for name in ('torque_constant', 'torque_constant_ratio', 'deflection_range', 'bin_width',
@@ -168,6 +179,11 @@ class StiffnessObserverConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise ValueError(f'{name} must be an int >= 1, got {value!r}')
+        if isinstance(self.stale_after, bool) or not isinstance(
+                self.stale_after, (int, np.integer)) or self.stale_after < 0:
+            raise ValueError(f'stale_after must be an int >= 0, got {self.stale_after!r}')
+        for name in ('stale_tolerance', 'stale_current_floor'):
+            object.__setattr__(self, name, _positive(getattr(self, name), name))
         low, high = (_positive(v, 'exponent_range') for v in self.exponent_range)
         if not low < high:
             raise ValueError(f'exponent_range must be (low, high) with low < high, got '
@@ -281,6 +297,8 @@ class StiffnessObserver:
         self._weight = np.zeros(shape)
         self._mean_deflection = np.zeros(shape)
         self._mean_current = np.zeros(shape)
+        # n_samples_ when each bin last took a sample (fading by a neighbour does not count).
+        self._updated = np.zeros(shape)
         self._last: tuple[float, FloatArray] | None = None
         self._velocity = np.zeros(3)
         self._anchor = np.full(2, np.nan)
@@ -362,6 +380,7 @@ class StiffnessObserver:
             self._mean_deflection[key] += (deflection[spring]
                                            - self._mean_deflection[key]) / weight
             self._mean_current[key] += (currents[spring] - self._mean_current[key]) / weight
+            self._updated[key] = self.n_samples_
         if unloaded:
             self._pairs.append((float(deflection[0]), float(deflection[1])))
         self.n_samples_ += 1
@@ -378,11 +397,41 @@ class StiffnessObserver:
         mask = self._weight[spring] > _EMPTY
         if np.count_nonzero(mask) < 3:
             return None
+        stale = mask & (self.n_samples_ - self._updated[spring] > cfg.stale_after)
+        if cfg.stale_after and np.any(stale):
+            self._drop_disagreeing(spring, mask & ~stale, stale)
+            mask = self._weight[spring] > _EMPTY
+        fitted = self._fit_bins(spring, mask)
+        if fitted is None:
+            return None
+        theta, exponent, cost = fitted
+        weight = self._weight[spring][mask]
+        deflection = self._mean_deflection[spring][mask]
+        populated = deflection
+        span = (float(np.min(populated)), float(np.max(populated)))
+        n_bins = int(np.count_nonzero(np.any(self._weight[spring] > _EMPTY, axis=0)))
+        identified = (span[1] - span[0] >= cfg.min_deflection_span and n_bins >= cfg.min_bins
+                      and abs(theta[0]) > 0.0)
+        return SpringFit(current_scale=float(theta[0]), exponent=exponent,
+                         friction=float(theta[1]), offset=float(theta[2]),
+                         residual_rms=float(math.sqrt(cost / np.sum(weight))),
+                         n_bins=n_bins, deflection_span=span, identified=bool(identified))
+
+    def _design(self, spring: int, mask: npt.NDArray[np.bool_]
+                ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         weight = self._weight[spring][mask]
         deflection = self._mean_deflection[spring][mask]
         current = self._mean_current[spring][mask]
         direction = np.broadcast_to(np.arange(_DIRECTIONS)[:, None] - 1.0,
                                     self._weight[spring].shape)[mask]
+        return weight, deflection, current, direction
+
+    def _fit_bins(self, spring: int, mask: npt.NDArray[np.bool_]
+                  ) -> tuple[FloatArray, float, float] | None:
+        """Fit i = c sinh(a d) + f s + b to the bins in mask: (theta (c, f, b), a, cost)."""
+        if np.count_nonzero(mask) < 3:
+            return None
+        weight, deflection, current, direction = self._design(spring, mask)
         sqrt_w = np.sqrt(weight)
 
         def solve(exponents: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -401,7 +450,7 @@ class StiffnessObserver:
             residual = target[None, :] - np.einsum('abi,ai->ab', design, theta)
             return theta, np.sum(residual ** 2, axis=1)
 
-        low, high = cfg.exponent_range
+        low, high = self.config.exponent_range
         grid = np.geomspace(low, high, 64)
         _, costs = solve(grid)
         best = int(np.argmin(costs))
@@ -410,15 +459,35 @@ class StiffnessObserver:
                                   method='bounded', options={'xatol': 1e-5})
         exponent = float(refined.x) if refined.fun <= costs[best] else float(grid[best])
         theta, cost = solve(np.array([exponent]))
-        populated = deflection
-        span = (float(np.min(populated)), float(np.max(populated)))
-        n_bins = int(np.count_nonzero(np.any(self._weight[spring] > _EMPTY, axis=0)))
-        identified = (span[1] - span[0] >= cfg.min_deflection_span and n_bins >= cfg.min_bins
-                      and abs(theta[0, 0]) > 0.0)
-        return SpringFit(current_scale=float(theta[0, 0]), exponent=exponent,
-                         friction=float(theta[0, 1]), offset=float(theta[0, 2]),
-                         residual_rms=float(math.sqrt(cost[0] / np.sum(weight))),
-                         n_bins=n_bins, deflection_span=span, identified=bool(identified))
+        return theta[0], exponent, float(cost[0])
+
+    def _drop_disagreeing(self, spring: int, fresh: npt.NDArray[np.bool_],
+                          stale: npt.NDArray[np.bool_]) -> None:
+        # Forget old bins only where new data contradict them: fit the fresh bins alone and,
+        # if they span enough of the curve to be trusted, empty every stale bin whose mean
+        # current lies more than stale_tolerance residual scales off that fit (a worn spring
+        # leaves its old curve in the bins the patterns rarely reach; bins that still agree
+        # keep supporting the fit).
+        cfg = self.config
+        if np.count_nonzero(np.any(fresh, axis=0)) < cfg.min_bins:
+            return
+        weight, deflection, _, _ = self._design(spring, fresh)
+        if np.ptp(deflection) < cfg.min_deflection_span:
+            return
+        fitted = self._fit_bins(spring, fresh)
+        if fitted is None:
+            return
+        theta, exponent, cost = fitted
+        # The scale of a bin mean's scatter, floored so a near-perfect fit does not make
+        # every old bin look wrong.
+        scale = max(math.sqrt(cost / np.sum(weight)), cfg.stale_current_floor)
+        w, d, i, s = self._design(spring, stale)
+        predicted = theta[0] * np.sinh(exponent * d) + theta[1] * s + theta[2]
+        off = np.abs(i - predicted) * np.sqrt(w) > cfg.stale_tolerance * scale
+        if np.any(off):
+            index = np.flatnonzero(stale.ravel())[off]
+            table = self._weight[spring].reshape(-1)
+            table[index] = 0.0
 
     def _fit_ratio(self, fits: tuple[SpringFit, SpringFit]) -> None:
         if not self.config.estimate_torque_ratio or len(self._pairs) < self.config.min_bins:
@@ -462,7 +531,8 @@ class StiffnessObserver:
         """
         pairs = np.asarray(self._pairs, dtype=np.float64).reshape(-1, 2)
         return {'weight': self._weight.copy(), 'mean_deflection': self._mean_deflection.copy(),
-                'mean_current': self._mean_current.copy(), 'pairs': pairs,
+                'mean_current': self._mean_current.copy(), 'updated': self._updated.copy(),
+                'pairs': pairs,
                 'torque_constant_ratio': np.array(self._ratio),
                 'n_samples': np.array(float(self.n_samples_))}
 
@@ -499,6 +569,13 @@ class StiffnessObserver:
         self._pairs.extend((float(a), float(b)) for a, b in pairs)
         self._ratio = ratio
         self.n_samples_ = int(float(np.asarray(state.get('n_samples', 0.0))))
+        updated = np.array(state.get('updated', np.full(shape, float(self.n_samples_))),
+                           dtype=np.float64)
+        if updated.shape != shape or not np.all(np.isfinite(updated)):
+            raise ValueError(f"state['updated'] must be finite with shape {shape}, got "
+                             f'{updated.shape}')
+        # Tables saved before bins were stamped count as fresh when loaded.
+        self._updated = updated
         self.fit()
 
     # -- output ----------------------------------------------------------------------------------

@@ -15,7 +15,9 @@ d = q1 - q2 (twice the preset, qbmove-protocol.md §3.4), this module interprets
   zero co-contraction. A negative d co-contracts the springs as much as a positive one (eq. 5 is
   even in the preset) but loads each spring on the other side of its curve.
 
-Every reference is held for a step duration so the board settles (quasi-static samples). The
+Every reference is held for a step duration so the board settles (quasi-static samples), or, on
+hardware whose settling time is not known beforehand, until :class:`RestPacer` sees every joint
+at rest for long enough. The
 largest |q| is 125 deg (pattern 1, d = 70), inside the activation limit of 142.8 deg and the
 software limits of 164.8 deg (qbmove-protocol.md §3.2, §2); custom settings that leave the limits
 are refused.
@@ -30,6 +32,8 @@ from typing import Sequence
 
 import numpy as np
 import numpy.typing as npt
+
+from vsa_ros.core.joint_learner import GateConfig, QuasiStaticGate
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -242,3 +246,119 @@ def training_sequence(step_duration: float = 0.5, patterns: Sequence[int] = PATT
     return TrainingSequence(times=times, q1=references[:, 0].copy(), q2=references[:, 1].copy(),
                             pattern=np.concatenate(numbers), step_duration=float(step_duration),
                             settle_time=float(settle_fraction * step_duration))
+
+
+class RestPacer:
+    """
+    Hold each training step until every joint has rested long enough, or a time limit passed.
+
+    A fixed hold suits one bare actuator, whose shaft settles in a few tenths of a second. On an
+    arm, each joint carries its link's inertia on a lightly damped spring (the simulated arm:
+    0.01 kg*m^2, 0.05 N*m*s/rad, a ring-down time constant 2 J / b = 0.4 s), so a 10 deg step
+    rings for about a second, and a fixed 0.45 s hold gave the quasi-static gate no sample in a
+    whole training run. The pacer watches the measured states with the learner's own gate
+    (`QuasiStaticGate`, the same thresholds) and ends the step once each joint has been
+    quasi-static for ``rest_duration``, so every step yields rest samples and no time is
+    wasted on steps that settle early.
+
+    Parameters
+    ----------
+    n_joints : int
+        Number of joints, >= 1.
+    gate : GateConfig, optional
+        The gate's thresholds (the controller's, so that rest means what the learner accepts).
+    rest_duration : float
+        Time each joint must have been quasi-static in the step [s], >= 0.
+    min_hold : float
+        Shortest hold of a step [s], >= 0 (covers the latency before the motion shows).
+    max_hold : float
+        Longest hold [s], > min_hold: a joint that never rests (e.g. creeping in stiction)
+        does not stall training.
+
+    """
+
+    def __init__(self, n_joints: int, gate: GateConfig | None = None,
+                 rest_duration: float = 0.2, min_hold: float = 0.25,
+                 max_hold: float = 3.0) -> None:
+        if isinstance(n_joints, bool) or not isinstance(n_joints, (int, np.integer)) or \
+                n_joints < 1:
+            raise ValueError(f'n_joints must be an int >= 1, got {n_joints!r}')
+        for name, value in (('rest_duration', rest_duration), ('min_hold', min_hold)):
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f'{name} must be finite and >= 0, got {value!r}')
+        if not (math.isfinite(max_hold) and max_hold > min_hold):
+            raise ValueError(f'max_hold must be finite and > min_hold ({min_hold}), got '
+                             f'{max_hold!r}')
+        self.gates = [QuasiStaticGate(gate) for _ in range(int(n_joints))]
+        self.rest_duration = float(rest_duration)
+        self.min_hold = float(min_hold)
+        self.max_hold = float(max_hold)
+        self._start: float | None = None
+        self._rest_since: list[float | None] = [None] * int(n_joints)
+        self._last_t = -math.inf
+        #: Steps ended by rest and by the time limit.
+        self.rested_steps = 0
+        self.timed_out_steps = 0
+
+    def start_step(self) -> None:
+        """Begin a new step: its hold is timed from the next sample on."""
+        self._start = None
+        self._rest_since = [None] * len(self.gates)
+        for gate in self.gates:
+            # The motion the new reference causes must be seen before rest counts again.
+            gate.reset()
+
+    def update(self, t: float, shafts: npt.ArrayLike, motors1: npt.ArrayLike,
+               motors2: npt.ArrayLike) -> bool:
+        """
+        Add one measured sample of every joint; return whether the step may end.
+
+        Parameters
+        ----------
+        t : float
+            Sample time [s].
+        shafts, motors1, motors2 : array_like, shape (n_joints,)
+            Measured shaft and motor positions [rad] (NaN for a joint not measured: it does
+            not count as resting).
+
+        """
+        shafts, motors1, motors2 = (np.asarray(v, dtype=np.float64).reshape(-1)
+                                    for v in (shafts, motors1, motors2))
+        n = len(self.gates)
+        if not shafts.size == motors1.size == motors2.size == n:
+            raise ValueError(f'shafts, motors1, motors2 must have {n} values each')
+        t = float(t)
+        if not math.isfinite(t):
+            return False
+        if self._start is None:
+            self._start = t
+        for i, gate in enumerate(self.gates):
+            if gate.update(t, shafts[i], motors1[i], motors2[i]):
+                if self._rest_since[i] is None:
+                    self._rest_since[i] = t
+            else:
+                self._rest_since[i] = None
+        self._last_t = t
+        return self.done()
+
+    def done(self) -> bool:
+        """Return whether the current step may end (rested, or held for max_hold)."""
+        if self._start is None:
+            return False
+        held = self._last_t - self._start
+        if held < self.min_hold:
+            return False
+        rested = all(since is not None and self._last_t - since >= self.rest_duration - 1e-6
+                     for since in self._rest_since)
+        return rested or held >= self.max_hold
+
+    def end_step(self) -> bool:
+        """Count the step that ends now; return whether it ended at rest."""
+        rested = self._start is not None and all(
+            since is not None and self._last_t - since >= self.rest_duration - 1e-6
+            for since in self._rest_since)
+        if rested:
+            self.rested_steps += 1
+        else:
+            self.timed_out_steps += 1
+        return rested

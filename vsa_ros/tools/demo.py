@@ -798,7 +798,11 @@ class Settings:
     startup_timeout: float = 30.0
     service_timeout: float = 15.0
     training_step_deg: float = 10.0
-    training_step_duration: float = 0.45
+    # Each step ends once every joint rested training_rest_duration (the gate's samples), after
+    # at least training_min_hold and at most training_max_hold (RestPacer).
+    training_rest_duration: float = 0.25
+    training_min_hold: float = 0.25
+    training_max_hold: float = 2.5
     training_patterns: tuple[int, ...] = (1, 2, 3, 4, 5)
     settle_timeout: float = 12.0
     settle_window: float = 1.0
@@ -809,7 +813,10 @@ class Settings:
     @classmethod
     def make(cls, quick: bool, seed: int) -> Settings:
         if quick:
-            return cls(quick=True, seed=seed, perturb_duration=8.0)
+            # Less training (30 deg steps, patterns 1 and 2: 42 steps, about a minute), enough
+            # for the observer to identify the springs and the models to learn.
+            return cls(quick=True, seed=seed, perturb_duration=8.0, training_step_deg=30.0,
+                       training_patterns=(1, 2))
         return cls(quick=False, seed=seed)
 
 
@@ -844,6 +851,8 @@ class Pipeline:
         self.notes: list[str] = []
         self.step_times: dict[str, float] = {}
         self.trained = False
+        self.training_steps: dict[str, int] = {}
+        self.learned: dict[str, dict[str, Any]] = {}
         self.sim_info: dict[str, Any] = {}
 
     # -- helpers ---------------------------------------------------------------------------
@@ -1177,26 +1186,43 @@ class Pipeline:
         The patterns are motor references; they go to the controller as joint references
         (shaft position, stiffness) through the static model (eq. 4-5), so the controller's
         motor commands follow the pattern and it learns from the measured, quasi-static states.
-        Returns the number of steps played.
+        Each step is held until every joint has rested (`RestPacer`, the controller's gate on
+        the measured joint_states) or ``training_max_hold`` passed: the arm's links ring for
+        about a second after a step. Returns the number of steps played.
 
         """
+        from sensor_msgs.msg import JointState
         from tqdm import tqdm
         from vsa_interfaces.msg import JointReferences
 
         from vsa_ros.core.qbmove_model import QbmoveModel
-        from vsa_ros.core.training_patterns import training_sequence
+        from vsa_ros.core.training_patterns import RestPacer, training_sequence
+        from vsa_ros.nodes.conversions import joint_measurements_from_joint_state
 
         s = self.settings
-        sequence = training_sequence(step_duration=s.training_step_duration,
+        sequence = training_sequence(step_duration=s.training_max_hold,
                                      patterns=s.training_patterns, step_deg=s.training_step_deg)
         model = QbmoveModel()
         q1, q2 = sequence.q1, sequence.q2
         positions = 0.5 * (q1 + q2)
         stiffnesses = np.asarray(model.stiffness(positions, np.maximum(q1, q2),
                                                  np.minimum(q1, q2)), dtype=float)
+        pacer = RestPacer(len(JOINT_NAMES), rest_duration=s.training_rest_duration,
+                          min_hold=s.training_min_hold, max_hold=s.training_max_hold)
+        condition = threading.Condition()
+
+        def on_joint_states(message: Any) -> None:
+            rows = joint_measurements_from_joint_state(message, JOINT_NAMES)
+            stamp = message.header.stamp
+            with condition:
+                if pacer.update(stamp.sec + stamp.nanosec * 1e-9, rows[:, 2], rows[:, 0],
+                                rows[:, 1]):
+                    condition.notify_all()
+
+        self.client.subscribe(JointState, 'joint_states', on_joint_states, depth=50)
         publisher = self.client.publisher(JointReferences, 'joint_references')
-        start = time.monotonic()
-        with tqdm(total=len(sequence), desc='training (patterns 1-5)', unit='step',
+        patterns = ', '.join(map(str, s.training_patterns))
+        with tqdm(total=len(sequence), desc=f'training (patterns {patterns})', unit='step',
                   file=sys.stdout, dynamic_ncols=False, ncols=90) as bar:
             for index in range(len(sequence)):
                 self.supervisor.check_alive('training')
@@ -1205,11 +1231,39 @@ class Pipeline:
                 message.name = list(JOINT_NAMES)
                 message.position = [float(positions[index])] * len(JOINT_NAMES)
                 message.stiffness = [float(stiffnesses[index])] * len(JOINT_NAMES)
+                with condition:
+                    pacer.start_step()
                 publisher.publish(message)
-                wake = start + (index + 1) * s.training_step_duration
-                time.sleep(max(0.0, wake - time.monotonic()))
+                with condition:
+                    # Wall-clock fallback in case joint_states stop: a little over max_hold.
+                    condition.wait_for(pacer.done, timeout=s.training_max_hold + 1.0)
+                    pacer.end_step()
                 bar.update(1)
+        self.training_steps = {'rested': pacer.rested_steps,
+                               'timed_out': pacer.timed_out_steps}
+        say(f'training: {pacer.rested_steps} steps ended at rest, {pacer.timed_out_steps} '
+            f'after {s.training_max_hold:g} s')
         return len(sequence)
+
+    def report_models(self) -> dict[str, dict[str, Any]]:
+        """Print and return what each joint's saved model learned (samples, RFs per output)."""
+        from vsa_ros.core.lwpr import LWPR
+
+        learned: dict[str, dict[str, Any]] = {}
+        for name, path in zip(JOINT_NAMES, self.model_files()):
+            model = LWPR.load(path)
+            observer = path.with_name(path.name + '.observer.npz')
+            observer_samples = 0
+            if observer.is_file():
+                with np.load(observer, allow_pickle=False) as data:
+                    observer_samples = int(float(data['n_samples']))
+            learned[name] = {'samples': int(model.n_data),
+                             'receptive_fields': [int(n) for n in model.num_rfs],
+                             'observer_samples': observer_samples}
+            say(f'model of {name}: learned from {int(model.n_data)} samples, receptive fields '
+                f'{[int(n) for n in model.num_rfs]} per output, observer '
+                f'{observer_samples} quasi-static samples')
+        return learned
 
     def save_model(self) -> None:
         from std_srvs.srv import Trigger
@@ -1237,6 +1291,7 @@ class Pipeline:
             self._timed('training', self.train)
             self.save_model()
             self.trained = True
+        self.learned = self.report_models()
         self.set_learning(False)
         if before_cases is not None:
             # The perturbation cases need the CPU: the estimator drops samples that arrive late.
@@ -1508,6 +1563,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         summary['steps'] = pipeline.step_times
         summary['notes'] = pipeline.notes
         summary['trained'] = pipeline.trained
+        summary['learned'] = pipeline.learned
+        summary['training_steps'] = pipeline.training_steps
     if exit_code == EXIT_OK:
         print()
         print(format_table(cases))

@@ -238,6 +238,7 @@ def relearn(bag: str, model_path: str, output: str | None = None, joint: str | N
             observer.update(t, motor1, motor2, shaft, current1, current2,
                             quasi_static=bool(quasi[i]))
             last_t = t
+    observer.fit()  # with every sample of the bag, not the last periodic refit
     springs, identified = observer.model()
     if require_identified and not identified:
         raise RelearnError(f'the observer could not identify the springs of {joint} from this '
@@ -268,6 +269,9 @@ def relearn(bag: str, model_path: str, output: str | None = None, joint: str | N
 
     error_before, train_before = errors()
     rfs_before = learner.num_rfs
+    # As ObservedJoint online: the springs identified now are the prior from here on, and a
+    # residual learnt against springs that changed restarts (the drift test).
+    path.refresh_prior()
     learner.learning_enabled = True
     used = 0
     order = np.flatnonzero(train)
