@@ -270,3 +270,76 @@ def test_observed_joint_learns_only_once_the_observer_identified_the_springs():
         float(actuator.stiffness(x, last_q1, last_q2)), rel=0.03)
     bad = joint.step(t + 0.01, math.nan, 0.0, 0.0, 0.0, 0.0)
     assert not bad.result.learned and bad.result.reason == 'non-finite measurement'
+
+
+def _observed_actuator_run(joint, actuator, references, t=0.0, hold=15):
+    """Hold each reference, feeding the actuator's static state and currents to the joint."""
+    for q1, q2 in references:
+        x = float(actuator.equilibrium(q1, q2))
+        tau1, tau2 = (float(v) for v in actuator.spring_torques(x, q1, q2))
+        for _ in range(hold):
+            t += 0.01
+            joint.step(t, q1, q2, x, 1.5 * tau1, 1.5 * tau2)
+    return t
+
+
+def test_identified_springs_become_the_prior_and_a_spring_change_restarts_the_residual():
+    actuator = asymmetric_actuator()
+    references = np.vstack([training_pattern(n) for n in (1, 2, 3, 4, 5)])
+    nominal = QbmoveModel()
+    joint = ObservedJoint(JointLearner(prior=nominal,
+                                       gate=GateConfig(min_duration=0.05, velocity_window=0.05)),
+                          StiffnessObserver(StiffnessObserverConfig(torque_constant=1 / 1.5)),
+                          model_refresh_period=0.0)
+    t = _observed_actuator_run(joint, actuator, references)
+    prior = joint.learner.prior
+    assert prior is not nominal
+    # The prior is the actuator's springs as identified (spring 2 is 15 % stiffer here).
+    for deflection in (0.2, 0.5):
+        assert float(prior.spring1.stiffness(-deflection)) == pytest.approx(
+            float(actuator.spring1.stiffness(-deflection)), rel=0.03)
+        assert float(prior.spring2.stiffness(deflection)) == pytest.approx(
+            float(actuator.spring2.stiffness(deflection)), rel=0.03)
+    # Its inverse reaches what is asked on the real actuator: position and stiffness.
+    command = joint.learner.predict(0.3, 4.0)
+    x = float(actuator.equilibrium(command.motor1, command.motor2))
+    assert x == pytest.approx(0.3, abs=0.01)
+    assert float(actuator.stiffness(x, command.motor1, command.motor2)) == pytest.approx(
+        4.0, rel=0.05)
+    learned = joint.learner.model
+    assert learned.n_data > 0 and joint.learner.stats.restarts == 0
+    # Spring 2 wears by 30 %: once re-identified, the residual learnt against the old springs
+    # restarts (and relearns from the new data).
+    worn = QbmoveModel(actuator.spring1, SpringParameters(k=0.7 * actuator.spring2.k,
+                                                          a=actuator.spring2.a))
+    _observed_actuator_run(joint, worn, references, t=t)
+    assert joint.learner.stats.restarts >= 1
+    assert joint.learner.model is not learned
+    assert float(joint.learner.prior.spring2.stiffness(0.4)) == pytest.approx(
+        float(worn.spring2.stiffness(0.4)), rel=0.03)
+    # follow_observer off: the configured prior stays.
+    fixed = ObservedJoint(JointLearner(prior=nominal), StiffnessObserver(
+        StiffnessObserverConfig(torque_constant=1 / 1.5)), follow_observer=False)
+    _observed_actuator_run(fixed, actuator, references[::4])
+    assert fixed.learner.prior is nominal
+
+
+def test_no_residual_is_extrapolated_where_no_receptive_field_supports_the_query():
+    learner = JointLearner()
+    # Learn a residual that grows with position, at positions 0.0-0.3 rad only.
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        x, s = rng.uniform(0.0, 0.3), rng.uniform(3.0, 4.0)
+        prior = learner.prior.inverse(x, s)
+        learner.learn(x, s, float(prior.q1) + 0.1 * x, float(prior.q2) + 0.1 * x)
+    near = learner.predict(0.15, 3.5)
+    far = learner.predict(-1.5, 3.5)
+    assert near.motor1 - near.prior1 == pytest.approx(0.015, abs=0.005)
+    # Far from the data the prior alone is commanded...
+    assert (far.motor1, far.motor2) == (far.prior1, far.prior2)
+    # ...where LWPR's own cutoff extrapolates the nearest field's linear model.
+    learner.support_cutoff = 0.001
+    extrapolated = learner.predict(-1.5, 3.5)
+    assert abs(extrapolated.motor1 - extrapolated.prior1) > 0.02
+    with pytest.raises(ValueError, match='support_cutoff'):
+        JointLearner(support_cutoff=1.0)

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from vsa_ros.core.training_patterns import training_pattern, training_sequence
+from vsa_ros.core.training_patterns import RestPacer, training_pattern, training_sequence
 
 DEG = math.pi / 180.0
 
@@ -101,3 +101,54 @@ def test_sequence_validation():
         training_sequence(patterns=[])
     subset = training_sequence(patterns=[3])
     assert len(subset) == 37 and np.all(subset.pattern == 3)
+
+
+# -- pacing a step on the measured states -------------------------------------------------------
+
+def _ringing(t, start, amplitude, decay=0.4, omega=20.0):
+    # A joint's shaft ringing down after a step at `start` (the arm's link on its spring).
+    age = np.maximum(t - start, 0.0)
+    return amplitude * np.exp(-age / decay) * np.cos(omega * age)
+
+
+def test_rest_pacer_ends_a_step_once_every_joint_rested_for_rest_duration():
+    pacer = RestPacer(2, rest_duration=0.2, min_hold=0.25, max_hold=5.0)
+    pacer.start_step()
+    ended = None
+    for t in np.arange(0.0, 5.0, 0.01):
+        # Joint 0 settles quickly, joint 1 rings for about two seconds.
+        shafts = [_ringing(t, 0.0, 0.02, decay=0.05), _ringing(t, 0.0, 0.15, decay=0.4)]
+        if pacer.update(t, shafts, [0.3, 0.3], [-0.3, -0.3]):
+            ended = t
+            break
+    assert ended is not None
+    # Joint 1's speed (about 20 * 0.15 * exp(-t / 0.4) rad/s) falls under the gate's 0.05 rad/s
+    # near t = 1.6 s; then window, min_duration and rest_duration (0.1 + 0.1 + 0.2 s) follow.
+    assert 1.6 < ended < 2.6
+    assert pacer.end_step() is True and pacer.rested_steps == 1
+
+
+def test_rest_pacer_gives_up_after_max_hold_and_waits_at_least_min_hold():
+    pacer = RestPacer(1, rest_duration=0.2, min_hold=0.5, max_hold=1.0)
+    pacer.start_step()
+    done = [pacer.update(t, [0.1 * t], [0.1 * t], [0.1 * t]) for t in np.arange(0.0, 1.2, 0.01)]
+    assert done.index(True) == 100  # a joint that never rests: 1.0 s
+    assert pacer.end_step() is False and pacer.timed_out_steps == 1
+    # At rest from the start the step still lasts min_hold (the motion may not show yet).
+    pacer.start_step()
+    done = [pacer.update(t, [0.0], [0.0], [0.0]) for t in np.arange(0.0, 1.0, 0.01)]
+    assert done.index(True) == 50
+    # A joint that is not measured (NaN) does not count as resting.
+    pacer.start_step()
+    assert not any(pacer.update(t, [math.nan], [0.0], [0.0]) for t in np.arange(0.0, 0.99, 0.01))
+
+
+def test_rest_pacer_refuses_bad_settings():
+    with pytest.raises(ValueError, match='n_joints'):
+        RestPacer(0)
+    with pytest.raises(ValueError, match='max_hold'):
+        RestPacer(1, min_hold=1.0, max_hold=0.5)
+    with pytest.raises(ValueError, match='rest_duration'):
+        RestPacer(1, rest_duration=math.nan)
+    with pytest.raises(ValueError, match='3 values'):
+        RestPacer(3).update(0.0, [0.0], [0.0], [0.0])

@@ -10,20 +10,17 @@ its real springs), which the learner never sees.
 """
 
 import copy
-import math
 
 import numpy as np
 import pytest
 
 from vsa_ros.core.joint_learner import JointLearner, load_observer_state, save_joint
 from vsa_ros.core.lwpr import LWPR
-from vsa_ros.io.bags import BagWriter, make_typestore
-from vsa_ros.sim.actuator_rig import ActuatorRig
+from vsa_ros.sim.actuator_rig import ActuatorRig, write_samples_bag
 from vsa_ros.tools import relearn
 
 #: Patterns 1-5 with 10 deg steps held 0.4 s (68 s per pass) to keep the test short.
 PATTERNS = {'step_duration': 0.4, 'step_deg': 10.0}
-JS = 'sensor_msgs/msg/JointState'
 
 
 @pytest.fixture(scope='module')
@@ -47,8 +44,11 @@ def test_fig5_learned_feed_forward_beats_the_static_model_on_an_asymmetric_board
     print(f'\nFig. 5: position RMS static {position_static * 1e3:.2f} mrad, learned '
           f'{position_learned * 1e3:.2f} mrad; stiffness RMS static {stiffness_static:.3f}, '
           f'learned {stiffness_learned:.3f} N*m/rad')
-    assert position_learned <= 1.2 * position_static
-    assert stiffness_learned <= 0.5 * stiffness_static
+    # Issue 17: better than the static model in both, and as good as knowing the true springs.
+    true_inverse = rig.track(rig.true_spring_learner()).position_rms
+    assert position_learned <= 0.9 * position_static
+    assert position_learned <= 1.05 * true_inverse
+    assert stiffness_learned <= 0.2 * stiffness_static
     # The 15 % stiffer spring is what the static model misses (eq. 5 with nominal springs).
     assert stiffness_static > 0.2
 
@@ -56,38 +56,28 @@ def test_fig5_learned_feed_forward_beats_the_static_model_on_an_asymmetric_board
 @pytest.mark.slow
 def test_fig6_incremental_learning_recovers_after_a_spring_changes(trained):
     rig = copy.deepcopy(trained)
-    before = rig.track(rig.joint.learner).stiffness_rms
+    before = copy.deepcopy(rig).track(rig.joint.learner)
     rig.change_spring(1, 0.7)  # 30 % softer spring 2
-    changed = rig.track(rig.joint.learner).stiffness_rms
+    changed = copy.deepcopy(rig).track(rig.joint.learner)
     after = []
-    for _ in range(4):
+    for _ in range(2):
         rig.train(**PATTERNS)
-        after.append(rig.track(rig.joint.learner).stiffness_rms)
-        if after[-1] <= 1.2 * before:
-            break
-    print(f'\nFig. 6: stiffness RMS before {before:.3f}, after the change {changed:.3f}, after '
-          f'each learning pass {[round(e, 3) for e in after]} N*m/rad')
-    assert changed > 2.0 * before
-    assert after[-1] <= 1.2 * before
-    assert len(after) <= 4
-
-
-def serialized(rows):
-    store = make_typestore([JS])
-    types = store.types
-    payloads = []
-    for t, q1, q2, x, i1, i2 in rows:
-        sec = int(math.floor(t))
-        msg = types[JS](
-            header=types['std_msgs/msg/Header'](
-                stamp=types['builtin_interfaces/msg/Time'](
-                    sec=sec, nanosec=min(int(round((t - sec) * 1e9)), 999999999)),
-                frame_id=''),
-            name=['j1_motor1', 'j1_motor2', 'j1_shaft'],
-            position=np.array([q1, q2, x]), velocity=np.array([], dtype=np.float64),
-            effort=np.array([i1, i2, np.nan]))
-        payloads.append(bytes(store.serialize_cdr(msg, JS)))
-    return payloads
+        after.append(copy.deepcopy(rig).track(rig.joint.learner))
+    print(f'\nFig. 6: position / stiffness RMS before {before.position_rms * 1e3:.2f} mrad '
+          f'{before.stiffness_rms:.3f}, after the change {changed.position_rms * 1e3:.2f} mrad '
+          f'{changed.stiffness_rms:.3f}, after each learning pass '
+          f'{[(round(r.position_rms * 1e3, 2), round(r.stiffness_rms, 3)) for r in after]}')
+    assert changed.stiffness_rms > 2.0 * before.stiffness_rms
+    # Back within 1.2 x in position and stiffness after at most two passes.
+    assert any(r.position_rms <= 1.2 * before.position_rms
+               and r.stiffness_rms <= 1.2 * before.stiffness_rms for r in after)
+    # The observer's identified spring 2 within 2 % of the worn one (0.05-0.6 rad).
+    model, identified = rig.joint.observer.model()
+    true = rig.board.params.springs[1]
+    deflection = np.linspace(0.05, 0.6, 12)
+    bias = np.mean(model.spring2.stiffness(deflection)
+                   / (true.k * true.a * np.cosh(true.a * deflection))) - 1.0
+    assert identified and abs(bias) <= 0.02, f'observer bias {bias:+.3f}'
 
 
 @pytest.mark.slow
@@ -102,10 +92,7 @@ def test_bag_replay_relearn_recovers_after_a_spring_changes(trained, tmp_path):
         rig.train(**PATTERNS, learn=False, record=rows)
     changed = rig.track(rig.joint.learner).stiffness_rms
     bag = tmp_path / 'after_change'
-    with BagWriter(bag) as writer:
-        writer.add_topic('/joint_states', JS)
-        for row, data in zip(rows, serialized(rows)):
-            writer.write('/joint_states', int(row[0] * 1e9), data)
+    write_samples_bag(bag, rows, joint='j1')
     assert relearn.main([str(bag), '--model', str(model), '--quiet']) == 0
     # What the controller does at start: load the model and the observer tables beside it.
     rig.joint.learner.replace_model(LWPR.load(model))
@@ -116,3 +103,11 @@ def test_bag_replay_relearn_recovers_after_a_spring_changes(trained, tmp_path):
           f'after vsa_relearn {relearned:.3f} N*m/rad')
     assert changed > 2.0 * before
     assert relearned <= 1.2 * before
+    # The relearned observer forgot the old spring where the new data contradict it (stale bins
+    # dropped): within 2 % of the worn spring 2 over 0.05-0.6 rad.
+    model, _ = rig.joint.observer.model()
+    true = rig.board.params.springs[1]
+    deflection = np.linspace(0.05, 0.6, 12)
+    bias = np.mean(model.spring2.stiffness(deflection)
+                   / (true.k * true.a * np.cosh(true.a * deflection))) - 1.0
+    assert abs(bias) <= 0.02, f'observer bias {bias:+.3f}'

@@ -114,6 +114,22 @@ def test_demo_exits_zero_and_writes_a_summary(demo_run):
     assert summary['duration_s'] < 180.0 * 2  # < 3 min on an idle 2-core machine; CI margin
 
 
+def test_training_over_ros_taught_every_joints_model(demo_run):
+    completed, summary, _ = demo_run
+    # Issue 17: the controller, trained over DDS through the driver, saved models that learned:
+    # samples and at least one receptive field per output for every joint, as the demo prints.
+    assert summary['trained'] is True
+    learned = summary['learned']
+    assert sorted(learned) == ['qbmove1', 'qbmove2', 'qbmove3', 'qbmove4']
+    for name, model in learned.items():
+        assert model['samples'] >= 40, (name, model)
+        assert min(model['receptive_fields']) >= 1, (name, model)
+        assert model['observer_samples'] >= 200, (name, model)
+        assert f'model of {name}: learned from {model["samples"]} samples' in completed.stdout
+    # Steps were held until the joints rested (RestPacer), not for a fixed time.
+    assert summary['training_steps']['rested'] > 0
+
+
 def test_estimated_stiffness_within_10_percent_of_the_true_one(demo_run):
     _, summary, _ = demo_run
     for name in ('diagonal', 'full_matrix'):

@@ -27,17 +27,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+import os
+from typing import Sequence
 
 import numpy as np
 import numpy.typing as npt
 
 from vsa_ros.core.joint_learner import JointLearner, ObservedJoint
+from vsa_ros.core.qbmove_model import QbmoveModel, SpringParameters
 from vsa_ros.core.stiffness_observer import StiffnessObserver, StiffnessObserverConfig
 from vsa_ros.core.training_patterns import PATTERN_NUMBERS, training_sequence
+from vsa_ros.io.bags import BagWriter, make_typestore
 from vsa_ros.sim.qbmove_physics import (
     encoder_ticks, QbmovePhysics, QbmovePhysicsParams, RAD_PER_INTERNAL_TICK, SpringParams)
 
-__all__ = ['ActuatorRig', 'Sample', 'TrackingRun', 'tracking_reference']
+__all__ = ['ActuatorRig', 'Sample', 'TrackingRun', 'tracking_reference', 'write_samples_bag']
 
 FloatArray = npt.NDArray[np.float64]
 #: One published sample: (t [s], motor 1 [rad], motor 2 [rad], shaft [rad], current 1 [A],
@@ -49,6 +53,43 @@ SAMPLE_PERIOD = 0.01
 #: Spring-side torque constant of the simulated boards [N*m/A]: 1 / current_per_torque (1.5 A
 #: per N*m, qbmove_physics.py), as config/lwpr_controller.param.yaml sets it.
 TORQUE_CONSTANT = 1.0 / 1.5
+
+
+JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
+
+
+def write_samples_bag(path: str | os.PathLike[str], samples: Sequence[Sample],
+                      joint: str = 'j1', topic: str = '/joint_states') -> None:
+    """
+    Write measured samples as the driver's joint_states into a new rosbag2 (sqlite3).
+
+    Parameters
+    ----------
+    path : str or Path
+        Bag directory to create.
+    samples : sequence of Sample
+        Rows (t [s], motor 1, motor 2, shaft [rad], current 1, current 2 [A]).
+    joint : str
+        Board name: the joints are ``<joint>_motor1``, ``<joint>_motor2``, ``<joint>_shaft``.
+    topic : str
+        Topic name.
+
+    """
+    store = make_typestore([JOINT_STATE_TYPE])
+    types = store.types
+    names = [f'{joint}_motor1', f'{joint}_motor2', f'{joint}_shaft']
+    with BagWriter(path) as writer:
+        writer.add_topic(topic, JOINT_STATE_TYPE)
+        for t, q1, q2, x, i1, i2 in samples:
+            stamp_ns = int(round(t * 1e9))
+            msg = types[JOINT_STATE_TYPE](
+                header=types['std_msgs/msg/Header'](
+                    stamp=types['builtin_interfaces/msg/Time'](
+                        sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000),
+                    frame_id=''),
+                name=names, position=np.array([q1, q2, x]),
+                velocity=np.array([], dtype=np.float64), effort=np.array([i1, i2, np.nan]))
+            writer.write(topic, stamp_ns, bytes(store.serialize_cdr(msg, JOINT_STATE_TYPE)))
 
 
 def tracking_reference(duration: float, period: float = SAMPLE_PERIOD
@@ -121,6 +162,9 @@ class ActuatorRig:
         Seed of the board's current noise.
     asymmetric_spring : int
         0 for motor 1's spring, 1 for motor 2's.
+    **physics
+        Other `QbmovePhysicsParams` fields, e.g. ``shaft_coulomb=0.0`` for a shaft without
+        friction or ``shaft_inertia=0.01`` for a joint carrying an arm's link.
 
     Attributes
     ----------
@@ -134,15 +178,15 @@ class ActuatorRig:
     """
 
     def __init__(self, asymmetry: float = 0.15, seed: int = 1,
-                 asymmetric_spring: int = 1) -> None:
+                 asymmetric_spring: int = 1, **physics: float) -> None:
         if not (math.isfinite(asymmetry) and asymmetry > -1.0):
             raise ValueError(f'asymmetry must be finite and > -1, got {asymmetry!r}')
         if asymmetric_spring not in (0, 1):
             raise ValueError(f'asymmetric_spring must be 0 or 1, got {asymmetric_spring!r}')
         springs = [SpringParams(), SpringParams()]
         springs[asymmetric_spring] = SpringParams(k=SpringParams().k * (1.0 + asymmetry))
-        self.board = QbmovePhysics(QbmovePhysicsParams(springs=(springs[0], springs[1])),
-                                   seed=seed)
+        self.board = QbmovePhysics(QbmovePhysicsParams(springs=(springs[0], springs[1]),
+                                                       **physics), seed=seed)
         self.board.motors_enabled = True
         # config/lwpr_controller.param.yaml: default gate and prior, observer_bin_memory 10.
         self.joint = ObservedJoint(JointLearner(), StiffnessObserver(
@@ -226,6 +270,20 @@ class ActuatorRig:
         return TrackingRun(t_ref, x_ref, s_ref, positions, stiffnesses,
                            float(np.sqrt(np.mean((positions - x_ref) ** 2))),
                            float(np.sqrt(np.mean((stiffnesses - s_ref) ** 2))))
+
+    def true_spring_learner(self) -> JointLearner:
+        """
+        Return a learner whose prior is the board's true springs and that never learns.
+
+        Its feed-forward is the exact static inverse (eq. 4-5 with the real asymmetric springs):
+        the bound a learned model reaches if it knew the springs but not the friction.
+
+        """
+        springs = [SpringParameters(k=spring.k, a=spring.a)
+                   for spring in self.board.params.springs]
+        learner = JointLearner(prior=QbmoveModel(springs[0], springs[1]))
+        learner.learning_enabled = False
+        return learner
 
     def change_spring(self, index: int, factor: float) -> None:
         """

@@ -174,7 +174,7 @@ def _segments(mask: np.ndarray) -> np.ndarray:
 def relearn(bag: str, model_path: str, output: str | None = None, joint: str | None = None,
             topic: str = 'joint_states', torque_constant: float = 1.0 / 1.5,
             torque_constant_ratio: float = 1.0, gate: GateConfig | None = None,
-            holdout_every: int = 5, passes: int = 1, new: bool = False,
+            holdout_every: int = 5, passes: int = 3, new: bool = False,
             require_identified: bool = True, prior: QbmoveModel | None = None,
             observer_bin_memory: int = 10, progress: bool = False) -> RelearnSummary:
     """
@@ -347,7 +347,11 @@ def build_parser() -> argparse.ArgumentParser:
                         help='motor 2 / motor 1 torque constant')
     parser.add_argument('--holdout-every', type=int, default=5,
                         help='hold out every N-th rest period for the error figures')
-    parser.add_argument('--passes', type=int, default=1, help='passes over the samples')
+    # Three: a residual restarted after wear (drift test) learnt from one recorded pattern pass
+    # came back to 1.17 x its position error before the change in one pass, 1.11 x in three
+    # (bench/learning_study.py, 10 deg rig).
+    parser.add_argument('--passes', type=int, default=3,
+                        help='passes over the samples (default 3)')
     parser.add_argument('--new', action='store_true', help='start a model if --model is absent')
     parser.add_argument('--no-require-identified', action='store_true',
                         help='learn even if the observer cannot identify the springs')
