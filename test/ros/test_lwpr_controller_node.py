@@ -4,6 +4,7 @@ import math
 import threading
 import time
 
+from builtin_interfaces.msg import Time
 import numpy as np
 import pytest
 import rclpy
@@ -178,6 +179,25 @@ def test_learns_from_quasi_static_joint_states_and_set_learning_stops_it(harness
         publish_state(harness, 12.0 + 0.01 * i, 0.4 + 0.01 * i, -0.2, shaft)
     assert wait_for(lambda: len(harness.states) >= count + 40)
     assert not any(state.learning[0] for state in harness.states[count:])
+
+
+def test_learns_from_epoch_stamped_periodic_joint_states(harness_factory):
+    """Epoch-scale 10 ms stamps open the gate as stamps near 0 do (issue 16: it stayed shut)."""
+    harness = harness_factory(require_identified=False)
+    board = QbmovePhysics(QbmovePhysicsParams(), motor_positions=(0.4, -0.2))
+    shaft = board.static_equilibrium()
+    start_ns = 1_734_000_000_123_456_789
+    for i in range(40):
+        stamp_ns = start_ns + i * 10_000_000
+        msg = joint_state_from_measurements(
+            ['j1'], np.array([[0.4, -0.2, shaft]]), np.array([board.motor_currents]),
+            stamp=Time(sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000))
+        harness.joint_states.publish(msg)
+    assert wait_for(lambda: len(harness.states) >= 40)
+    learning = [state.learning[0] for state in harness.states]
+    # Window 0.1 s + min_duration 0.1 s: from the 21st sample on, as at small stamps.
+    assert not any(learning[:19])
+    assert all(learning[21:])
 
 
 def test_save_model_writes_a_loadable_file_that_a_new_node_loads(harness_factory, tmp_path):

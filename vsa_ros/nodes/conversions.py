@@ -20,6 +20,8 @@ from visualization_msgs.msg import Marker
 
 from vsa_interfaces.msg import CartesianStiffness, JointReferences, VsaJointState
 
+from vsa_ros.core.timebase import stamp_nanoseconds
+
 FloatArray = npt.NDArray[np.float64]
 
 # --------------------------------------------------------------------------------------------
@@ -38,6 +40,19 @@ def stamp_to_seconds(stamp: Time) -> float:
 
     """
     return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
+
+
+def stamp_to_nanoseconds(stamp: Time) -> int:
+    """
+    Return a builtin_interfaces/Time as integer nanoseconds [ns] (exact at epoch scale).
+
+    Parameters
+    ----------
+    stamp : builtin_interfaces.msg.Time
+        Stamp.
+
+    """
+    return stamp_nanoseconds(stamp.sec, stamp.nanosec)
 
 
 def seconds_to_stamp(seconds: float) -> Time:

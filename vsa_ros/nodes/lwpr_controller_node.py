@@ -47,13 +47,14 @@ from vsa_ros.core.joint_learner import (
 from vsa_ros.core.lwpr import LWPR
 from vsa_ros.core.qbmove_model import QbmoveModel, SpringParameters
 from vsa_ros.core.stiffness_observer import StiffnessObserver, StiffnessObserverConfig
+from vsa_ros.core.timebase import RelativeTime
 from vsa_ros.nodes.conversions import (
     joint_measurements_from_joint_state,
     joint_references_from_msg,
     JointReferenceError,
     make_vsa_joint_state,
     motor_commands_to_joint_state,
-    stamp_to_seconds,
+    stamp_to_nanoseconds,
 )
 from vsa_ros.nodes.runner import spin_node
 
@@ -148,6 +149,8 @@ class LwprControllerNode(Node):
         self._learned_since_save = False
         self.refused = 0
         self.clamp_count = 0
+        self._stamp_time = RelativeTime()
+        self._clock_time = RelativeTime()
 
         self._command_pub = self.create_publisher(JointState, 'motor_commands', 10)
         self._state_pub = self.create_publisher(VsaJointState, 'vsa_state', 10)
@@ -364,9 +367,14 @@ class LwprControllerNode(Node):
 
     def _on_joint_states(self, msg: JointState) -> None:
         measurements = joint_measurements_from_joint_state(msg, self.joint_names)
-        t = stamp_to_seconds(msg.header.stamp)
-        if t <= 0.0:
-            t = self.get_clock().now().nanoseconds * 1e-9
+        # Seconds since the first message, from integer ns: epoch-scale float seconds round by
+        # about 0.24 us, which breaks the quasi-static gate's windows (core/timebase.py). An
+        # unstamped message takes the node clock, on a time base of its own.
+        stamp = stamp_to_nanoseconds(msg.header.stamp)
+        if stamp > 0:
+            t = self._stamp_time.seconds(stamp)
+        else:
+            t = self._clock_time.seconds(self.get_clock().now().nanoseconds)
         n = len(self.joint_names)
         state = np.full((n, 6), np.nan)
         learned = np.zeros(n, dtype=bool)

@@ -44,6 +44,7 @@ from vsa_ros.core.joint_learner import (
 from vsa_ros.core.lwpr import LWPR
 from vsa_ros.core.qbmove_model import QbmoveModel, SpringParameters
 from vsa_ros.core.stiffness_observer import StiffnessObserver, StiffnessObserverConfig
+from vsa_ros.core.timebase import RelativeTime, stamp_nanoseconds
 from vsa_ros.io.bags import bag_topics, BagError, deserialize, make_typestore, read_bag
 
 JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
@@ -100,7 +101,8 @@ def read_joint_samples(bag: str, topic: str, joint: str | None,
     -------
     joint : str
     samples : ndarray, shape (n, 6)
-        Time [s], motor1, motor2, shaft [rad], current1, current2 [A], in bag order.
+        Time since the first sample [s], motor1, motor2, shaft [rad], current1, current2 [A],
+        in bag order.
     messages : int
 
     Raises
@@ -126,6 +128,7 @@ def read_joint_samples(bag: str, topic: str, joint: str | None,
     store = make_typestore([JOINT_STATE_TYPE])
     rows = []
     messages = 0
+    clock = RelativeTime()
     try:
         iterator = read_bag(bag, [topic])
         for message in tqdm(iterator, total=count, desc='reading', unit='msg',
@@ -154,8 +157,10 @@ def read_joint_samples(bag: str, topic: str, joint: str | None,
                                    f'{position.size} positions', EXIT_BAG)
             currents = [effort[index[k]] if effort.size == len(names) else math.nan
                         for k in keys[:2]]
-            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-            t = stamp if stamp > 0.0 else message.timestamp * 1e-9
+            # Integer nanoseconds, then seconds since the first sample: float seconds at epoch
+            # scale round by about 0.24 us, which breaks the gate's windows (core/timebase.py).
+            stamp = stamp_nanoseconds(msg.header.stamp.sec, msg.header.stamp.nanosec)
+            t = clock.seconds(stamp if stamp > 0 else int(message.timestamp))
             rows.append([t, *(position[index[k]] for k in keys), *currents])
     except BagError as error:
         raise RelearnError(str(error), EXIT_BAG) from None
