@@ -6,7 +6,7 @@
 # spring torque, so 1 / 1.5 N*m/A); measure torque_constant on real boards (motor torque constant
 # times gear ratio, or one calibration against a known load).
 #   ros2 run vsa_ros lwpr_controller --ros-args --params-file config/lwpr_controller.param.yaml
-lwpr_controller:
+/**:  # every node started with this file, whatever its name or namespace
   ros__parameters:
     joint_names: [qbmove1]       # as the driver names the boards (<name>_motor1, _motor2, _shaft)
     torque_constant: 0.6667      # [N*m/A] spring-side torque constant of motor 1 (observer scale)

@@ -8,7 +8,7 @@
 # (a stable udev name such as /dev/serial/by-id/usb-FTDI_..., or the pty path vsa_sim prints).
 # Lifecycle: configure opens the port, activate powers the motors, deactivate switches them off,
 # cleanup closes the port; `autostart: true` does configure + activate at start.
-qbmove_driver:
+/**:  # every node started with this file, whatever its name or namespace
   ros__parameters:
     baudrate: 2000000          # [baud] v6 boards run at 2 Mbaud (qbmove-protocol.md §3.8)
     device_ids: [1]            # board IDs on this port (1..255, unique), in cycle order

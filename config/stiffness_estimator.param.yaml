@@ -1,7 +1,7 @@
 # stiffness_estimator: Cartesian stiffness of the end effector from F/T and pose (method.md 16-21).
 # ros2 run vsa_ros stiffness_estimator --ros-args --params-file config/stiffness_estimator.param.yaml
 # All parameters are read-only (set at start).
-stiffness_estimator:
+/**:  # every node started with this file, whatever its name or namespace
   ros__parameters:
     frame_id: base_link           # frame of estimated_stiffness and the ellipse markers
     pairing_tolerance: 0.002      # largest stamp difference of a paired wrench and pose [s]

@@ -1,6 +1,6 @@
 # stiffness_shaper: Cartesian stiffness shaping for a planar arm of VSA joints.
 # ros2 run vsa_ros stiffness_shaper --ros-args --params-file config/stiffness_shaper.param.yaml
-stiffness_shaper:
+/**:  # every node started with this file, whatever its name or namespace
   ros__parameters:
     link_lengths: [0.1, 0.1, 0.1, 0.1]         # base to end effector [m]
     joint_names: [qbmove1, qbmove2, qbmove3, qbmove4]

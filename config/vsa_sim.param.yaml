@@ -2,7 +2,7 @@
 # robot with its F/T sensor (method.md eq. 16-21).
 # ros2 run vsa_ros vsa_sim --ros-args --params-file config/vsa_sim.param.yaml
 # All parameters are read-only (set at start). Unset arrays take the defaults named below.
-vsa_sim:
+/**:  # every node started with this file, whatever its name or namespace
   ros__parameters:
     n_boards: 4                   # boards = arm joints, base first
     board_ids: [1, 2, 3, 4]       # device IDs, 1..255, distinct

@@ -113,10 +113,40 @@ def test_included_launch_arguments_are_declared(path):
             assert key.value in declared, f'{path.name} passes {key.value} to {included[0]}'
 
 
-def node_parameters_from(yaml_file, node_name):
+def section_applies(key, node_name, namespace):
+    """Whether a parameter file's top-level key applies to a node (rcl's wildcard rules)."""
+    full = f'{namespace.rstrip("/")}/{node_name}'
+    return key in ('/**', f'/**/{node_name}', full) or (namespace == '/' and key == node_name)
+
+
+def node_parameters_from(yaml_file, node_name, namespace='/'):
     document = yaml.safe_load((REPO / 'config' / yaml_file).read_text())
-    assert node_name in document, f'{yaml_file} has no section for {node_name}'
-    return document[node_name]['ros__parameters']
+    values = {}
+    for key, section in document.items():
+        if section_applies(key, node_name, namespace):
+            values.update(section['ros__parameters'])
+    assert values, f'{yaml_file} has no section for {namespace} {node_name}'
+    return values
+
+
+@pytest.mark.parametrize('yaml_file', sorted(p.name for p in (REPO / 'config').glob('*.yaml')))
+def test_parameter_files_apply_under_any_node_name_and_namespace(yaml_file):
+    # A file keyed by the bare node name is silently ignored under -r __ns:= or -r __node:=.
+    node = yaml_file.split('.')[0]
+    shipped = node_parameters_from(yaml_file, node)
+    for name, namespace in ((node, '/arm'), ('renamed', '/'), ('renamed', '/arm/left')):
+        assert node_parameters_from(yaml_file, name, namespace) == shipped
+
+
+def test_the_second_driver_of_the_hardware_launch_reads_the_driver_file():
+    tree = ast.parse((REPO / 'launch' / 'vsa_hardware.launch.py').read_text())
+    names = [ast.literal_eval(value) for include in calls(tree, 'IncludeLaunchDescription')
+             for key, value in zip(keyword(include, 'launch_arguments').func.value.keys,
+                                   keyword(include, 'launch_arguments').func.value.values)
+             if key.value == 'driver_name']
+    assert names == ['qbmove_driver', 'qbmove_driver_2']
+    for name in names:
+        assert node_parameters_from('qbmove_driver.param.yaml', name)['rate'] == 100.0
 
 
 @pytest.mark.parametrize('path', LAUNCH_FILES, ids=lambda p: p.name)
