@@ -9,6 +9,7 @@ import pytest
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import qos_profile_sensor_data
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker
 from vsa_interfaces.msg import CartesianStiffness
@@ -32,7 +33,7 @@ K_COMMANDED = np.array([[310.0, 0.0], [0.0, 110.0]])
 class Harness:
     """Publishers of wrench, pose and commanded stiffness; recorders of the node's outputs."""
 
-    def __init__(self, context, executor, **overrides):
+    def __init__(self, context, executor, publisher_qos=1000, **overrides):
         params = {'min_samples': 20, 'publish_rate': 20.0, 'pairing_tolerance': 0.0005,
                   'stale_timeout': 5.0}
         params.update(overrides)
@@ -40,8 +41,8 @@ class Harness:
             context=context,
             parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
         self.io = Node('estimator_test_io', context=context)
-        self.wrench_pub = self.io.create_publisher(WrenchStamped, 'wrench', 1000)
-        self.pose_pub = self.io.create_publisher(PoseStamped, 'pose', 1000)
+        self.wrench_pub = self.io.create_publisher(WrenchStamped, 'wrench', publisher_qos)
+        self.pose_pub = self.io.create_publisher(PoseStamped, 'pose', publisher_qos)
         self.commanded_pub = self.io.create_publisher(CartesianStiffness,
                                                       'commanded_stiffness', LATCHED_QOS)
         self.estimates = []
@@ -123,6 +124,17 @@ def test_estimate_from_synthetic_wrench_and_pose(ros_context, ros_executor):
     largest = np.linalg.eigvalsh(K_TRUE)[-1]
     assert marker.scale.x == pytest.approx(2.0 * largest * 5e-4, rel=0.03)
     assert marker.pose.position.x == pytest.approx(EQUILIBRIUM[0], abs=0.002)
+
+
+def test_best_effort_sensor_publishers_feed_an_estimate(ros_context, ros_executor):
+    """F/T and mocap drivers publish with the sensor-data profile (best effort, depth 5)."""
+    harness = Harness(ros_context, ros_executor, publisher_qos=qos_profile_sensor_data)
+    with spinning(ros_executor):
+        harness.publish_synthetic(300)  # stamped at the node clock: epoch scale
+        assert wait_for(lambda: any(m.n_samples >= 250 for m in harness.estimates))
+    final = [m for m in harness.estimates if m.n_samples >= 250][-1]
+    estimate = np.array([[final.k11, final.k12], [final.k12, final.k22]])
+    np.testing.assert_allclose(estimate, K_TRUE, atol=0.02 * 300.0)
 
 
 def test_nan_stale_out_of_order_and_unpaired_are_dropped_and_counted(ros_context, ros_executor):

@@ -1,7 +1,7 @@
 """
 stiffness_estimator: Cartesian stiffness of the end effector from F/T and pose (method.md 16-21).
 
-Subscribes
+Subscribes (``wrench`` and ``pose`` best effort, so sensor-data and reliable publishers match)
     ``wrench`` (geometry_msgs/WrenchStamped): force applied *to* the end effector in the arm's
     base frame [N] (set ``reaction_wrench`` when the sensor reports the end effector's reaction);
     ``pose`` (geometry_msgs/PoseStamped): end-effector position [m];
@@ -125,7 +125,9 @@ class StiffnessEstimatorNode(Node):
         self._reset_streams()
 
         # Deep queues: a burst (a bag replay, a stalled executor) must not silently lose samples.
-        qos = p['queue_depth']
+        # Best effort, as the sensor-data profile: F/T and mocap drivers mostly publish best
+        # effort, which a reliable subscription never matches; reliable publishers match too.
+        qos = QoSProfile(depth=p['queue_depth'], reliability=ReliabilityPolicy.BEST_EFFORT)
         self.create_subscription(WrenchStamped, 'wrench', self._on_wrench, qos)
         self.create_subscription(PoseStamped, 'pose', self._on_pose, qos)
         self.create_subscription(CartesianStiffness, 'commanded_stiffness',
