@@ -7,7 +7,9 @@ an empty float64 array (ros2-from-pip.md, "Bags"), while the bytes received alwa
 
 A bag is written into a hidden temporary directory next to its final path and renamed into place
 when it is closed, so a finished bag is never half-written: a crash leaves only the temporary
-directory (``.<name>.partial-<pid>``), and an existing bag is never overwritten.
+directory (``.<name>.partial-<pid>``), and an existing bag is never overwritten. Once closed, the
+bag looks as ``ros2 bag record`` leaves it: ``<name>/<name>_0.db3`` (or ``.mcap``) and
+``metadata.yaml``, with each topic's offered QoS profiles.
 
 Type definitions come from rosbags' Jazzy type store; types it does not know (``vsa_interfaces``)
 are read from the installed ``share/<package>/msg/<Type>.msg`` files found under
@@ -26,6 +28,8 @@ import shutil
 import sys
 from typing import Any, Callable, Iterable, Iterator, Sequence
 
+from rosbags.interfaces import (
+    Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime)
 from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer, WriterError
 from rosbags.typesys import get_types_from_msg, get_typestore, Stores
 from rosbags.typesys.store import Typestore
@@ -60,6 +64,66 @@ class BagMessage:
     msgtype: str
     timestamp: int
     data: bytes
+
+
+@dataclass(frozen=True)
+class OfferedQos:
+    """
+    The QoS a publisher offered, as far as recording and replaying need it.
+
+    Attributes
+    ----------
+    reliable : bool
+        Reliable (else best effort).
+    transient_local : bool
+        Transient local, i.e. latched (else volatile).
+    depth : int
+        History depth (keep last); 0 where it is not known (a remote publisher's).
+
+    """
+
+    reliable: bool = True
+    transient_local: bool = False
+    depth: int = 10
+
+
+def _to_rosbags_qos(qos: OfferedQos) -> Qos:
+    zero = QosTime(sec=0, nsec=0)
+    # Infinite deadline, lifespan and lease, written as ros2 bag record writes them for
+    # "default": 0 s.
+    return Qos(QosHistory.KEEP_LAST, int(qos.depth),
+               QosReliability.RELIABLE if qos.reliable else QosReliability.BEST_EFFORT,
+               QosDurability.TRANSIENT_LOCAL if qos.transient_local else QosDurability.VOLATILE,
+               zero, zero, QosLiveliness.AUTOMATIC, zero, False)
+
+
+def _from_rosbags_qos(qos: Qos) -> OfferedQos:
+    return OfferedQos(reliable=qos.reliability != QosReliability.BEST_EFFORT,
+                      transient_local=qos.durability == QosDurability.TRANSIENT_LOCAL,
+                      depth=max(int(qos.depth), 0))
+
+
+def replay_qos(offered: Sequence[OfferedQos], depth: int) -> OfferedQos:
+    """
+    Return the QoS to replay a topic with, from the profiles its publishers offered.
+
+    As ``ros2 bag play``: reliable unless a publisher was best effort, latched only if every
+    publisher was (then with their largest known depth, at least 1: what a late subscriber
+    receives); with nothing recorded, reliable and volatile.
+
+    Parameters
+    ----------
+    offered : sequence of OfferedQos
+        The recorded profiles (one per publisher).
+    depth : int
+        Publisher depth of a volatile topic.
+
+    """
+    if not offered:
+        return OfferedQos(True, False, depth)
+    latched = all(q.transient_local for q in offered)
+    return OfferedQos(reliable=all(q.reliable for q in offered), transient_local=latched,
+                      depth=max(1, *(q.depth for q in offered)) if latched else depth)
 
 
 def _split_type(msgtype: str) -> tuple[str, str, str]:
@@ -211,7 +275,8 @@ class BagWriter:
         """Map of the added topics to their type names."""
         return {topic: conn.msgtype for topic, conn in self._connections.items()}
 
-    def add_topic(self, topic: str, msgtype: str) -> None:
+    def add_topic(self, topic: str, msgtype: str,
+                  offered_qos: Sequence[OfferedQos] = ()) -> None:
         """
         Add a topic of the given type (``package/msg/Type``).
 
@@ -221,6 +286,8 @@ class BagWriter:
             Topic name.
         msgtype : str
             ROS type name.
+        offered_qos : sequence of OfferedQos
+            What the topic's publishers offered (``offered_qos_profiles``; players replay it).
 
         """
         if topic in self._connections:
@@ -232,7 +299,8 @@ class BagWriter:
         try:
             self._connections[topic] = self._run(
                 partial(self._writer.add_connection, topic, msgtype,
-                        typestore=self._typestore))
+                        typestore=self._typestore,
+                        offered_qos_profiles=[_to_rosbags_qos(q) for q in offered_qos]))
         except WriterError as error:
             raise BagError(str(error)) from error
         self.counts[topic] = 0
@@ -271,8 +339,23 @@ class BagWriter:
             finally:
                 self._worker.shutdown()
             self._check_pending()
+            self._rename_storage_files()
             os.replace(self.temp_path, self.path)
         return self.path
+
+    def _rename_storage_files(self) -> None:
+        # rosbags names the storage file after the (temporary, hidden) directory; ros2 bag
+        # record names it <name>_0.<ext>, which users copy with `cp bag/*` and tools expect.
+        metadata = self.temp_path / 'metadata.yaml'
+        text = metadata.read_text()
+        for file in sorted(self.temp_path.iterdir()):
+            if file.name != 'metadata.yaml' and file.name.startswith(self.temp_path.name):
+                name = f'{self.path.name}_0' + file.name[len(self.temp_path.name):]
+                os.replace(file, self.temp_path / name)
+                text = text.replace(file.name, name)
+        tmp = metadata.with_name('metadata.yaml.tmp')
+        tmp.write_text(text)
+        os.replace(tmp, metadata)
 
     def abort(self) -> None:
         """Discard the bag (the temporary directory is removed, the final path never appears)."""
@@ -311,6 +394,28 @@ def bag_topics(path: str | os.PathLike[str]) -> dict[str, tuple[str, int]]:
             for connection in reader.connections:
                 _, count = result.get(connection.topic, (connection.msgtype, 0))
                 result[connection.topic] = (connection.msgtype, count + connection.msgcount)
+            return result
+    except (ReaderError, OSError, KeyError, ValueError) as error:
+        raise BagError(f'cannot read bag {path}: {error}') from error
+
+
+def bag_offered_qos(path: str | os.PathLike[str]) -> dict[str, list[OfferedQos]]:
+    """
+    Return each topic's recorded ``offered_qos_profiles`` (empty lists where none were stored).
+
+    Parameters
+    ----------
+    path : str or Path
+        Bag directory.
+
+    """
+    try:
+        with Reader(Path(path)) as reader:
+            result: dict[str, list[OfferedQos]] = {}
+            for connection in reader.connections:
+                profiles = getattr(connection.ext, 'offered_qos_profiles', None) or []
+                result.setdefault(connection.topic, []).extend(
+                    _from_rosbags_qos(q) for q in profiles)
             return result
     except (ReaderError, OSError, KeyError, ValueError) as error:
         raise BagError(f'cannot read bag {path}: {error}') from error

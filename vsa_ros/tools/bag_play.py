@@ -9,6 +9,10 @@ Usage::
 The stored serialized bytes are published unchanged (``Publisher.publish(bytes)``), each at
 ``start + (t - t_first) / rate`` on the monotonic clock, where t are the bag's receive stamps.
 Before the first message the player waits ``--delay`` seconds so subscribers can discover it.
+Each topic is published with the QoS its publishers offered when it was recorded
+(``offered_qos_profiles``): a latched topic stays latched, a best-effort one stays best effort.
+Topics whose message type is not installed (``/tf_static`` without tf2_msgs) are skipped with one
+warning, as ``ros2 bag play`` does.
 
 Exit codes: 0 played, 1 the bag could not be read, 2 usage.
 """
@@ -24,10 +28,9 @@ from typing import Any, Callable, Sequence
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from vsa_ros.io.bags import bag_topics, BagError, read_bag
-from vsa_ros.tools.bag_record import message_class
+from vsa_ros.io.bags import bag_offered_qos, bag_topics, BagError, read_bag, replay_qos
+from vsa_ros.tools.bag_record import message_class, qos_profile
 
 
 class BagPlayer:
@@ -62,10 +65,23 @@ class BagPlayer:
             if missing:
                 raise BagError(f'bag {path} has no topic {missing}; it has {sorted(available)}')
             available = {t: available[t] for t in topics}
-        self.topics = available
-        qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
-        self.publishers = {topic: node.create_publisher(message_class(msgtype), topic, qos)
-                           for topic, (msgtype, _) in available.items()}
+        offered = bag_offered_qos(path)
+        self.publishers = {}
+        #: Topics left out because their type is not installed: {topic: msgtype}.
+        self.skipped: dict[str, str] = {}
+        for topic, (msgtype, _) in available.items():
+            try:
+                cls = message_class(msgtype)
+            except BagError:
+                self.skipped[topic] = msgtype
+                continue
+            qos = qos_profile(replay_qos(offered.get(topic, []), depth))
+            self.publishers[topic] = node.create_publisher(cls, topic, qos)
+        if self.skipped:
+            node.get_logger().warning(
+                'not playing topics of types not installed here: '
+                + ', '.join(f'{t} ({m})' for t, m in sorted(self.skipped.items())))
+        self.topics = {t: v for t, v in available.items() if t in self.publishers}
         self.published = 0
         #: Time of each publish after the first [s] on the player's clock.
         self.publish_times: list[float] = []

@@ -7,10 +7,16 @@ Usage::
     vsa_bag_record -o s2 --storage mcap --duration 60 --type /cmd=sensor_msgs/msg/JointState /cmd
 
 Each topic is recorded through a raw subscription, so the bag holds the serialized bytes exactly as
-received (ros2-from-pip.md, "Bags"). A topic's type is taken from ``--type`` or, once a publisher
-appears, from the ROS graph. The bag is written under a temporary name and renamed when the
-recording stops (Ctrl-C, SIGTERM, ``--duration`` or ``--max-messages``), so a crash never leaves a
-half-written bag under the final name.
+received (ros2-from-pip.md, "Bags"). A topic's type is taken from ``--type`` or from the ROS graph.
+A topic is subscribed once a publisher appears, with a QoS adapted to what its publishers offer,
+as ``ros2 bag record`` does: reliable only if every publisher is (a reliable subscription never
+hears a best-effort publisher), transient local only if every publisher is (so a latched message
+published before the recorder started is still recorded). The offered profiles are written into
+the bag's ``offered_qos_profiles``, which ``vsa_bag_play`` replays.
+
+The bag is written under a temporary name and renamed when the recording stops (Ctrl-C,
+SIGTERM, ``--duration`` or ``--max-messages``), so a crash never leaves a half-written bag under
+the final name.
 
 Exit codes: 0 recorded, 1 nothing could be recorded or the bag could not be written, 2 usage.
 """
@@ -26,9 +32,9 @@ from typing import Any, Callable, Sequence
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from vsa_ros.io.bags import BagError, BagWriter, STORAGE_FORMATS
+from vsa_ros.io.bags import BagError, BagWriter, OfferedQos, STORAGE_FORMATS
 
 
 def message_class(msgtype: str) -> Any:
@@ -54,6 +60,24 @@ def message_class(msgtype: str) -> Any:
         return getattr(module, parts[2])
     except (ImportError, AttributeError) as error:
         raise BagError(f'message type {msgtype} is not installed ({error})') from None
+
+
+def offered_qos(profile: QoSProfile) -> OfferedQos:
+    """Return what an rclpy QoS profile offers, for a bag's ``offered_qos_profiles``."""
+    # A remote endpoint's depth is not discovered (DDS does not announce it): 0, as ros2 bag
+    # record stores it too.
+    return OfferedQos(reliable=profile.reliability == ReliabilityPolicy.RELIABLE,
+                      transient_local=profile.durability == DurabilityPolicy.TRANSIENT_LOCAL,
+                      depth=max(int(profile.depth), 0))
+
+
+def qos_profile(qos: OfferedQos) -> QoSProfile:
+    """Return the rclpy QoS profile of an :class:`OfferedQos`."""
+    return QoSProfile(
+        depth=qos.depth,
+        reliability=ReliabilityPolicy.RELIABLE if qos.reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if qos.transient_local
+                    else DurabilityPolicy.VOLATILE))
 
 
 def absolute_topic(node: Node, topic: str) -> str:
@@ -94,7 +118,9 @@ class BagRecorder:
         if len(set(self.topics)) != len(self.topics):
             raise ValueError(f'topics must be unique, got {list(topics)}')
         self.types = {absolute_topic(node, t): v for t, v in (types or {}).items()}
-        self.qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
+        self.depth = depth
+        #: The QoS each topic was subscribed with.
+        self.qos: dict[str, QoSProfile] = {}
         self.counts = dict.fromkeys(self.topics, 0)
         self._lock = threading.Lock()
         self._subscriptions: dict[str, Any] = {}
@@ -105,15 +131,18 @@ class BagRecorder:
 
     @property
     def pending(self) -> list[str]:
-        """Topics still waiting for a type (no publisher seen and none given)."""
+        """Topics not subscribed yet (no publisher seen, or no type known)."""
         return [t for t in self.topics if t not in self._subscriptions]
 
     def discover(self) -> None:
-        """Subscribe to every topic whose type is now known."""
+        """Subscribe to every topic that now has a publisher and a known type."""
         if self._closed or not self.pending:
             return
         graph = dict(self.node.get_topic_names_and_types())
         for topic in self.pending:
+            publishers = self.node.get_publishers_info_by_topic(topic)
+            if not publishers:
+                continue  # its QoS is not known before a publisher offers one
             msgtype = self.types.get(topic)
             if msgtype is None:
                 found = graph.get(topic)
@@ -124,11 +153,19 @@ class BagRecorder:
                         f'{topic} has several types {found}; recording {found[0]}')
                 msgtype = found[0]
             cls = message_class(msgtype)
+            offered = [offered_qos(info.qos_profile) for info in publishers]
+            qos = qos_profile(OfferedQos(reliable=all(q.reliable for q in offered),
+                                         transient_local=all(q.transient_local
+                                                             for q in offered),
+                                         depth=self.depth))
             with self._lock:
-                self.writer.add_topic(topic, msgtype)
+                self.writer.add_topic(topic, msgtype, offered)
             self._subscriptions[topic] = self.node.create_subscription(
-                cls, topic, self._callback(topic), self.qos, raw=True)
-            self.node.get_logger().info(f'recording {topic} ({msgtype})')
+                cls, topic, self._callback(topic), qos, raw=True)
+            self.qos[topic] = qos
+            self.node.get_logger().info(
+                f'recording {topic} ({msgtype}, {qos.reliability.name.lower()}, '
+                f'{qos.durability.name.lower()})')
 
     def _callback(self, topic: str) -> Callable[[bytes], None]:
         def store(data: bytes) -> None:
