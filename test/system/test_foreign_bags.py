@@ -102,6 +102,8 @@ def held_out_errors(out):
 @pytest.mark.parametrize('storage, compression', [
     ('sqlite3', CompressionMode.NONE),
     ('mcap', CompressionMode.NONE),
+    ('sqlite3', CompressionMode.MESSAGE),
+    ('mcap', CompressionMode.FILE),
 ])
 def test_relearn_learns_from_an_epoch_stamped_foreign_bag(tmp_path, training_rows, capsys,
                                                           storage, compression):
@@ -164,3 +166,18 @@ def test_jittered_epoch_stamps_still_learn(tmp_path, training_rows, capsys):
     assert code == relearn.EXIT_OK, captured.err
     before, after = held_out_errors(captured.out)
     assert after < 0.5 * before
+
+
+@pytest.mark.parametrize('storage, compression', [
+    ('sqlite3', CompressionMode.FILE),
+    ('mcap', CompressionMode.MESSAGE),
+])
+def test_relearn_finds_a_namespaced_topic_by_its_relative_name(tmp_path, training_rows, capsys,
+                                                               storage, compression):
+    bag = write_foreign_bag(tmp_path / 'robot', training_rows[:600], storage, compression)
+    model = tmp_path / 'j1.lwpr'
+    JointLearner().model.save(model)
+    # Too short a bag to identify the springs: exit 5 shows it was found and read to the end.
+    code = relearn.main([str(bag), '--model', str(model), '-q'])
+    err = capsys.readouterr().err
+    assert code == relearn.EXIT_DATA and 'could not identify the springs of j1' in err

@@ -443,6 +443,8 @@ def read_bag(path: str | os.PathLike[str],
         with Reader(Path(path)) as reader:
             connections = [c for c in reader.connections
                            if topics is None or c.topic in topics]
+            if not connections:
+                return  # rosbags reads every connection when given none
             for connection, timestamp, data in reader.messages(connections=connections):
                 yield BagMessage(connection.topic, connection.msgtype, int(timestamp),
                                  bytes(data))

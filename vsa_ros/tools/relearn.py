@@ -116,7 +116,13 @@ def read_joint_samples(bag: str, topic: str, joint: str | None,
     except BagError as error:
         raise RelearnError(str(error), EXIT_BAG) from None
     if not topic.startswith('/'):
+        # A relative name also finds the topic under one namespace (-r __ns:=/arm recorded
+        # /arm/joint_states), as long as only one joint states topic of that name is there.
+        under = [t for t, (msgtype, _) in topics.items()
+                 if t.endswith('/' + topic) and msgtype == JOINT_STATE_TYPE]
         topic = '/' + topic
+        if topic not in topics and len(under) == 1:
+            topic = under[0]
     if topic not in topics:
         raise RelearnError(f'bag {bag} has no {topic} topic (it has {sorted(topics) or "none"})',
                            EXIT_BAG)
@@ -341,7 +347,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--output', help='write the result here (default: --model)')
     parser.add_argument('--joint', help='board name (default: the model file name, or the '
                         'only board in the bag)')
-    parser.add_argument('--topic', default='joint_states', help='joint states topic')
+    parser.add_argument('--topic', default='joint_states',
+                        help='joint states topic; a relative name also finds it under one '
+                        'namespace (/arm/joint_states)')
     parser.add_argument('--torque-constant', type=float, default=1.0 / 1.5,
                         help='spring-side torque constant of motor 1 [N*m/A] (default: vsa_sim)')
     parser.add_argument('--torque-constant-ratio', type=float, default=1.0,
