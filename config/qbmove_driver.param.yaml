@@ -14,6 +14,7 @@
     device_ids: [1]            # board IDs on this port (1..255, unique), in cycle order
     # joint_names: [arm_joint1] # one per board; default qbmove<ID>. Joints are
     #                           # <name>_motor1, <name>_motor2, <name>_shaft
+    joint_naming: vsa_ros      # or qbrobotics: <name>_motor_1_joint, _motor_2_joint, _shaft_joint
     # 100 Hz: one bus cycle is SET_INPUTS + GET_MEASUREMENTS + GET_CURRENTS per board; through
     # an FTDI adapter each request/reply costs ~1 ms (latency timer at 1 ms, §3.10), so 4 boards
     # need ~8 ms per cycle. 100 Hz is what the official joint_state_controller publishes (§3.10)

@@ -200,6 +200,20 @@ def test_learns_from_epoch_stamped_periodic_joint_states(harness_factory):
     assert all(learning[21:])
 
 
+def test_reads_joint_states_named_as_qbrobotics_driver_names_them(harness_factory):
+    harness = harness_factory(joint_names=['qbmove2'], require_identified=False)
+    msg = JointState(name=['qbmove2_motor_1_joint', 'qbmove2_motor_2_joint',
+                           'qbmove2_shaft_joint', 'qbmove2_stiffness_preset_virtual_joint'],
+                     position=[0.4, -0.2, 0.1, 0.3], effort=[0.05, -0.05, 0.0, 0.0])
+    for i in range(30):
+        msg.header.stamp = seconds_to_stamp(10.0 + 0.01 * i)
+        harness.joint_states.publish(msg)
+    assert wait_for(lambda: len(harness.states) >= 30)
+    state = harness.states[-1]
+    assert list(state.name) == ['qbmove2'] and state.position[0] == 0.1
+    assert state.learning[0]  # at rest: the gate opened on these samples
+
+
 def test_save_model_writes_a_loadable_file_that_a_new_node_loads(harness_factory, tmp_path):
     harness = harness_factory(require_identified=False, model_path=str(tmp_path) + '/')
     for i in range(40):

@@ -259,6 +259,29 @@ def test_commands_move_the_motors_and_the_shaft_follows_the_springs(ros, sim):
     assert msg.header.stamp.sec > 0
 
 
+def test_qbrobotics_joint_naming_names_the_joints_as_their_driver_does(ros, sim):
+    port = sim.port()
+    active_driver(ros, sim, joint_naming='qbrobotics', joint_names=['qbmove2', 'qbmove5'])
+    # Commands in qbrobotics' names reach the motors (and the package's names still do).
+    ros.command(['qbmove2_motor_1_joint', 'qbmove2_motor_2_joint', 'qbmove5_motor1'],
+                [0.4, 0.2, -0.2])
+    assert wait_for(lambda: np.allclose(motor_truth(port, 1), [0.4, 0.2], atol=3e-3)
+                    and np.allclose(motor_truth(port, 2), [-0.2, 0.0], atol=3e-3))
+    count = ros.state_count()
+    assert wait_for(lambda: ros.state_count() > count + 2)
+    msg = ros.latest_state()
+    assert list(msg.name) == ['qbmove2_motor_1_joint', 'qbmove2_motor_2_joint',
+                              'qbmove2_shaft_joint', 'qbmove5_motor_1_joint',
+                              'qbmove5_motor_2_joint', 'qbmove5_shaft_joint']
+    np.testing.assert_allclose(np.array(msg.position)[[0, 1, 3]], [0.4, 0.2, -0.2], atol=4e-3)
+
+
+def test_an_unknown_joint_naming_is_refused_at_configure(ros, sim, capfd):
+    node = ros.driver(**base_params(sim, joint_naming='ros2_control'))
+    assert node.trigger_configure() == FAILURE
+    assert 'joint_naming must be one of' in capfd.readouterr().err
+
+
 def test_a_partial_command_moves_only_the_named_motor(ros, sim):
     port = sim.port()
     active_driver(ros, sim)

@@ -181,3 +181,17 @@ def test_relearn_finds_a_namespaced_topic_by_its_relative_name(tmp_path, trainin
     code = relearn.main([str(bag), '--model', str(model), '-q'])
     err = capsys.readouterr().err
     assert code == relearn.EXIT_DATA and 'could not identify the springs of j1' in err
+
+
+def test_relearn_reads_joint_states_named_as_qbrobotics_driver_names_them(
+        tmp_path, training_rows, capsys):
+    names = ['qbmove2_motor_1_joint', 'qbmove2_motor_2_joint', 'qbmove2_shaft_joint']
+    bag = write_foreign_bag(tmp_path / 'qb', training_rows, topic='/joint_states', names=names)
+    model = tmp_path / 'model.lwpr'
+    JointLearner().model.save(model)
+    # The only board is found without --joint (issue 16: "the bag has boards []").
+    code = relearn.main([str(bag), '--model', str(model), '-q'])
+    captured = capsys.readouterr()
+    assert code == relearn.EXIT_OK, captured.err
+    assert int(next(x for x in captured.out.splitlines()
+                    if 'samples of the joint' in x).split()[-1]) == len(training_rows)

@@ -12,6 +12,7 @@ import math
 import re
 from typing import Sequence
 
+from vsa_ros.core.joint_naming import check_scheme, DEFAULT_SCHEME
 from vsa_ros.io.thread_timing import check_cpu_affinity
 
 __all__ = [
@@ -58,6 +59,9 @@ class DriverConfig:
     joint_names : tuple of str
         One name per board; joint state names are ``<name>_motor1``, ``<name>_motor2``,
         ``<name>_shaft``.  Empty means ``qbmove<ID>``.
+    joint_naming : str
+        ``'vsa_ros'`` (the names above) or ``'qbrobotics'`` (``<name>_motor_1_joint``,
+        ``<name>_motor_2_joint``, ``<name>_shaft_joint``, as qbrobotics' driver names them).
     rate : float
         Bus cycle rate [Hz]: set inputs and read every board once per cycle.
     timeout : float
@@ -93,6 +97,7 @@ class DriverConfig:
     device_ids: tuple[int, ...]
     baudrate: int = 2_000_000
     joint_names: tuple[str, ...] = ()
+    joint_naming: str = DEFAULT_SCHEME
     rate: float = 100.0
     timeout: float = 0.01
     retries: int = 2
@@ -135,6 +140,7 @@ class DriverConfig:
         if len(set(names)) != len(names):
             raise ValueError(f'joint_names must be unique, got {list(names)}')
         object.__setattr__(self, 'joint_names', names)
+        check_scheme(self.joint_naming)
         _check_range('rate', self.rate, 0.1, 2000.0)
         _check_range('timeout', self.timeout, 0.0005, 1.0)
         _check_int('retries', self.retries)

@@ -20,6 +20,8 @@ from visualization_msgs.msg import Marker
 
 from vsa_interfaces.msg import CartesianStiffness, JointReferences, VsaJointState
 
+from vsa_ros.core import joint_naming
+from vsa_ros.core.joint_naming import board_joints, DEFAULT_SCHEME, find_board
 from vsa_ros.core.timebase import stamp_nanoseconds
 
 FloatArray = npt.NDArray[np.float64]
@@ -290,13 +292,11 @@ def ellipse_marker(stamp: Time, frame_id: str, namespace: str, marker_id: int,
 # --------------------------------------------------------------------------------------------
 #
 # qbmove_driver naming (architecture.md): per board `<name>_motor1`, `<name>_motor2`,
-# `<name>_shaft`; positions in rad, motor effort = motor current in A.
-
-MOTOR_SUFFIXES = ('_motor1', '_motor2')
-SHAFT_SUFFIX = '_shaft'
+# `<name>_shaft`, or qbrobotics' `<name>_motor_1_joint` ... (vsa_ros.core.joint_naming); positions
+# in rad, motor effort = motor current in A.
 
 
-def driver_joint_names(board_names: Sequence[str]) -> list[str]:
+def driver_joint_names(board_names: Sequence[str], naming: str = DEFAULT_SCHEME) -> list[str]:
     """
     Return the joint state names of the driver: motor 1, motor 2, shaft of every board.
 
@@ -304,17 +304,19 @@ def driver_joint_names(board_names: Sequence[str]) -> list[str]:
     ----------
     board_names : sequence of str
         Board names in bus order.
+    naming : str
+        Naming scheme, ``'vsa_ros'`` or ``'qbrobotics'`` (vsa_ros.core.joint_naming).
 
     """
-    return [name + suffix for name in board_names
-            for suffix in (*MOTOR_SUFFIXES, SHAFT_SUFFIX)]
+    return joint_naming.joint_names(board_names, naming)
 
 
 def joint_state_from_measurements(board_names: Sequence[str],
                                   positions: npt.ArrayLike,
                                   currents: npt.ArrayLike,
                                   stamp=None,
-                                  msg: JointState | None = None) -> JointState:
+                                  msg: JointState | None = None,
+                                  naming: str = DEFAULT_SCHEME) -> JointState:
     """
     Build the driver's JointState from one bus cycle.
 
@@ -334,7 +336,9 @@ def joint_state_from_measurements(board_names: Sequence[str],
     stamp : builtin_interfaces.msg.Time, optional
         Header stamp (time of the measurement).
     msg : JointState, optional
-        A message to fill in place (reused to save allocations).
+        A message to fill in place (reused to save allocations; its names are kept).
+    naming : str
+        Naming scheme of a new message's joints.
 
     """
     positions = np.asarray(positions, dtype=np.float64)
@@ -346,7 +350,7 @@ def joint_state_from_measurements(board_names: Sequence[str],
         raise ValueError(f'currents must have shape ({n}, 2), got {currents.shape}')
     if msg is None:
         msg = JointState()
-        msg.name = driver_joint_names(board_names)
+        msg.name = driver_joint_names(board_names, naming)
     if stamp is not None:
         msg.header.stamp = stamp
     effort = np.concatenate([currents, np.full((n, 1), np.nan)], axis=1)
@@ -358,7 +362,9 @@ def joint_state_from_measurements(board_names: Sequence[str],
 
 def motor_command_index(board_names: Sequence[str]) -> dict[str, tuple[int, int]]:
     """
-    Return the map ``<name>_motor1|2`` -> (board index, motor index 0|1) of motor commands.
+    Return the map motor joint name -> (board index, motor index 0|1) of motor commands.
+
+    Both naming schemes are accepted (``<name>_motor1`` and ``<name>_motor_1_joint``).
 
     Parameters
     ----------
@@ -366,8 +372,7 @@ def motor_command_index(board_names: Sequence[str]) -> dict[str, tuple[int, int]
         Board names in bus order.
 
     """
-    return {name + suffix: (board, motor) for board, name in enumerate(board_names)
-            for motor, suffix in enumerate(MOTOR_SUFFIXES)}
+    return joint_naming.motor_index(board_names)
 
 
 class CommandError(ValueError):
@@ -448,9 +453,9 @@ def motor_commands_to_joint_state(board_names: Sequence[str], refs: npt.ArrayLik
     if stamp is not None:
         msg.header.stamp = stamp
     for board, name in enumerate(board_names):
-        for motor, suffix in enumerate(MOTOR_SUFFIXES):
+        for motor, joint in enumerate(board_joints(name).motors):
             if np.isfinite(refs[board, motor]):
-                msg.name.append(name + suffix)
+                msg.name.append(joint)
                 msg.position.append(float(refs[board, motor]))
     return msg
 
@@ -464,7 +469,7 @@ class JointReferenceError(ValueError):
     """A joint_references message that must be refused as a whole."""
 
 
-def joint_measurements_from_joint_state(msg: JointState, joint_names: Sequence[str]
+def joint_measurements_from_joint_state(msg: JointState, boards: Sequence[str]
                                         ) -> FloatArray:
     """
     Return each joint's measured (motor1, motor2, shaft, current1, current2) from joint_states.
@@ -473,8 +478,9 @@ def joint_measurements_from_joint_state(msg: JointState, joint_names: Sequence[s
     ----------
     msg : JointState
         The driver's message: ``<name>_motor1``, ``<name>_motor2``, ``<name>_shaft`` positions
-        [rad]; motor efforts are currents [A].
-    joint_names : sequence of str
+        [rad], or qbrobotics' ``<name>_motor_1_joint``, ... (vsa_ros.core.joint_naming); motor
+        efforts are currents [A].
+    boards : sequence of str
         Joint (board) names, n_joints of them.
 
     Returns
@@ -486,10 +492,12 @@ def joint_measurements_from_joint_state(msg: JointState, joint_names: Sequence[s
     """
     position = dict(zip(msg.name, msg.position))
     effort = dict(zip(msg.name, msg.effort)) if len(msg.effort) == len(msg.name) else {}
-    out = np.full((len(joint_names), 5), np.nan)
-    for row, joint in enumerate(joint_names):
-        motor1, motor2 = (joint + suffix for suffix in MOTOR_SUFFIXES)
-        shaft = joint + SHAFT_SUFFIX
+    out = np.full((len(boards), 5), np.nan)
+    for row, joint in enumerate(boards):
+        found = find_board(position, joint)
+        if found is None:
+            continue
+        motor1, motor2, shaft = found.measured
         out[row, 0] = position.get(motor1, math.nan)
         out[row, 1] = position.get(motor2, math.nan)
         out[row, 2] = position.get(shaft, math.nan)

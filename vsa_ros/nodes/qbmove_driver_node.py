@@ -7,9 +7,10 @@ powers the motors (holding them where they are) and starts publishing ``joint_st
 deactivate switches the motors off; cleanup stops the thread and closes the port.
 
 Topics: pub ``joint_states`` (sensor_msgs/JointState, per board ``<name>_motor1``,
-``<name>_motor2``, ``<name>_shaft`` [rad], motor effort = current [A], shaft effort NaN),
-``/diagnostics`` (diagnostic_msgs/DiagnosticArray); sub ``motor_commands``
-(sensor_msgs/JointState, ``<name>_motor1|2`` positions [rad]).  Services: ``~/activate``
+``<name>_motor2``, ``<name>_shaft`` [rad], or qbrobotics' names with ``joint_naming``, motor
+effort = current [A], shaft effort NaN), ``/diagnostics`` (diagnostic_msgs/DiagnosticArray); sub
+``motor_commands`` (sensor_msgs/JointState, ``<name>_motor1|2`` or ``<name>_motor_1|2_joint``
+positions [rad]).  Services: ``~/activate``
 (std_srvs/SetBool), ``~/get_info`` (vsa_interfaces/srv/GetInfo).
 
 The serial I/O runs in its own thread (``BusWorker``) at ``rate``, and that thread also publishes
@@ -89,6 +90,11 @@ _PARAMETERS = {
     'joint_names': (Parameter.Type.STRING_ARRAY, ParameterDescriptor(
         description='One name per board; joints are <name>_motor1, <name>_motor2, '
                     '<name>_shaft. Unset or empty: qbmove<ID>.', read_only=True)),
+    'joint_naming': ('vsa_ros', ParameterDescriptor(
+        description="Joint names: 'vsa_ros' (<name>_motor1, ...) or 'qbrobotics' "
+                    '(<name>_motor_1_joint, <name>_motor_2_joint, <name>_shaft_joint, as '
+                    "qbrobotics' driver). motor_commands are accepted in both.",
+        read_only=True)),
     'rate': (100.0, ParameterDescriptor(
         description='Bus cycle and joint_states rate [Hz].',
         floating_point_range=_float_range(0.1, 2000.0), read_only=True)),
@@ -182,6 +188,7 @@ class QbmoveDriverNode(LifecycleNode):
             port=values['port'], baudrate=values['baudrate'],
             device_ids=tuple(values['device_ids']),
             joint_names=tuple(values['joint_names'] or ()),
+            joint_naming=values['joint_naming'],
             rate=float(values['rate']), timeout=float(values['timeout']),
             retries=values['retries'], motor_limits=tuple(values['motor_limits']),
             read_currents=values['read_currents'], combined_read=values['combined_read'],
@@ -368,7 +375,7 @@ class QbmoveDriverNode(LifecycleNode):
                 return
             self._msg = conversions.joint_state_from_measurements(
                 self.config.joint_names, result.positions, result.currents,
-                stamp=self._stamp(result), msg=self._msg)
+                stamp=self._stamp(result), msg=self._msg, naming=self.config.joint_naming)
             self._joint_pub.publish(self._msg)
 
     def _on_worker_event(self, level: str, text: str) -> None:

@@ -7,7 +7,8 @@ Usage::
     vsa_relearn session1 --model models/j2.lwpr --joint j2 --output models/j2_new.lwpr
 
 The bag's ``joint_states`` (the driver's sensor_msgs/JointState: motor and shaft encoders, motor
-currents as effort) go through the same path as online learning in ``lwpr_controller``
+currents as effort; this package's joint names or qbrobotics' ``<board>_motor_1_joint``, ...)
+go through the same path as online learning in ``lwpr_controller``
 (``vsa_ros.core.joint_learner.ObservedJoint``): the quasi-static gate, the stiffness observer
 (its saved tables beside the model, ``<model>.observer.npz``, are the starting point), then the
 inverse model.
@@ -41,6 +42,7 @@ from tqdm import tqdm
 
 from vsa_ros.core.joint_learner import (
     GateConfig, JointLearner, load_observer_state, ObservedJoint, save_joint)
+from vsa_ros.core.joint_naming import boards_in, find_board
 from vsa_ros.core.lwpr import LWPR
 from vsa_ros.core.qbmove_model import QbmoveModel, SpringParameters
 from vsa_ros.core.stiffness_observer import StiffnessObserver, StiffnessObserverConfig
@@ -147,15 +149,17 @@ def read_joint_samples(bag: str, topic: str, joint: str | None,
                                    f'{error}', EXIT_BAG) from None
             names = list(msg.name)
             if joint is None:
-                boards = sorted({n[:-len('_shaft')] for n in names if n.endswith('_shaft')})
+                boards = boards_in(names)
                 if len(boards) != 1:
                     raise RelearnError(f'the bag has boards {boards}: choose one with --joint',
                                        EXIT_USAGE)
                 joint = boards[0]
             index = {n: i for i, n in enumerate(names)}
-            keys = (f'{joint}_motor1', f'{joint}_motor2', f'{joint}_shaft')
-            if not all(k in index for k in keys):
+            # This package's names or qbrobotics' (core/joint_naming.py).
+            found = find_board(names, joint)
+            if found is None:
                 continue
+            keys = found.measured
             position = np.asarray(msg.position, dtype=np.float64)
             effort = np.asarray(msg.effort, dtype=np.float64)
             if position.size != len(names):
