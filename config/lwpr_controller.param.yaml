@@ -30,5 +30,6 @@
     prior_a: 6.8465              # [1/rad]
     max_preset: 0.65             # [rad] largest (q1 - q2) / 2: 13 N*m/rad with nominal springs
     command_period: 0.1          # [s] re-send motor commands of the current references; 0 = off
+    trajectory_period: 0.02      # [s] references sampled from a joint_trajectory
     queue_depth: 100             # joint_states subscription depth
     warning_period: 5.0          # [s] throttle of clamp / refusal warnings

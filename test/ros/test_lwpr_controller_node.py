@@ -4,13 +4,14 @@ import math
 import threading
 import time
 
-from builtin_interfaces.msg import Time
+from builtin_interfaces.msg import Duration, Time
 import numpy as np
 import pytest
 import rclpy
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from vsa_interfaces.msg import JointReferences, VsaJointState
 
 from vsa_test_support import wait_for
@@ -212,6 +213,51 @@ def test_reads_joint_states_named_as_qbrobotics_driver_names_them(harness_factor
     state = harness.states[-1]
     assert list(state.name) == ['qbmove2'] and state.position[0] == 0.1
     assert state.learning[0]  # at rest: the gate opened on these samples
+
+
+def trajectory(names, points):
+    """Return a JointTrajectory of (time [s], positions) points."""
+    msg = JointTrajectory(joint_names=list(names))
+    for t, positions in points:
+        msg.points.append(JointTrajectoryPoint(
+            positions=[float(v) for v in positions],
+            time_from_start=Duration(sec=int(t), nanosec=int(round((t - int(t)) * 1e9)))))
+    return msg
+
+
+def test_a_joint_trajectory_drives_the_motors_like_joint_references(harness_factory):
+    harness = harness_factory(joint_names=['j1', 'j2'])
+    publisher = harness.node.create_publisher(JointTrajectory, 'joint_trajectory', 10)
+    assert wait_for(lambda: publisher.get_subscription_count() > 0)
+    # j1 by stiffness, j2 through qbrobotics' preset joint (0.5 of max_preset 0.65 rad).
+    publisher.publish(trajectory(
+        ['j1', 'j1_stiffness', 'j2_shaft_joint', 'j2_stiffness_preset_virtual_joint'],
+        [(0.0, [0.1, 5.0, -0.2, 0.0]), (0.3, [0.3, 5.0, -0.2, 0.5])]))
+    assert wait_for(lambda: harness.controller._trajectory is None and harness.commands)
+    command = last_command(harness)
+    # The end point, through the static inverse (eq. 5): motors at position +- preset.
+    assert command['j1_motor1'] == pytest.approx(0.3 + nominal_preset(5.0), abs=1e-9)
+    assert command['j1_motor2'] == pytest.approx(0.3 - nominal_preset(5.0), abs=1e-9)
+    assert command['j2_motor1'] == pytest.approx(-0.2 + 0.5 * 0.65, abs=1e-6)
+    # On the way, the references passed between the points.
+    j1_positions = [dict(zip(m.name, m.position))['j1_motor1'] - nominal_preset(5.0)
+                    for m in harness.commands]
+    assert any(0.12 < p < 0.28 for p in j1_positions)
+    assert j1_positions == sorted(j1_positions)
+
+
+def test_a_bad_joint_trajectory_is_refused_and_changes_nothing(harness_factory):
+    harness = harness_factory(joint_names=['j1'])
+    publisher = harness.node.create_publisher(JointTrajectory, 'joint_trajectory', 10)
+    assert wait_for(lambda: publisher.get_subscription_count() > 0)
+    for msg in (trajectory(['j1', 'j9_stiffness'], [(0.0, [0.1, 5.0])]),
+                trajectory(['j1'], [(0.0, [0.1])]),  # no stiffness and none to keep
+                trajectory(['j1', 'j1_stiffness'], [(0.0, [math.nan, 5.0])]),
+                trajectory(['j1', 'j1_stiffness'], [(0.2, [0.1, 5.0]), (0.1, [0.2, 5.0])])):
+        refused = harness.controller.refused
+        publisher.publish(msg)
+        assert wait_for(lambda: harness.controller.refused == refused + 1)
+    assert harness.commands == [] and np.isnan(harness.controller._position_ref[0])
 
 
 def test_save_model_writes_a_loadable_file_that_a_new_node_loads(harness_factory, tmp_path):

@@ -16,6 +16,7 @@ import numpy as np
 import numpy.typing as npt
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA
+from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker
 
 from vsa_interfaces.msg import CartesianStiffness, JointReferences, VsaJointState
@@ -551,6 +552,80 @@ def joint_references_from_msg(msg: JointReferences, joint_names: Sequence[str]
         out_position[index[name]] = position
         out_stiffness[index[name]] = stiffness
     return out_position, out_stiffness
+
+
+#: Name of a board's stiffness joint [N*m/rad] in a JointTrajectory (this package's scheme).
+STIFFNESS_SUFFIX = '_stiffness'
+
+
+def joint_trajectory_from_msg(msg: JointTrajectory, boards: Sequence[str]
+                              ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """
+    Return the timed references of a JointTrajectory for the controller's boards.
+
+    Joint names, per board: ``<board>``, ``<board>_shaft`` or ``<board>_shaft_joint`` for the
+    shaft position [rad]; ``<board>_stiffness`` for the joint stiffness [N*m/rad], or qbrobotics'
+    ``<board>_stiffness_preset_virtual_joint`` for a stiffness preset in [0, 1]. Velocities and
+    accelerations are ignored: the references move linearly between points.
+
+    Parameters
+    ----------
+    msg : JointTrajectory
+        The trajectory.
+    boards : sequence of str
+        The controller's joints (board names).
+
+    Returns
+    -------
+    times : ndarray, shape (n_points,)
+        ``time_from_start`` of each point [s].
+    positions, stiffnesses, presets : ndarray, shape (n_points, n_boards)
+        NaN where the trajectory does not name it.
+
+    Raises
+    ------
+    JointReferenceError
+        No points, a name unknown or given twice, a board without a position, a point whose
+        positions length differs from the names, or a non-finite value.
+
+    """
+    names = list(msg.joint_names)
+    if not msg.points:
+        raise JointReferenceError('joint_trajectory has no points')
+    if len(set(names)) != len(names):
+        raise JointReferenceError('joint_trajectory names a joint twice')
+    column: dict[str, tuple[int, int]] = {}  # name -> (board index, 0 position|1 stiff|2 preset)
+    for index, board in enumerate(boards):
+        joints = board_joints(board, 'qbrobotics')
+        for name in (board, board + '_shaft', joints.shaft):
+            column[name] = (index, 0)
+        column[board + STIFFNESS_SUFFIX] = (index, 1)
+        column[joints.preset] = (index, 2)
+    unknown = [name for name in names if name not in column]
+    if unknown:
+        raise JointReferenceError(f'joint_trajectory names unknown joints {unknown}')
+    given = [column[name] for name in names]
+    for index in {board for board, _ in given}:
+        kinds = [kind for board, kind in given if board == index]
+        if kinds.count(0) != 1 or kinds.count(1) + kinds.count(2) > 1:
+            named = [name for name, (board, _) in zip(names, given) if board == index]
+            raise JointReferenceError(
+                f'joint_trajectory must name one position joint and at most one stiffness '
+                f'joint of {boards[index]}, got {named}')
+    n_points, n_boards = len(msg.points), len(boards)
+    times = np.empty(n_points)
+    values = np.full((3, n_points, n_boards), np.nan)
+    for row, point in enumerate(msg.points):
+        if len(point.positions) != len(names):
+            raise JointReferenceError(f'joint_trajectory point {row} has {len(point.positions)} '
+                                      f'positions for {len(names)} joints')
+        times[row] = point.time_from_start.sec + 1e-9 * point.time_from_start.nanosec
+        for (board, kind), value in zip(given, point.positions):
+            if not math.isfinite(value):
+                raise JointReferenceError(f'joint_trajectory point {row} has {value} for '
+                                          f'{boards[board]}, not finite')
+            values[kind, row, board] = value
+    return times, values[0], values[1], values[2]
 
 
 def make_joint_references(names: Sequence[str], positions: npt.ArrayLike,

@@ -9,8 +9,16 @@ Subscribes
     ``joint_references`` (vsa_interfaces/JointReferences): position [rad] and stiffness
     [N*m/rad] per joint; names empty for the controller's joint order. A message with a NaN or
     infinite value, an unknown or repeated name or mismatched lengths is refused as a whole.
+    ``joint_trajectory`` (trajectory_msgs/JointTrajectory), for tools that speak it: per
+    board the shaft position as joint ``<name>`` (or ``<name>_shaft``, ``<name>_shaft_joint``)
+    [rad] and the stiffness as joint ``<name>_stiffness`` [N*m/rad], or as qbrobotics'
+    ``<name>_stiffness_preset_virtual_joint``, a preset in [0, 1] of ``max_preset`` (converted
+    with the static model); without either the current stiffness reference is kept. The
+    references move linearly between points (sampled every ``trajectory_period``) and hold the
+    last one; a newer trajectory or joint_references message replaces it.
     ``joint_states`` (sensor_msgs/JointState, the driver's): ``<name>_motor1``,
-    ``<name>_motor2``, ``<name>_shaft`` positions [rad], motor efforts = currents [A].
+    ``<name>_motor2``, ``<name>_shaft`` positions [rad] (or qbrobotics' ``<name>_motor_1_joint``,
+    ...), motor efforts = currents [A].
 Publishes
     ``motor_commands`` (sensor_msgs/JointState): ``<name>_motor1|2`` references [rad], on every
     accepted reference and every ``command_period`` seconds (so what the model learns reaches
@@ -40,6 +48,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
+from trajectory_msgs.msg import JointTrajectory
 from vsa_interfaces.msg import JointReferences, VsaJointState
 
 from vsa_ros.core.joint_learner import (
@@ -48,9 +57,11 @@ from vsa_ros.core.lwpr import LWPR
 from vsa_ros.core.qbmove_model import QbmoveModel, SpringParameters
 from vsa_ros.core.stiffness_observer import StiffnessObserver, StiffnessObserverConfig
 from vsa_ros.core.timebase import RelativeTime
+from vsa_ros.core.trajectory import preset_stiffness, ReferenceTrajectory
 from vsa_ros.nodes.conversions import (
     joint_measurements_from_joint_state,
     joint_references_from_msg,
+    joint_trajectory_from_msg,
     JointReferenceError,
     make_vsa_joint_state,
     motor_commands_to_joint_state,
@@ -155,6 +166,10 @@ class LwprControllerNode(Node):
         self._command_pub = self.create_publisher(JointState, 'motor_commands', 10)
         self._state_pub = self.create_publisher(VsaJointState, 'vsa_state', 10)
         self.create_subscription(JointReferences, 'joint_references', self._on_references, 10)
+        self._trajectory: ReferenceTrajectory | None = None
+        self._trajectory_start = 0
+        self.create_subscription(JointTrajectory, 'joint_trajectory', self._on_trajectory, 10)
+        self.create_timer(p['trajectory_period'], self._on_trajectory_timer)
         self.create_subscription(JointState, 'joint_states', self._on_joint_states,
                                  p['queue_depth'])
         self.create_service(Trigger, '~/save_model', self._on_save_model)
@@ -208,6 +223,9 @@ class LwprControllerNode(Node):
             ('command_period', 0.1,
              'seconds between re-sent motor commands of the current references; 0 off',
              {'floating_point_range': _float_range(0.0, 3600.0)}),
+            ('trajectory_period', 0.02,
+             'seconds between references sampled from a joint_trajectory',
+             {'floating_point_range': _float_range(1e-3, 1.0)}),
             ('queue_depth', 100, 'joint_states subscription depth', {}),
             ('warning_period', 5.0, 'throttle of per-cycle warnings [s]',
              {'floating_point_range': _float_range(0.0, 3600.0)}),
@@ -322,6 +340,52 @@ class LwprControllerNode(Node):
 
     # -- references -> motor commands -------------------------------------------------------
 
+    def _on_trajectory(self, msg: JointTrajectory) -> None:
+        try:
+            times, positions, stiffnesses, presets = joint_trajectory_from_msg(
+                msg, self.joint_names)
+            for i, name in enumerate(self.joint_names):
+                if np.isfinite(presets[0, i]):
+                    stiffnesses[:, i] = preset_stiffness(self.joints[name].learner.prior,
+                                                         positions[:, i], presets[:, i])
+                elif np.isfinite(positions[0, i]) and not np.isfinite(stiffnesses[0, i]):
+                    if not math.isfinite(self._stiffness_ref[i]):
+                        raise JointReferenceError(
+                            f'no stiffness for {name}: name {name}_stiffness in the '
+                            f'trajectory (no stiffness reference yet to keep)')
+                    stiffnesses[:, i] = self._stiffness_ref[i]
+            if times[0] > 0.0:
+                # From the current references to the first point, where they are known.
+                current = np.where(np.isfinite(positions[0]), self._position_ref, np.nan)
+                current_stiffness = np.where(np.isfinite(positions[0]), self._stiffness_ref,
+                                             np.nan)
+                known = np.isfinite(current) | ~np.isfinite(positions[0])
+                if np.all(known):
+                    times = np.concatenate([[0.0], times])
+                    positions = np.vstack([current, positions])
+                    stiffnesses = np.vstack([current_stiffness, stiffnesses])
+            trajectory = ReferenceTrajectory(times, positions, stiffnesses)
+        except (JointReferenceError, ValueError) as error:
+            self.refused += 1
+            self.get_logger().warning(f'refused joint_trajectory: {error}',
+                                      throttle_duration_sec=self._params['warning_period'])
+            return
+        self._trajectory = trajectory
+        self._trajectory_start = self.get_clock().now().nanoseconds
+        self._on_trajectory_timer()
+
+    def _on_trajectory_timer(self) -> None:
+        if self._trajectory is None:
+            return
+        elapsed = (self.get_clock().now().nanoseconds - self._trajectory_start) * 1e-9
+        positions, stiffnesses = self._trajectory.sample(elapsed)
+        if elapsed >= self._trajectory.duration:
+            self._trajectory = None  # the last point holds
+        given = np.isfinite(positions)
+        self._position_ref[given] = positions[given]
+        self._stiffness_ref[given] = stiffnesses[given]
+        self._publish_commands()
+
     def _on_references(self, msg: JointReferences) -> None:
         try:
             positions, stiffnesses = joint_references_from_msg(msg, self.joint_names)
@@ -330,6 +394,7 @@ class LwprControllerNode(Node):
             self.get_logger().warning(f'refused joint_references: {error}',
                                       throttle_duration_sec=self._params['warning_period'])
             return
+        self._trajectory = None  # the newest command wins
         given = np.isfinite(positions)
         self._position_ref[given] = positions[given]
         self._stiffness_ref[given] = stiffnesses[given]
