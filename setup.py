@@ -34,6 +34,7 @@ setup(
             'vsa_bag_record = vsa_ros.tools.bag_record:main',
             'vsa_bag_play = vsa_ros.tools.bag_play:main',
             'vsa_shape = vsa_ros.tools.shape:main',
+            'vsa_urdf = vsa_ros.tools.urdf:main',
         ],
     },
 )

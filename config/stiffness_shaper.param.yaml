@@ -13,3 +13,4 @@
     objective_tolerance: 1.0e-6                # eq. 13 norm [N/m]
     frame_id: base_link
     marker_scale: 0.0005                       # ellipse size [m per N/m]
+    joint_naming: vsa_ros                      # robot_description joints: <name>_shaft; or qbrobotics

@@ -9,12 +9,23 @@ The stiffness estimator needs `wrench` and `pose` from your F/T sensor and pertu
 """
 
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, IncludeLaunchDescription
+from launch.actions import DeclareLaunchArgument, IncludeLaunchDescription, OpaqueFunction
 from launch.conditions import IfCondition
 from launch.launch_description_sources import PythonLaunchDescriptionSource
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution, PythonExpression
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
+import yaml
+
+from vsa_ros.tools.urdf import description_from_parameter_file
+
+
+def robot_state_publisher(context):
+    """Start robot_state_publisher with the URDF of the arm the shaper shapes (vsa_urdf)."""
+    joints = yaml.safe_load(LaunchConfiguration('controller_joints').perform(context))
+    description = description_from_parameter_file(joint_names=joints)
+    return [Node(package='robot_state_publisher', executable='robot_state_publisher',
+                 output='screen', parameters=[{'robot_description': description}])]
 
 
 def generate_launch_description():
@@ -32,6 +43,8 @@ def generate_launch_description():
                               description='every joint, base first (all buses)'),
         DeclareLaunchArgument('model_path', default_value='',
                               description='directory of the LWPR models'),
+        DeclareLaunchArgument('rviz', default_value='false',
+                              description='start rviz2 with config/vsa_arm.rviz'),
         IncludeLaunchDescription(
             PythonLaunchDescriptionSource(
                 PathJoinSubstitution([share, 'launch', 'qbmove_driver.launch.py'])),
@@ -58,4 +71,8 @@ def generate_launch_description():
         Node(package='vsa_ros', executable='stiffness_estimator', output='screen',
              parameters=[PathJoinSubstitution([share, 'config',
                                                'stiffness_estimator.param.yaml'])]),
+        OpaqueFunction(function=robot_state_publisher),
+        Node(package='rviz2', executable='rviz2', output='screen',
+             arguments=['-d', PathJoinSubstitution([share, 'config', 'vsa_arm.rviz'])],
+             condition=IfCondition(LaunchConfiguration('rviz'))),
     ])

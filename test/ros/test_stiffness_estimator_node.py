@@ -9,7 +9,7 @@ import pytest
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import DurabilityPolicy, qos_profile_sensor_data
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker
 from vsa_interfaces.msg import CartesianStiffness
@@ -22,7 +22,8 @@ from vsa_ros.nodes.conversions import (
     make_wrench,
     seconds_to_stamp,
 )
-from vsa_ros.nodes.stiffness_estimator_node import LATCHED_QOS, StiffnessEstimatorNode
+from vsa_ros.nodes.stiffness_estimator_node import (
+    LATCHED_QOS, MARKER_QOS, StiffnessEstimatorNode)
 
 K_TRUE = np.array([[300.0, 40.0], [40.0, 120.0]])
 EQUILIBRIUM = np.array([0.10, 0.30])
@@ -135,6 +136,23 @@ def test_best_effort_sensor_publishers_feed_an_estimate(ros_context, ros_executo
     final = [m for m in harness.estimates if m.n_samples >= 250][-1]
     estimate = np.array([[final.k11, final.k12], [final.k12, final.k22]])
     np.testing.assert_allclose(estimate, K_TRUE, atol=0.02 * 300.0)
+
+
+def test_markers_are_latched_for_an_rviz_started_late(ros_context, ros_executor):
+    harness = Harness(ros_context, ros_executor)
+    with spinning(ros_executor):
+        harness.commanded_pub.publish(make_cartesian_stiffness(
+            seconds_to_stamp(harness.now()), 'base', K_COMMANDED, 'commanded'))
+        harness.publish_synthetic(100)
+        assert wait_for(lambda: {m.ns for m in harness.markers} >= {'estimated', 'commanded'})
+        late_markers = []
+        late = Node('late_rviz', context=ros_context)
+        late.create_subscription(Marker, 'estimated_stiffness_marker', late_markers.append,
+                                 MARKER_QOS)
+        ros_executor.add_node(late)
+        # Both ellipses arrive from the publisher's history (or the next timer tick).
+        assert wait_for(lambda: {m.ns for m in late_markers} >= {'estimated', 'commanded'})
+    assert MARKER_QOS.durability == DurabilityPolicy.TRANSIENT_LOCAL
 
 
 def test_nan_stale_out_of_order_and_unpaired_are_dropped_and_counted(ros_context, ros_executor):

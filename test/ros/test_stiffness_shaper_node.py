@@ -3,15 +3,17 @@
 import math
 import threading
 import time
+import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from std_msgs.msg import String
 from vsa_interfaces.msg import CartesianStiffness, JointReferences
 from vsa_interfaces.srv import ShapeStiffness
 
-from vsa_test_support import wait_for
+from vsa_test_support import spinning, wait_for
 
 from vsa_ros.core.kinematics import PlanarArm
 from vsa_ros.nodes.stiffness_shaper_node import LATCHED_QOS, StiffnessShaperNode
@@ -38,6 +40,30 @@ def shaper(ros_context, ros_executor):
     yield client, received
     ros_executor.shutdown(timeout_sec=2.0)
     spinner.join(timeout=5.0)
+    # shutdown() forgets the nodes, so ros_executor cannot destroy them: a shaper left alive
+    # keeps its latched commanded_stiffness in the graph of later tests on this domain.
+    client_node.destroy_node()
+    node.destroy_node()
+
+
+def test_robot_description_is_latched_and_names_the_driver_shafts(ros_context, ros_executor):
+    node = StiffnessShaperNode(context=ros_context, parameter_overrides=[
+        Parameter('link_lengths', value=[0.1, 0.2]),
+        Parameter('joint_names', value=['qbmove1', 'qbmove2']),
+        Parameter('initial_positions', value=[0.5, 0.5]),
+        Parameter('joint_naming', value='qbrobotics')])
+    ros_executor.add_node(node)
+    late = Node('rviz_like', context=ros_context)  # subscribes after the publish
+    received = []
+    late.create_subscription(String, 'robot_description', received.append, LATCHED_QOS)
+    ros_executor.add_node(late)
+    with spinning(ros_executor):
+        assert wait_for(lambda: received)
+    root = ET.fromstring(received[0].data)
+    revolute = [j for j in root.findall('joint') if j.get('type') == 'revolute']
+    assert [j.get('name') for j in revolute] == ['qbmove1_shaft_joint', 'qbmove2_shaft_joint']
+    assert revolute[1].find('origin').get('xyz') == '0.1 0 0'
+    assert root.find('link').get('name') == 'base_link'
 
 
 def call(client, **fields):

@@ -12,6 +12,7 @@ import ast
 import importlib
 import inspect
 from pathlib import Path
+import xml.etree.ElementTree as ET
 
 import pytest
 import rclpy
@@ -54,9 +55,19 @@ def share_paths(tree):
             yield tuple(literals)
 
 
+def foreign_nodes(tree):
+    """Yield (package, executable) of every Node() of another package (rviz2, ...)."""
+    for call in calls(tree, 'Node'):
+        package = ast.literal_eval(keyword(call, 'package'))
+        if package != 'vsa_ros':
+            yield package, ast.literal_eval(keyword(call, 'executable'))
+
+
 def started_nodes(tree):
     """Yield (executable, parameter files, literal parameters, parameter names) per Node()."""
     for call in calls(tree, 'Node'):
+        if ast.literal_eval(keyword(call, 'package')) != 'vsa_ros':
+            continue  # foreign_nodes
         executable = ast.literal_eval(keyword(call, 'executable'))
         files, literals, names = [], {}, set()
         parameters = keyword(call, 'parameters')
@@ -117,6 +128,21 @@ def section_applies(key, node_name, namespace):
     """Whether a parameter file's top-level key applies to a node (rcl's wildcard rules)."""
     full = f'{namespace.rstrip("/")}/{node_name}'
     return key in ('/**', f'/**/{node_name}', full) or (namespace == '/' and key == node_name)
+
+
+@pytest.mark.parametrize('path', LAUNCH_FILES, ids=lambda p: p.name)
+def test_other_packages_started_are_exec_depends(path):
+    depends = {e.text for e in ET.parse(REPO / 'package.xml').getroot().iter('exec_depend')}
+    for package, _ in foreign_nodes(ast.parse(path.read_text())):
+        assert package in depends, f'{path.name} starts {package}, not in package.xml'
+
+
+def test_the_launch_files_start_robot_state_publisher_and_optionally_rviz():
+    for name in ('vsa_sim.launch.py', 'vsa_hardware.launch.py'):
+        text = (REPO / 'launch' / name).read_text()
+        assert "package='robot_state_publisher'" in text
+        assert "IfCondition(LaunchConfiguration('rviz'))" in text
+        assert ('config', 'vsa_arm.rviz') in set(share_paths(ast.parse(text)))
 
 
 def node_parameters_from(yaml_file, node_name, namespace='/'):

@@ -76,6 +76,9 @@ DROP_REASONS = ('nan', 'future', 'stale', 'out_of_order', 'unpaired')
 #: QoS of commanded_stiffness: stiffness_shaper latches it, so a late estimator still gets it.
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: QoS of the ellipse markers: the last estimated and commanded ellipse stay for late RViz.
+MARKER_QOS = QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 _BUFFER = 200  # unpaired messages kept per topic while waiting for a partner
 _ESTIMATED_COLOR = (0.1, 0.4, 1.0, 0.6)
 _COMMANDED_COLOR = (1.0, 0.5, 0.0, 0.4)
@@ -133,7 +136,10 @@ class StiffnessEstimatorNode(Node):
         self.create_subscription(CartesianStiffness, 'commanded_stiffness',
                                  self._on_commanded, LATCHED_QOS)
         self._estimate_pub = self.create_publisher(CartesianStiffness, 'estimated_stiffness', 10)
-        self._marker_pub = self.create_publisher(Marker, 'estimated_stiffness_marker', 10)
+        # Latched (depth 2: the estimated and the commanded ellipse), so RViz started late
+        # still draws both.
+        self._marker_pub = self.create_publisher(Marker, 'estimated_stiffness_marker',
+                                                 MARKER_QOS)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_timer(1.0 / p['publish_rate'], self._on_timer)
 

@@ -6,6 +6,8 @@ Service `~/shape_stiffness` (vsa_interfaces/srv/ShapeStiffness) runs
 (vsa_interfaces/msg/JointReferences) for the controller. Every answered request also publishes the
 achieved Cartesian stiffness of the solution on `commanded_stiffness`
 (vsa_interfaces/msg/CartesianStiffness) and an RViz ellipse on `commanded_stiffness_marker`.
+At start it publishes the arm's URDF, generated from `link_lengths`, on `robot_description`
+(std_msgs/String, latched), for robot_state_publisher and RViz.
 
 A request never crashes the node: malformed targets (NaN, non-positive stiffness, wrong number of
 initial positions) and unreachable ones are answered with success=false and a message.
@@ -21,13 +23,16 @@ import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
 from visualization_msgs.msg import Marker
 from vsa_interfaces.msg import CartesianStiffness, JointReferences
 from vsa_interfaces.srv import ShapeStiffness
 
 from vsa_ros.core.estimation import ellipse
+from vsa_ros.core.joint_naming import board_joints, check_scheme
 from vsa_ros.core.kinematics import PlanarArm
 from vsa_ros.core.shaping import shape_stiffness
+from vsa_ros.core.urdf import planar_arm_urdf
 from vsa_ros.nodes.conversions import ellipse_marker, make_cartesian_stiffness
 from vsa_ros.nodes.runner import spin_node
 
@@ -80,6 +85,9 @@ class StiffnessShaperNode(Node):
         self.declare_parameter('marker_scale', 0.0005, _descriptor(
             'Ellipse marker size per unit of stiffness [m per N/m].', read_only=False,
             float_range=(1e-9, 1.0)))
+        self.declare_parameter('joint_naming', 'vsa_ros', _descriptor(
+            "Shaft joint names of robot_description, as the driver's joint_naming: 'vsa_ros' "
+            "(<name>_shaft) or 'qbrobotics' (<name>_shaft_joint)."))
 
         self._arm = self._arm_from_parameters()
         self._joint_names = list(self.get_parameter('joint_names').value)
@@ -103,6 +111,16 @@ class StiffnessShaperNode(Node):
         self._marker_pub = self.create_publisher(Marker, 'commanded_stiffness_marker',
                                                  LATCHED_QOS)
         self._service = self.create_service(ShapeStiffness, '~/shape_stiffness', self._on_shape)
+        # The arm for robot_state_publisher and RViz, latched like ros2's robot_description.
+        naming = check_scheme(str(self.get_parameter('joint_naming').value))
+        self.robot_description = planar_arm_urdf(
+            self._arm.link_lengths.tolist(),
+            [board_joints(name, naming).shaft for name in self._joint_names],
+            base_frame=self._frame_id,
+            joint_limits=(float(self._arm.joint_limits[:, 0].min()),
+                          float(self._arm.joint_limits[:, 1].max())))
+        self._description_pub = self.create_publisher(String, 'robot_description', LATCHED_QOS)
+        self._description_pub.publish(String(data=self.robot_description))
         self.get_logger().info(
             f'stiffness_shaper ready: {self._arm.n_joints} links '
             f'{self._arm.link_lengths.tolist()} m, joints {self._joint_names}')
