@@ -11,6 +11,8 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
@@ -28,10 +30,16 @@
   <exec_depend>python3-serial</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
-  <!-- rosbags is not packaged for apt: pip install rosbags (see README). -->
+  <exec_depend>python3-yaml</exec_depend>
+  <!-- rosbags is not packaged for apt; rosdep installs it with pip through this key. -->
+  <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- the launch files -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
+  <test_depend>python3-pytest-timeout</test_depend>
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>
 

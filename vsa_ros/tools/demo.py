@@ -48,7 +48,7 @@ import sys
 import tempfile
 import threading
 import time
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -1339,7 +1339,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help='keep the trained model (in <output>/model without --model-dir)')
     parser.add_argument('--seed', type=int, default=1, help='seed of the simulation (default 1)')
     parser.add_argument('--domain-id', type=int, default=None,
-                        help='DDS domain of the demo (default: one picked from the process id)')
+                        help='DDS domain of the demo (default: ROS_DOMAIN_ID if set, else one '
+                        'picked from the process id)')
     # Internal: the demo runs the Fig. 5/6 experiment in a child process of its own, so it
     # overlaps the start-up and the training of the real-time pipeline.
     parser.add_argument('--actuator-experiment', metavar='JSON', default=None,
@@ -1413,16 +1414,42 @@ def pick_domain_id() -> int:
     return 120 + os.getpid() % 110
 
 
+def demo_domain_id(requested: int | None, environ: Mapping[str, str]) -> int:
+    """
+    Return the demo's DDS domain: --domain-id, else the user's ROS_DOMAIN_ID, else one picked.
+
+    Honouring ROS_DOMAIN_ID lets a user watch the demo with their own tools (RViz, ros2 topic).
+
+    Raises
+    ------
+    ValueError
+        If ROS_DOMAIN_ID is set but not an integer in 0..232.
+
+    """
+    if requested is not None:
+        return requested
+    value = environ.get('ROS_DOMAIN_ID', '').strip()
+    if not value:
+        return pick_domain_id()
+    if not value.isdigit() or not 0 <= int(value) <= 232:
+        raise ValueError(f'ROS_DOMAIN_ID must be an integer in 0..232, got {value!r}')
+    return int(value)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the demo; return the exit status (0 ok, 1 a figure missed a bound, 2 a step failed)."""
     args = build_parser().parse_args(argv)
     if args.actuator_experiment is not None:
         return run_actuator_experiment(args)
+    try:
+        domain_id = demo_domain_id(args.domain_id, os.environ)
+    except ValueError as error:
+        print(f'vsa_demo: {error}', file=sys.stderr)
+        return 2
     started = time.monotonic()
     output = Path(args.output).resolve()
     log_dir = output / 'logs'
     log_dir.mkdir(parents=True, exist_ok=True)
-    domain_id = args.domain_id if args.domain_id is not None else pick_domain_id()
     temporary_model = None
     if args.model_dir is not None:
         model_dir = Path(args.model_dir).resolve()
