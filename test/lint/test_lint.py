@@ -1,6 +1,7 @@
 """House style made mechanical (style.md): ament's flake8 settings and ament_pep257."""
 
 from pathlib import Path
+import shutil
 import subprocess
 import sys
 
@@ -19,7 +20,11 @@ def test_flake8_with_ament_settings():
 
 
 def test_pep257_with_ament_convention():
-    done = run([str(BIN / 'ament_pep257'), *CHECKED[:-1]])
+    # Beside the interpreter in the venv; on PATH (/opt/ros/jazzy/bin) on apt ROS.
+    pep257 = BIN / 'ament_pep257'
+    pep257 = str(pep257) if pep257.exists() else shutil.which('ament_pep257')
+    assert pep257, 'ament_pep257 is neither beside the interpreter nor on PATH'
+    done = run([pep257, *CHECKED[:-1]])
     assert done.returncode == 0, '\n'.join(
         line for line in (done.stdout + done.stderr).splitlines()
         if not line.startswith('checking '))

@@ -23,7 +23,7 @@ import serial
 from std_srvs.srv import SetBool
 from vsa_interfaces.msg import CartesianStiffness
 
-from vsa_test_support import spinning, wait_for
+from vsa_test_support import prepend_to_pythonpath, spinning, wait_for
 
 from vsa_ros.core import qbmove_protocol as proto
 from vsa_ros.nodes.stiffness_estimator_node import StiffnessEstimatorNode
@@ -256,7 +256,7 @@ def test_parameter_files_start_both_nodes(ros_context):
 def test_executable_prints_ports_and_exits_cleanly_on_sigint(tmp_path):
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     ports_file = tmp_path / 'ports.json'
-    env = dict(os.environ, PYTHONPATH=root,
+    env = dict(os.environ, PYTHONPATH=prepend_to_pythonpath(root),
                ROS_DOMAIN_ID=str(int(os.environ['VSA_TEST_DOMAIN_BASE']) + 9))
     process = subprocess.Popen(
         [sys.executable, '-m', 'vsa_ros.sim.vsa_sim_node', '--ros-args',

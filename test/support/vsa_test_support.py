@@ -1,6 +1,7 @@
 """Helpers shared by the tests: polling for a condition, spinning an executor in a thread."""
 
 import contextlib
+import os
 import threading
 import time
 
@@ -32,3 +33,8 @@ def spinning(executor):
         executor.shutdown(timeout_sec=2.0)
         thread.join(timeout=5.0)
         assert not thread.is_alive()
+
+
+def prepend_to_pythonpath(path):
+    """Return PYTHONPATH with ``path`` first; apt ROS keeps /opt/ros/... there, so keep it."""
+    return os.pathsep.join(filter(None, [str(path), os.environ.get('PYTHONPATH')]))

@@ -15,9 +15,15 @@ BIN = Path(sys.executable).parent
 def executable():
     """Return a function mapping an executable name to its path in this venv."""
     def find(name):
+        # The venv's bin (pip), PATH, then colcon's install/vsa_ros/lib/vsa_ros (apt ROS).
         path = BIN / name
         if not path.exists():
             path = shutil.which(name)
+        if not path:
+            prefixes = filter(None, os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep))
+            path = next((candidate for candidate in
+                         (Path(p) / 'lib' / 'vsa_ros' / name for p in prefixes)
+                         if candidate.is_file()), None)
         assert path, f'{name} is not installed (run scripts/setup_venv.sh)'
         return str(path)
     return find

@@ -17,7 +17,7 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from vsa_interfaces.msg import JointReferences
 
-from vsa_test_support import wait_for
+from vsa_test_support import prepend_to_pythonpath, wait_for
 
 from vsa_ros.core.joint_learner import JointLearner
 from vsa_ros.core.lwpr import LWPR
@@ -149,7 +149,7 @@ def test_record_tool_stops_on_sigint_and_finishes_the_bag(tmp_path, ros_env):
     node = rclpy.create_node('bag_cli_publisher', context=context)
     try:
         publisher = node.create_publisher(JointState, 'joint_states', 10)
-        env = dict(ros_env, PYTHONPATH=str(ROOT))
+        env = dict(ros_env, PYTHONPATH=prepend_to_pythonpath(ROOT))
         bag = tmp_path / 'cli_bag'
         process = subprocess.Popen(
             [sys.executable, '-m', 'vsa_ros.tools.bag_record', '-o', str(bag), 'joint_states'],
@@ -314,7 +314,8 @@ def test_relearn_as_a_subprocess_gives_exit_code_and_summary(training_bag, model
     result = subprocess.run(
         [sys.executable, '-m', 'vsa_ros.tools.relearn', str(training_bag), '--model',
          str(model_file), '--output', str(model_file.with_name('out.lwpr')), '--quiet'],
-        env=dict(os.environ, PYTHONPATH=str(ROOT)), capture_output=True, text=True, timeout=120)
+        env=dict(os.environ, PYTHONPATH=prepend_to_pythonpath(ROOT)), capture_output=True,
+        text=True, timeout=120)
     assert result.returncode == 0, result.stderr
     assert 'vsa_relearn summary' in result.stdout
     assert LWPR.load(model_file.with_name('out.lwpr')).num_rfs != [0, 0]

@@ -110,6 +110,12 @@ def package_root() -> Path:
     return Path(vsa_ros.__file__).resolve().parent.parent
 
 
+def _prefixes() -> list[Path]:
+    # The interpreter's prefix (pip) and the ament prefixes (a sourced colcon install space).
+    ament = [Path(p) for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+    return [Path(sys.prefix), *ament]
+
+
 def find_config(name: str) -> Path:
     """
     Return a file of the package's config/ folder: the source tree's, else the installed share.
@@ -121,7 +127,7 @@ def find_config(name: str) -> Path:
 
     """
     candidates = [package_root() / 'config' / name,
-                  Path(sys.prefix) / 'share' / 'vsa_ros' / 'config' / name]
+                  *(prefix / 'share' / 'vsa_ros' / 'config' / name for prefix in _prefixes())]
     for candidate in candidates:
         if candidate.is_file():
             return candidate
@@ -139,7 +145,9 @@ def find_executable(name: str) -> Path:
         Executable, e.g. ``vsa_sim``.
 
     """
-    candidates = [Path(sys.executable).parent / name, Path(sys.prefix) / 'bin' / name]
+    # The venv's bin (pip), then colcon's install/<pkg>/lib/vsa_ros (apt ROS, ros2 run's place).
+    candidates = [Path(sys.executable).parent / name, Path(sys.prefix) / 'bin' / name,
+                  *(prefix / 'lib' / 'vsa_ros' / name for prefix in _prefixes())]
     for candidate in candidates:
         if candidate.is_file() and os.access(candidate, os.X_OK):
             return candidate
