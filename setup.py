@@ -18,7 +18,6 @@ setup(
     install_requires=['setuptools'],
     # colcon test runs pytest only when the package declares it (else unittest: "NO TESTS RAN").
     extras_require={'test': ['pytest', 'pytest-timeout', 'hypothesis', 'pyyaml']},
-    tests_require=['pytest'],
     zip_safe=False,
     maintainer='vsa_ros developers',
     maintainer_email='vsa_ros@example.org',
