@@ -232,8 +232,10 @@ def test_a_joint_trajectory_drives_the_motors_like_joint_references(harness_fact
     # j1 by stiffness, j2 through qbrobotics' preset joint (0.5 of max_preset 0.65 rad).
     publisher.publish(trajectory(
         ['j1', 'j1_stiffness', 'j2_shaft_joint', 'j2_stiffness_preset_virtual_joint'],
-        [(0.0, [0.1, 5.0, -0.2, 0.0]), (0.3, [0.3, 5.0, -0.2, 0.5])]))
-    assert wait_for(lambda: harness.controller._trajectory is None and harness.commands)
+        [(0.0, [0.1, 5.0, -0.2, 0.0]), (1.0, [0.3, 5.0, -0.2, 0.5])]))
+    end = 0.3 + nominal_preset(5.0)
+    assert wait_for(lambda: harness.controller._trajectory is None and harness.commands
+                    and abs(last_command(harness)['j1_motor1'] - end) < 1e-9, timeout=20.0)
     command = last_command(harness)
     # The end point, through the static inverse (eq. 5): motors at position +- preset.
     assert command['j1_motor1'] == pytest.approx(0.3 + nominal_preset(5.0), abs=1e-9)
