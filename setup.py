@@ -16,6 +16,8 @@ setup(
         ('share/' + package_name + '/launch', glob('launch/*')),
     ],
     install_requires=['setuptools'],
+    # colcon test runs pytest only when the package declares it (else unittest: "NO TESTS RAN").
+    extras_require={'test': ['pytest', 'pytest-timeout', 'hypothesis', 'pyyaml']},
     zip_safe=False,
     maintainer='vsa_ros developers',
     maintainer_email='vsa_ros@example.org',
@@ -34,6 +36,7 @@ setup(
             'vsa_bag_record = vsa_ros.tools.bag_record:main',
             'vsa_bag_play = vsa_ros.tools.bag_play:main',
             'vsa_shape = vsa_ros.tools.shape:main',
+            'vsa_urdf = vsa_ros.tools.urdf:main',
         ],
     },
 )

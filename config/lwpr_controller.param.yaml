@@ -6,7 +6,7 @@
 # spring torque, so 1 / 1.5 N*m/A); measure torque_constant on real boards (motor torque constant
 # times gear ratio, or one calibration against a known load).
 #   ros2 run vsa_ros lwpr_controller --ros-args --params-file config/lwpr_controller.param.yaml
-lwpr_controller:
+/**:  # every node started with this file, whatever its name or namespace
   ros__parameters:
     joint_names: [qbmove1]       # as the driver names the boards (<name>_motor1, _motor2, _shaft)
     torque_constant: 0.6667      # [N*m/A] spring-side torque constant of motor 1 (observer scale)
@@ -30,5 +30,6 @@ lwpr_controller:
     prior_a: 6.8465              # [1/rad]
     max_preset: 0.65             # [rad] largest (q1 - q2) / 2: 13 N*m/rad with nominal springs
     command_period: 0.1          # [s] re-send motor commands of the current references; 0 = off
+    trajectory_period: 0.02      # [s] references sampled from a joint_trajectory
     queue_depth: 100             # joint_states subscription depth
     warning_period: 5.0          # [s] throttle of clamp / refusal warnings

@@ -8,12 +8,13 @@
 # (a stable udev name such as /dev/serial/by-id/usb-FTDI_..., or the pty path vsa_sim prints).
 # Lifecycle: configure opens the port, activate powers the motors, deactivate switches them off,
 # cleanup closes the port; `autostart: true` does configure + activate at start.
-qbmove_driver:
+/**:  # every node started with this file, whatever its name or namespace
   ros__parameters:
     baudrate: 2000000          # [baud] v6 boards run at 2 Mbaud (qbmove-protocol.md §3.8)
     device_ids: [1]            # board IDs on this port (1..255, unique), in cycle order
     # joint_names: [arm_joint1] # one per board; default qbmove<ID>. Joints are
     #                           # <name>_motor1, <name>_motor2, <name>_shaft
+    joint_naming: vsa_ros      # or qbrobotics: <name>_motor_1_joint, _motor_2_joint, _shaft_joint
     # 100 Hz: one bus cycle is SET_INPUTS + GET_MEASUREMENTS + GET_CURRENTS per board; through
     # an FTDI adapter each request/reply costs ~1 ms (latency timer at 1 ms, §3.10), so 4 boards
     # need ~8 ms per cycle. 100 Hz is what the official joint_state_controller publishes (§3.10)

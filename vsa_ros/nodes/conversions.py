@@ -16,9 +16,14 @@ import numpy as np
 import numpy.typing as npt
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA
+from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker
 
 from vsa_interfaces.msg import CartesianStiffness, JointReferences, VsaJointState
+
+from vsa_ros.core import joint_naming
+from vsa_ros.core.joint_naming import board_joints, DEFAULT_SCHEME, find_board
+from vsa_ros.core.timebase import stamp_nanoseconds
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -38,6 +43,19 @@ def stamp_to_seconds(stamp: Time) -> float:
 
     """
     return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
+
+
+def stamp_to_nanoseconds(stamp: Time) -> int:
+    """
+    Return a builtin_interfaces/Time as integer nanoseconds [ns] (exact at epoch scale).
+
+    Parameters
+    ----------
+    stamp : builtin_interfaces.msg.Time
+        Stamp.
+
+    """
+    return stamp_nanoseconds(stamp.sec, stamp.nanosec)
 
 
 def seconds_to_stamp(seconds: float) -> Time:
@@ -275,13 +293,11 @@ def ellipse_marker(stamp: Time, frame_id: str, namespace: str, marker_id: int,
 # --------------------------------------------------------------------------------------------
 #
 # qbmove_driver naming (architecture.md): per board `<name>_motor1`, `<name>_motor2`,
-# `<name>_shaft`; positions in rad, motor effort = motor current in A.
-
-MOTOR_SUFFIXES = ('_motor1', '_motor2')
-SHAFT_SUFFIX = '_shaft'
+# `<name>_shaft`, or qbrobotics' `<name>_motor_1_joint` ... (vsa_ros.core.joint_naming); positions
+# in rad, motor effort = motor current in A.
 
 
-def driver_joint_names(board_names: Sequence[str]) -> list[str]:
+def driver_joint_names(board_names: Sequence[str], naming: str = DEFAULT_SCHEME) -> list[str]:
     """
     Return the joint state names of the driver: motor 1, motor 2, shaft of every board.
 
@@ -289,17 +305,19 @@ def driver_joint_names(board_names: Sequence[str]) -> list[str]:
     ----------
     board_names : sequence of str
         Board names in bus order.
+    naming : str
+        Naming scheme, ``'vsa_ros'`` or ``'qbrobotics'`` (vsa_ros.core.joint_naming).
 
     """
-    return [name + suffix for name in board_names
-            for suffix in (*MOTOR_SUFFIXES, SHAFT_SUFFIX)]
+    return joint_naming.joint_names(board_names, naming)
 
 
 def joint_state_from_measurements(board_names: Sequence[str],
                                   positions: npt.ArrayLike,
                                   currents: npt.ArrayLike,
                                   stamp=None,
-                                  msg: JointState | None = None) -> JointState:
+                                  msg: JointState | None = None,
+                                  naming: str = DEFAULT_SCHEME) -> JointState:
     """
     Build the driver's JointState from one bus cycle.
 
@@ -319,7 +337,9 @@ def joint_state_from_measurements(board_names: Sequence[str],
     stamp : builtin_interfaces.msg.Time, optional
         Header stamp (time of the measurement).
     msg : JointState, optional
-        A message to fill in place (reused to save allocations).
+        A message to fill in place (reused to save allocations; its names are kept).
+    naming : str
+        Naming scheme of a new message's joints.
 
     """
     positions = np.asarray(positions, dtype=np.float64)
@@ -331,7 +351,7 @@ def joint_state_from_measurements(board_names: Sequence[str],
         raise ValueError(f'currents must have shape ({n}, 2), got {currents.shape}')
     if msg is None:
         msg = JointState()
-        msg.name = driver_joint_names(board_names)
+        msg.name = driver_joint_names(board_names, naming)
     if stamp is not None:
         msg.header.stamp = stamp
     effort = np.concatenate([currents, np.full((n, 1), np.nan)], axis=1)
@@ -343,7 +363,9 @@ def joint_state_from_measurements(board_names: Sequence[str],
 
 def motor_command_index(board_names: Sequence[str]) -> dict[str, tuple[int, int]]:
     """
-    Return the map ``<name>_motor1|2`` -> (board index, motor index 0|1) of motor commands.
+    Return the map motor joint name -> (board index, motor index 0|1) of motor commands.
+
+    Both naming schemes are accepted (``<name>_motor1`` and ``<name>_motor_1_joint``).
 
     Parameters
     ----------
@@ -351,8 +373,7 @@ def motor_command_index(board_names: Sequence[str]) -> dict[str, tuple[int, int]
         Board names in bus order.
 
     """
-    return {name + suffix: (board, motor) for board, name in enumerate(board_names)
-            for motor, suffix in enumerate(MOTOR_SUFFIXES)}
+    return joint_naming.motor_index(board_names)
 
 
 class CommandError(ValueError):
@@ -433,9 +454,9 @@ def motor_commands_to_joint_state(board_names: Sequence[str], refs: npt.ArrayLik
     if stamp is not None:
         msg.header.stamp = stamp
     for board, name in enumerate(board_names):
-        for motor, suffix in enumerate(MOTOR_SUFFIXES):
+        for motor, joint in enumerate(board_joints(name).motors):
             if np.isfinite(refs[board, motor]):
-                msg.name.append(name + suffix)
+                msg.name.append(joint)
                 msg.position.append(float(refs[board, motor]))
     return msg
 
@@ -449,7 +470,7 @@ class JointReferenceError(ValueError):
     """A joint_references message that must be refused as a whole."""
 
 
-def joint_measurements_from_joint_state(msg: JointState, joint_names: Sequence[str]
+def joint_measurements_from_joint_state(msg: JointState, boards: Sequence[str]
                                         ) -> FloatArray:
     """
     Return each joint's measured (motor1, motor2, shaft, current1, current2) from joint_states.
@@ -458,8 +479,9 @@ def joint_measurements_from_joint_state(msg: JointState, joint_names: Sequence[s
     ----------
     msg : JointState
         The driver's message: ``<name>_motor1``, ``<name>_motor2``, ``<name>_shaft`` positions
-        [rad]; motor efforts are currents [A].
-    joint_names : sequence of str
+        [rad], or qbrobotics' ``<name>_motor_1_joint``, ... (vsa_ros.core.joint_naming); motor
+        efforts are currents [A].
+    boards : sequence of str
         Joint (board) names, n_joints of them.
 
     Returns
@@ -471,10 +493,12 @@ def joint_measurements_from_joint_state(msg: JointState, joint_names: Sequence[s
     """
     position = dict(zip(msg.name, msg.position))
     effort = dict(zip(msg.name, msg.effort)) if len(msg.effort) == len(msg.name) else {}
-    out = np.full((len(joint_names), 5), np.nan)
-    for row, joint in enumerate(joint_names):
-        motor1, motor2 = (joint + suffix for suffix in MOTOR_SUFFIXES)
-        shaft = joint + SHAFT_SUFFIX
+    out = np.full((len(boards), 5), np.nan)
+    for row, joint in enumerate(boards):
+        found = find_board(position, joint)
+        if found is None:
+            continue
+        motor1, motor2, shaft = found.measured
         out[row, 0] = position.get(motor1, math.nan)
         out[row, 1] = position.get(motor2, math.nan)
         out[row, 2] = position.get(shaft, math.nan)
@@ -528,6 +552,80 @@ def joint_references_from_msg(msg: JointReferences, joint_names: Sequence[str]
         out_position[index[name]] = position
         out_stiffness[index[name]] = stiffness
     return out_position, out_stiffness
+
+
+#: Name of a board's stiffness joint [N*m/rad] in a JointTrajectory (this package's scheme).
+STIFFNESS_SUFFIX = '_stiffness'
+
+
+def joint_trajectory_from_msg(msg: JointTrajectory, boards: Sequence[str]
+                              ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """
+    Return the timed references of a JointTrajectory for the controller's boards.
+
+    Joint names, per board: ``<board>``, ``<board>_shaft`` or ``<board>_shaft_joint`` for the
+    shaft position [rad]; ``<board>_stiffness`` for the joint stiffness [N*m/rad], or qbrobotics'
+    ``<board>_stiffness_preset_virtual_joint`` for a stiffness preset in [0, 1]. Velocities and
+    accelerations are ignored: the references move linearly between points.
+
+    Parameters
+    ----------
+    msg : JointTrajectory
+        The trajectory.
+    boards : sequence of str
+        The controller's joints (board names).
+
+    Returns
+    -------
+    times : ndarray, shape (n_points,)
+        ``time_from_start`` of each point [s].
+    positions, stiffnesses, presets : ndarray, shape (n_points, n_boards)
+        NaN where the trajectory does not name it.
+
+    Raises
+    ------
+    JointReferenceError
+        No points, a name unknown or given twice, a board without a position, a point whose
+        positions length differs from the names, or a non-finite value.
+
+    """
+    names = list(msg.joint_names)
+    if not msg.points:
+        raise JointReferenceError('joint_trajectory has no points')
+    if len(set(names)) != len(names):
+        raise JointReferenceError('joint_trajectory names a joint twice')
+    column: dict[str, tuple[int, int]] = {}  # name -> (board index, 0 position|1 stiff|2 preset)
+    for index, board in enumerate(boards):
+        joints = board_joints(board, 'qbrobotics')
+        for name in (board, board + '_shaft', joints.shaft):
+            column[name] = (index, 0)
+        column[board + STIFFNESS_SUFFIX] = (index, 1)
+        column[joints.preset] = (index, 2)
+    unknown = [name for name in names if name not in column]
+    if unknown:
+        raise JointReferenceError(f'joint_trajectory names unknown joints {unknown}')
+    given = [column[name] for name in names]
+    for index in {board for board, _ in given}:
+        kinds = [kind for board, kind in given if board == index]
+        if kinds.count(0) != 1 or kinds.count(1) + kinds.count(2) > 1:
+            named = [name for name, (board, _) in zip(names, given) if board == index]
+            raise JointReferenceError(
+                f'joint_trajectory must name one position joint and at most one stiffness '
+                f'joint of {boards[index]}, got {named}')
+    n_points, n_boards = len(msg.points), len(boards)
+    times = np.empty(n_points)
+    values = np.full((3, n_points, n_boards), np.nan)
+    for row, point in enumerate(msg.points):
+        if len(point.positions) != len(names):
+            raise JointReferenceError(f'joint_trajectory point {row} has {len(point.positions)} '
+                                      f'positions for {len(names)} joints')
+        times[row] = point.time_from_start.sec + 1e-9 * point.time_from_start.nanosec
+        for (board, kind), value in zip(given, point.positions):
+            if not math.isfinite(value):
+                raise JointReferenceError(f'joint_trajectory point {row} has {value} for '
+                                          f'{boards[board]}, not finite')
+            values[kind, row, board] = value
+    return times, values[0], values[1], values[2]
 
 
 def make_joint_references(names: Sequence[str], positions: npt.ArrayLike,

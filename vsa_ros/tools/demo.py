@@ -48,7 +48,7 @@ import sys
 import tempfile
 import threading
 import time
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -110,6 +110,12 @@ def package_root() -> Path:
     return Path(vsa_ros.__file__).resolve().parent.parent
 
 
+def _prefixes() -> list[Path]:
+    # The interpreter's prefix (pip) and the ament prefixes (a sourced colcon install space).
+    ament = [Path(p) for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+    return [Path(sys.prefix), *ament]
+
+
 def find_config(name: str) -> Path:
     """
     Return a file of the package's config/ folder: the source tree's, else the installed share.
@@ -121,7 +127,7 @@ def find_config(name: str) -> Path:
 
     """
     candidates = [package_root() / 'config' / name,
-                  Path(sys.prefix) / 'share' / 'vsa_ros' / 'config' / name]
+                  *(prefix / 'share' / 'vsa_ros' / 'config' / name for prefix in _prefixes())]
     for candidate in candidates:
         if candidate.is_file():
             return candidate
@@ -139,7 +145,9 @@ def find_executable(name: str) -> Path:
         Executable, e.g. ``vsa_sim``.
 
     """
-    candidates = [Path(sys.executable).parent / name, Path(sys.prefix) / 'bin' / name]
+    # The venv's bin (pip), then colcon's install/<pkg>/lib/vsa_ros (apt ROS, ros2 run's place).
+    candidates = [Path(sys.executable).parent / name, Path(sys.prefix) / 'bin' / name,
+                  *(prefix / 'lib' / 'vsa_ros' / name for prefix in _prefixes())]
     for candidate in candidates:
         if candidate.is_file() and os.access(candidate, os.X_OK):
             return candidate
@@ -1394,7 +1402,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help='keep the trained model (in <output>/model without --model-dir)')
     parser.add_argument('--seed', type=int, default=1, help='seed of the simulation (default 1)')
     parser.add_argument('--domain-id', type=int, default=None,
-                        help='DDS domain of the demo (default: one picked from the process id)')
+                        help='DDS domain of the demo (default: ROS_DOMAIN_ID if set, else one '
+                        'picked from the process id)')
     # Internal: the demo runs the Fig. 5/6 experiment in a child process of its own, so it
     # overlaps the start-up and the training of the real-time pipeline.
     parser.add_argument('--actuator-experiment', metavar='JSON', default=None,
@@ -1468,16 +1477,42 @@ def pick_domain_id() -> int:
     return 120 + os.getpid() % 110
 
 
+def demo_domain_id(requested: int | None, environ: Mapping[str, str]) -> int:
+    """
+    Return the demo's DDS domain: --domain-id, else the user's ROS_DOMAIN_ID, else one picked.
+
+    Honouring ROS_DOMAIN_ID lets a user watch the demo with their own tools (RViz, ros2 topic).
+
+    Raises
+    ------
+    ValueError
+        If ROS_DOMAIN_ID is set but not an integer in 0..232.
+
+    """
+    if requested is not None:
+        return requested
+    value = environ.get('ROS_DOMAIN_ID', '').strip()
+    if not value:
+        return pick_domain_id()
+    if not value.isdigit() or not 0 <= int(value) <= 232:
+        raise ValueError(f'ROS_DOMAIN_ID must be an integer in 0..232, got {value!r}')
+    return int(value)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the demo; return the exit status (0 ok, 1 a figure missed a bound, 2 a step failed)."""
     args = build_parser().parse_args(argv)
     if args.actuator_experiment is not None:
         return run_actuator_experiment(args)
+    try:
+        domain_id = demo_domain_id(args.domain_id, os.environ)
+    except ValueError as error:
+        print(f'vsa_demo: {error}', file=sys.stderr)
+        return 2
     started = time.monotonic()
     output = Path(args.output).resolve()
     log_dir = output / 'logs'
     log_dir.mkdir(parents=True, exist_ok=True)
-    domain_id = args.domain_id if args.domain_id is not None else pick_domain_id()
     temporary_model = None
     if args.model_dir is not None:
         model_dir = Path(args.model_dir).resolve()

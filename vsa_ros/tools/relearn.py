@@ -7,7 +7,8 @@ Usage::
     vsa_relearn session1 --model models/j2.lwpr --joint j2 --output models/j2_new.lwpr
 
 The bag's ``joint_states`` (the driver's sensor_msgs/JointState: motor and shaft encoders, motor
-currents as effort) go through the same path as online learning in ``lwpr_controller``
+currents as effort; this package's joint names or qbrobotics' ``<board>_motor_1_joint``, ...)
+go through the same path as online learning in ``lwpr_controller``
 (``vsa_ros.core.joint_learner.ObservedJoint``): the quasi-static gate, the stiffness observer
 (its saved tables beside the model, ``<model>.observer.npz``, are the starting point), then the
 inverse model.
@@ -41,9 +42,11 @@ from tqdm import tqdm
 
 from vsa_ros.core.joint_learner import (
     GateConfig, JointLearner, load_observer_state, ObservedJoint, save_joint)
+from vsa_ros.core.joint_naming import boards_in, find_board
 from vsa_ros.core.lwpr import LWPR
 from vsa_ros.core.qbmove_model import QbmoveModel, SpringParameters
 from vsa_ros.core.stiffness_observer import StiffnessObserver, StiffnessObserverConfig
+from vsa_ros.core.timebase import RelativeTime, stamp_nanoseconds
 from vsa_ros.io.bags import bag_topics, BagError, deserialize, make_typestore, read_bag
 
 JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
@@ -100,7 +103,8 @@ def read_joint_samples(bag: str, topic: str, joint: str | None,
     -------
     joint : str
     samples : ndarray, shape (n, 6)
-        Time [s], motor1, motor2, shaft [rad], current1, current2 [A], in bag order.
+        Time since the first sample [s], motor1, motor2, shaft [rad], current1, current2 [A],
+        in bag order.
     messages : int
 
     Raises
@@ -114,7 +118,13 @@ def read_joint_samples(bag: str, topic: str, joint: str | None,
     except BagError as error:
         raise RelearnError(str(error), EXIT_BAG) from None
     if not topic.startswith('/'):
+        # A relative name also finds the topic under one namespace (-r __ns:=/arm recorded
+        # /arm/joint_states), as long as only one joint states topic of that name is there.
+        under = [t for t, (msgtype, _) in topics.items()
+                 if t.endswith('/' + topic) and msgtype == JOINT_STATE_TYPE]
         topic = '/' + topic
+        if topic not in topics and len(under) == 1:
+            topic = under[0]
     if topic not in topics:
         raise RelearnError(f'bag {bag} has no {topic} topic (it has {sorted(topics) or "none"})',
                            EXIT_BAG)
@@ -126,6 +136,7 @@ def read_joint_samples(bag: str, topic: str, joint: str | None,
     store = make_typestore([JOINT_STATE_TYPE])
     rows = []
     messages = 0
+    clock = RelativeTime()
     try:
         iterator = read_bag(bag, [topic])
         for message in tqdm(iterator, total=count, desc='reading', unit='msg',
@@ -138,15 +149,17 @@ def read_joint_samples(bag: str, topic: str, joint: str | None,
                                    f'{error}', EXIT_BAG) from None
             names = list(msg.name)
             if joint is None:
-                boards = sorted({n[:-len('_shaft')] for n in names if n.endswith('_shaft')})
+                boards = boards_in(names)
                 if len(boards) != 1:
                     raise RelearnError(f'the bag has boards {boards}: choose one with --joint',
                                        EXIT_USAGE)
                 joint = boards[0]
             index = {n: i for i, n in enumerate(names)}
-            keys = (f'{joint}_motor1', f'{joint}_motor2', f'{joint}_shaft')
-            if not all(k in index for k in keys):
+            # This package's names or qbrobotics' (core/joint_naming.py).
+            found = find_board(names, joint)
+            if found is None:
                 continue
+            keys = found.measured
             position = np.asarray(msg.position, dtype=np.float64)
             effort = np.asarray(msg.effort, dtype=np.float64)
             if position.size != len(names):
@@ -154,8 +167,10 @@ def read_joint_samples(bag: str, topic: str, joint: str | None,
                                    f'{position.size} positions', EXIT_BAG)
             currents = [effort[index[k]] if effort.size == len(names) else math.nan
                         for k in keys[:2]]
-            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-            t = stamp if stamp > 0.0 else message.timestamp * 1e-9
+            # Integer nanoseconds, then seconds since the first sample: float seconds at epoch
+            # scale round by about 0.24 us, which breaks the gate's windows (core/timebase.py).
+            stamp = stamp_nanoseconds(msg.header.stamp.sec, msg.header.stamp.nanosec)
+            t = clock.seconds(stamp if stamp > 0 else int(message.timestamp))
             rows.append([t, *(position[index[k]] for k in keys), *currents])
     except BagError as error:
         raise RelearnError(str(error), EXIT_BAG) from None
@@ -340,7 +355,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--output', help='write the result here (default: --model)')
     parser.add_argument('--joint', help='board name (default: the model file name, or the '
                         'only board in the bag)')
-    parser.add_argument('--topic', default='joint_states', help='joint states topic')
+    parser.add_argument('--topic', default='joint_states',
+                        help='joint states topic; a relative name also finds it under one '
+                        'namespace (/arm/joint_states)')
     parser.add_argument('--torque-constant', type=float, default=1.0 / 1.5,
                         help='spring-side torque constant of motor 1 [N*m/A] (default: vsa_sim)')
     parser.add_argument('--torque-constant-ratio', type=float, default=1.0,
