@@ -110,8 +110,6 @@ def test_relearn_learns_from_an_epoch_stamped_foreign_bag(tmp_path, training_row
     bag = write_foreign_bag(tmp_path / 'robot', training_rows, storage, compression)
     model = tmp_path / 'j1.lwpr'
     JointLearner().model.save(model)
-    # Three passes: one pass over perfectly periodic stamps ends worse on the held-out periods
-    # (see the xfail below), a learning-path matter of issue 17, not of reading the bag.
     code = relearn.main([str(bag), '--model', str(model), '--topic', '/arm/joint_states', '-q',
                          '--passes', '3'])
     captured = capsys.readouterr()
@@ -120,20 +118,20 @@ def test_relearn_learns_from_an_epoch_stamped_foreign_bag(tmp_path, training_row
     assert after < 0.5 * before
 
 
-@pytest.mark.xfail(strict=True, reason='issue 17: with perfectly periodic stamps the gate '
-                   'admits about 110 more samples (922 vs 810-830 with 1 ns of jitter) and one '
-                   'pass ends at 16.6 mrad held-out from 13.0 (1.9 with jitter)')
 def test_one_pass_over_perfectly_periodic_stamps_lowers_the_held_out_error(tmp_path,
                                                                            training_rows,
                                                                            capsys):
     bag = write_foreign_bag(tmp_path / 'robot', training_rows)
     model = tmp_path / 'j1.lwpr'
     JointLearner().model.save(model)
-    code = relearn.main([str(bag), '--model', str(model), '--topic', '/arm/joint_states', '-q'])
+    # Issue 17: with perfectly periodic stamps one pass used to end worse (13.0 -> 16.6 mrad
+    # held out, with LWPR's lambda 0.98 and adaptive widths).
+    code = relearn.main([str(bag), '--model', str(model), '--topic', '/arm/joint_states', '-q',
+                         '--passes', '1'])
     captured = capsys.readouterr()
     assert code == relearn.EXIT_OK, captured.err
     before, after = held_out_errors(captured.out)
-    assert after < before
+    assert after < 0.5 * before
 
 
 def test_epoch_scale_stamps_find_as_many_rest_samples_as_small_ones(tmp_path, training_rows,
