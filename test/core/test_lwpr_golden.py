@@ -39,14 +39,14 @@ def test_golden_stream(name):
     np.testing.assert_array_equal(rfs, data['num_rfs'])
     # Per-step prediction before and fit after each update: 1e-8 for the first 500 steps
     # (the acceptance target) and, as measured, for the whole stream.
-    np.testing.assert_allclose(yp_pre[:500], data['yp_pre'][:500], rtol=0, atol=1e-8)
-    np.testing.assert_allclose(yp_upd[:500], data['yp_update'][:500], rtol=0, atol=1e-8)
-    np.testing.assert_allclose(yp_pre, data['yp_pre'], rtol=0, atol=1e-8)
-    np.testing.assert_allclose(yp_upd, data['yp_update'], rtol=0, atol=1e-8)
+    np.testing.assert_allclose(yp_pre[:500], data['yp_pre'][:500], rtol=0, atol=1e-10)
+    np.testing.assert_allclose(yp_upd[:500], data['yp_update'][:500], rtol=0, atol=1e-10)
+    np.testing.assert_allclose(yp_pre, data['yp_pre'], rtol=0, atol=1e-10)
+    np.testing.assert_allclose(yp_upd, data['yp_update'], rtol=0, atol=1e-10)
     # Final test-set predictions and confidences (cutoff 0.001).
     pred = np.array([model.predict(x) for x in data['Xtest']])
     conf = np.array([model.predict_conf(x)[1] for x in data['Xtest']])
-    np.testing.assert_allclose(pred, data['Ytest_pred'], rtol=0, atol=1e-8)
-    np.testing.assert_allclose(conf, data['Ytest_conf'], rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(pred, data['Ytest_pred'], rtol=0, atol=1e-10)
+    np.testing.assert_allclose(conf, data['Ytest_conf'], rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(model.predict_batch(data['Xtest']), data['Ytest_pred'],
-                               rtol=0, atol=1e-8)
+                               rtol=0, atol=1e-10)
