@@ -21,6 +21,11 @@
   <exec_depend>vsa_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <!-- LWPR's compiled kernels (vsa_ros/core/lwpr_kernels.py). The rosdep key python3-numba
+       (rosdistro rosdep/python.yaml) maps to apt python3-numba on Debian; the copy checked for
+       issue 12 lists Ubuntu bionic and focal only, so on noble pip install numba
+       (requirements.txt and constraints.txt pin it with its llvmlite). -->
+  <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-serial</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>

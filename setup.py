@@ -15,7 +15,7 @@ setup(
         ('share/' + package_name + '/config', glob('config/*')),
         ('share/' + package_name + '/launch', glob('launch/*')),
     ],
-    install_requires=['setuptools'],
+    install_requires=['setuptools', 'numba'],
     zip_safe=False,
     maintainer='vsa_ros developers',
     maintainer_email='vsa_ros@example.org',

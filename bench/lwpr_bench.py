@@ -1,29 +1,49 @@
 #!/usr/bin/env python3
 """
-Speed of vsa_ros.core.lwpr on the trained 2-D cross model (lwpr-reference.md §4.2).
+Speed of vsa_ros.core.lwpr (numba kernels) beside the numpy implementation it replaced.
 
-Trains a model with the P1 settings (init_D = 50 I, init_alpha = 250, w_gen = 0.2) on 20 epochs
-of 1000 fresh samples (about 55 RFs), then prints the median time per update, per predict and
-per predict_conf (median of batches of single calls), and queries per second of predict_batch
-on 10 000 inputs.  Targets: update <= 50 us, predict <= 20 us, batch >= 1e6 queries/s.
-As a same-run baseline for this noisy shared machine it also times one small numpy operation.
-Last, the same for a model with two outputs (the cross and -0.5 times it), the shape of the
-controller's residual models (LWPR(2, 2)), whose outputs are updated together.
+Both models are trained with the P1 settings (init_D = 50 I, init_alpha = 250, w_gen = 0.2) on
+the same 20 epochs of 1000 fresh samples of the 2-D cross (about 55 RFs,
+lwpr-reference.md §4.2), then timed on the same calls, batch by batch in turn (this 2-core
+machine is shared and noisy): update, predict, predict_conf, predict_J, an update + predict
+pair, predict_batch on 10 000 inputs (compiled: serial and on numba's threads, by batch size),
+and the same for a model with two outputs (the cross and -0.5 times it), the shape of the
+controller's residual models (LWPR(2, 2)).  The baseline is bench/lwpr_numpy_baseline.py, the
+numpy code as of commit 735d015, run in this process.  Targets (issue 12): update <= 2.5 us,
+predict <= 1.2 us, LWPR(2, 2) update <= 4 us, predict_batch >= 3e6 queries/s.
 
-Usage: bench/lwpr_bench.py [--seed N] [--full]   (--full: P2 settings, full D + meta)
+First it prints the compile times: the import of vsa_ros.core.lwpr in a fresh interpreter with
+an empty numba cache (cold: what the install step pays once), again with that cache (warm), and
+with the cache the installed package uses (what a node pays at its start).
+
+Usage: bench/lwpr_bench.py [--seed N] [--full] [--no-compile]
+  --full: P2 settings (full D + meta); --no-compile: skip the compile-time subprocesses.
 """
 
 import argparse
+import importlib
+import os
 from pathlib import Path
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 
+import numba
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / 'bench'))
 
+from vsa_ros.core import lwpr_kernels  # noqa: E402
 from vsa_ros.core.lwpr import LWPR  # noqa: E402
+
+NumpyLWPR = importlib.import_module('lwpr_numpy_baseline').LWPR
+
+IMPORT_TIMER = ('import time; t = time.perf_counter(); import vsa_ros.core.lwpr; '
+                'print(time.perf_counter() - t)')
 
 
 def cross(x):
@@ -33,21 +53,83 @@ def cross(x):
                               1.25 * np.exp(-5.0 * (x1 ** 2 + x2 ** 2))])
 
 
-def per_call(fn, args, batches=9):
-    """
-    Return the median and min over batches of the mean CPU time per call [us].
+def import_time(cache_dir=None):
+    """Return the wall time [s] of importing vsa_ros.core.lwpr in a fresh interpreter."""
+    env = dict(os.environ)
+    if cache_dir is not None:
+        env['NUMBA_CACHE_DIR'] = cache_dir
+    out = subprocess.run([sys.executable, '-c', IMPORT_TIMER], env=env, cwd=ROOT, check=True,
+                         capture_output=True, text=True).stdout
+    return float(out.split()[-1])
 
-    CPU time of this process (time.process_time) rather than wall time, because the 2 cores
-    are shared with other jobs and wall time then includes the time spent descheduled.
+
+def print_compile_times():
+    """Print cold and warm import times of the kernels, and where the cache lives."""
+    numba_only = subprocess.run(
+        [sys.executable, '-c', 'import time; t = time.perf_counter(); import numba; '
+         'print(time.perf_counter() - t)'], check=True, capture_output=True, text=True)
+    with tempfile.TemporaryDirectory() as cache:
+        cold = import_time(cache)
+        warm = import_time(cache)
+    installed = import_time()
+    print(f'compile: cold import (empty cache) {cold:.1f} s; warm import {warm:.2f} s; '
+          f'with the default cache {installed:.2f} s (numba alone '
+          f'{float(numba_only.stdout.split()[-1]):.2f} s); kernels: {lwpr_kernels.__file__}')
+
+
+def interleaved(calls, batches):
     """
-    times = []
-    n = len(args)
+    Time each callable of ``calls`` (name -> (fn, list of argument tuples)) in turn.
+
+    Returns name -> list of the mean CPU time per call [us] of each batch.  CPU time of this
+    process (time.process_time), not wall time, because the 2 cores are shared with other jobs
+    and wall time then includes the time spent descheduled.
+    """
+    times = {name: [] for name in calls}
     for _ in range(batches):
-        t0 = time.process_time()
-        for a in args:
-            fn(*a)
-        times.append((time.process_time() - t0) / n * 1e6)
-    return statistics.median(times), min(times)
+        for name, (fn, args) in calls.items():
+            t0 = time.process_time()
+            for a in args:
+                fn(*a)
+            times[name].append((time.process_time() - t0) / len(args) * 1e6)
+    return times
+
+
+def report(label, times, target=None):
+    """Print median and min of the compiled code and the baseline, and their ratio."""
+    new, old = times['new'], times['old']
+    med_new, med_old = statistics.median(new), statistics.median(old)
+    goal = f'   target <= {target} us' if target is not None else ''
+    print(f'{label:26s} compiled {med_new:7.2f} us (min {min(new):.2f})   numpy '
+          f'{med_old:8.2f} us (min {min(old):.2f})   x{med_old / med_new:5.0f}{goal}')
+
+
+def compare(label, new_fn, old_fn, args, batches, target=None):
+    """Time a compiled call and its baseline on the same arguments, interleaved."""
+    report(label, interleaved({'new': (new_fn, args), 'old': (old_fn, args)}, batches), target)
+
+
+def print_batch_scaling(model, rng):
+    """Print predict_batch's serial and parallel kernels by batch size (wall time, best of)."""
+    par = model._par
+    tab = lwpr_kernels.linear_models(model._rf, model._meta, 2)
+    print(f'predict_batch kernels, queries/s by batch size (wall time, best of 15; parallel on '
+          f"numba's {numba.get_num_threads()} threads, "
+          f'{numba.threading_layer()} layer):')
+    for size in (64, 256, 1024, 2048, 4096, 10000, 100000):
+        xn = np.ascontiguousarray(rng.uniform(-1.0, 1.0, size=(size, 2)) / model._norm_in)
+        out = np.empty((size, 1))
+        rates = {}
+        for name, fn in (('serial', lwpr_kernels.predict_batch),
+                         ('parallel', lwpr_kernels.predict_batch_parallel)):
+            best = []
+            for _ in range(15):
+                t0 = time.perf_counter()
+                fn(tab, par, xn, 0.001, lwpr_kernels.q_skip(0.001, True), out)
+                best.append(time.perf_counter() - t0)
+            rates[name] = size / min(best)
+        print(f'  {size:6d}: serial {rates["serial"]:12,.0f}   parallel '
+              f'{rates["parallel"]:12,.0f}')
 
 
 def main():
@@ -55,7 +137,10 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--full', action='store_true', help='P2 settings (full D, meta)')
+    ap.add_argument('--no-compile', action='store_true', help='skip the compile-time runs')
     args = ap.parse_args()
+    if not args.no_compile:
+        print_compile_times()
     rng = np.random.default_rng(args.seed)
     if args.full:
         params = {'init_D': 25.0 * np.eye(2), 'init_alpha': 250.0, 'w_gen': 0.2,
@@ -63,67 +148,62 @@ def main():
     else:
         params = {'init_D': 50.0 * np.eye(2), 'init_alpha': 250.0, 'w_gen': 0.2}
     model = LWPR(2, 1, **params)
-    t0 = time.perf_counter()
+    base = NumpyLWPR(2, 1, **params)
     train_data = []
     for _ in range(20):
         x = rng.uniform(-1.0, 1.0, size=(1000, 2))
         y = cross(x) + rng.uniform(-0.05, 0.05, size=1000)
         train_data.append((x, y))
-        for xi, yi in zip(x, y):
-            model.update(xi, [yi])
-    train = time.perf_counter() - t0
-    print(f'settings: {"P2 (full D + meta)" if args.full else "P1 (diag)"}; '
-          f'trained 20000 updates in {train:.1f} s ({train / 20000 * 1e6:.1f} us/update '
-          f'while growing), {model.num_rfs[0]} RFs')
-
+    spent = {}
+    for name, m in (('new', model), ('old', base)):
+        t0 = time.process_time()
+        for x, y in train_data:
+            for xi, yi in zip(x, y):
+                m.update(xi, [yi])
+        spent[name] = time.process_time() - t0
+    print(f'settings: {"P2 (full D + meta)" if args.full else "P1 (diag)"}; trained 20000 '
+          f'updates (while growing) in {spent["new"]:.2f} s compiled, {spent["old"]:.1f} s numpy; '
+          f'{model.num_rfs[0]} RFs (numpy {base.num_rfs[0]})')
     z = np.ones(7)
-    base, _ = per_call(lambda a: a * a, [(z,)] * 5000)
-    print(f'baseline: one numpy multiply on 7 floats {base:.2f} us')
+    mul = interleaved({'mul': (lambda a: a * a, [(z,)] * 5000)}, 9)['mul']
+    print(f'machine: one numpy multiply on 7 floats {statistics.median(mul):.2f} us')
 
     x = rng.uniform(-1.0, 1.0, size=(2000, 2))
     y = cross(x) + rng.uniform(-0.05, 0.05, size=2000)
     upd = [(xi, [yi]) for xi, yi in zip(x, y)]
     qry = [(xi,) for xi in x]
-    med, lo = per_call(model.update, upd, batches=5)
-    print(f'update:        median {med:7.2f} us  (min {lo:.2f})   target <= 50 us')
-    med, lo = per_call(model.predict, qry)
-    print(f'predict:       median {med:7.2f} us  (min {lo:.2f})   target <= 20 us')
-    med, lo = per_call(model.predict_conf, qry)
-    print(f'predict_conf:  median {med:7.2f} us  (min {lo:.2f})')
-    med, lo = per_call(model.predict_J, qry)
-    print(f'predict_J:     median {med:7.2f} us  (min {lo:.2f})')
-    # Control-loop pattern: predict right after an update, so the cached local models of the
-    # RFs just updated are rebuilt inside predict.
-    both = [(xi, [yi]) for xi, yi in zip(x, y)]
-    med, lo = per_call(lambda xi, yi: (model.update(xi, yi), model.predict(xi)), both,
-                       batches=5)
-    print(f'update + predict pair: median {med:7.2f} us  (min {lo:.2f})')
+    compare('update', model.update, base.update, upd, 7, 2.5)
+    compare('predict', model.predict, base.predict, qry, 9, 1.2)
+    compare('predict_conf', model.predict_conf, base.predict_conf, qry, 9)
+    compare('predict_J', model.predict_J, base.predict_J, qry, 9)
+    # Control-loop pattern: predict right after an update.
+    compare('update + predict pair', lambda xi, yi: (model.update(xi, yi), model.predict(xi)),
+            lambda xi, yi: (base.update(xi, yi), base.predict(xi)), upd, 7)
+    np.testing.assert_allclose(model.predict_batch(x), base.predict_batch(x), atol=1e-9)
+
     xb = rng.uniform(-1.0, 1.0, size=(10000, 2))
-    model.predict_batch(xb)                      # builds the per-model cache once
-    times = []
+    rates = {}
     for _ in range(9):
-        t0 = time.process_time()
-        model.predict_batch(xb)
-        times.append(time.process_time() - t0)
-    med = statistics.median(times)
-    print(f'predict_batch: {10000 / med:,.0f} queries/s on 10 000 inputs '
-          f'(median of 9; best {10000 / min(times):,.0f})   target >= 1,000,000')
-    # Cold batch: the model changed just before (cache rebuilt inside the timed call).
-    t0 = time.process_time()
-    model.update(x[0], [y[0]])
-    model.predict_batch(xb)
-    cold = time.process_time() - t0
-    print(f'predict_batch after an update (cache rebuilt): {10000 / cold:,.0f} queries/s')
+        for name, m in (('new', model), ('old', base)):
+            t0 = time.perf_counter()
+            m.predict_batch(xb)
+            rates.setdefault(name, []).append(10000 / (time.perf_counter() - t0))
+    print(f'predict_batch, 10 000 inputs: compiled {statistics.median(rates["new"]):12,.0f} '
+          f'queries/s (best {max(rates["new"]):,.0f})   numpy '
+          f'{statistics.median(rates["old"]):10,.0f} (best {max(rates["old"]):,.0f})   '
+          f'target >= 3,000,000 (wall time, median of 9)')
+    print_batch_scaling(model, rng)
 
     model2 = LWPR(2, 2, **params)
+    base2 = NumpyLWPR(2, 2, **params)
     for xt, yt in train_data:
         for xi, yi in zip(xt, yt):
             model2.update(xi, [yi, -0.5 * yi])
+            base2.update(xi, [yi, -0.5 * yi])
     upd2 = [(xi, [yi, -0.5 * yi]) for xi, yi in zip(x, y)]
-    med, lo = per_call(model2.update, upd2, batches=5)
-    print(f'two outputs, {model2.num_rfs} RFs: update median {med:7.2f} us  (min {lo:.2f})')
-    med, lo = per_call(model2.predict, qry)
-    print(f'two outputs: predict median {med:7.2f} us  (min {lo:.2f})')
+    print(f'two outputs, {model2.num_rfs} RFs (numpy {base2.num_rfs}):')
+    compare('LWPR(2, 2) update', model2.update, base2.update, upd2, 7, 4)
+    compare('LWPR(2, 2) predict', model2.predict, base2.predict, qry, 9)
 
 
 if __name__ == '__main__':

@@ -60,3 +60,8 @@ fi
 # (ament index marker, package.xml, config). A few seconds, so always refreshed.
 "${pip[@]}" install --no-build-isolation --no-deps --force-reinstall . >/dev/null
 rm -rf build vsa_ros.egg-info
+# Compile LWPR's numba kernels into their cache now (about 20 s when they changed, else under a
+# second), so that no node pauses to compile them at its start. numba writes the cache beside
+# the installed module (site-packages/vsa_ros/core/__pycache__); where that is not writable it
+# uses NUMBA_CACHE_DIR or the user's cache directory, which this also fills.
+(cd / && "$venv/bin/python" -c 'import vsa_ros.core.lwpr_kernels')

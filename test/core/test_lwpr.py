@@ -13,7 +13,8 @@ import os
 import numpy as np
 import pytest
 
-from vsa_ros.core.lwpr import FORMAT_VERSION, LWPR
+from vsa_ros.core import lwpr_kernels
+from vsa_ros.core.lwpr import FORMAT_VERSION, LWPR, PARALLEL_MIN_QUERIES
 
 GOLDEN = os.path.join(os.path.dirname(__file__), '..', 'data', 'lwpr_golden')
 
@@ -44,7 +45,7 @@ def trained():
 
 
 def _snapshot(model):
-    return ([s[:, :k].copy() for s, k in zip(model._state, model._k)], list(model.num_rfs),
+    return ([s[:, :k].copy() for s, k in zip(model._state, model.num_rfs)], list(model.num_rfs),
             model.n_data, model.mean_x.copy(), model.var_x.copy())
 
 
@@ -503,3 +504,59 @@ def test_overflowing_update_keeps_the_rfs_finite(trained, tmp_path):
     xt = rng.uniform(-1.0, 1.0, size=(200, 2))
     assert np.all(np.isfinite(model.predict_batch(xt)))
     np.testing.assert_allclose(model.predict([0.1, 0.1]), before, atol=1e-12)
+
+
+# ---------------------------------------------------------------- compiled kernels
+
+def test_kernel_layout_matches_the_model_layout():
+    # lwpr_kernels computes the first element of every field itself (no argument to pass);
+    # it must agree with the layout save and load use.
+    for n in range(1, 7):
+        model = LWPR(n, 1)
+        expected = tuple(model._layout[name][0] for name in lwpr_kernels.FIELDS)
+        assert lwpr_kernels.offsets(n) == expected
+        assert model._layout[lwpr_kernels.FIELDS[-1]][1] == model._n_rows
+
+
+def test_rf_storage_grows_when_full_and_after_loading_a_full_model(tmp_path):
+    # Samples 1 apart with D = 100 (w = exp(-50)) each create an RF.  After 16 RFs the storage
+    # (16 columns) is full: the next RF needs more room, in memory and in a model loaded from a
+    # file with exactly 16 RFs; both must go on learning identically.
+    model = LWPR(1, 1, init_D=100.0, w_gen=0.2)
+    for i in range(16):
+        model.update([float(i)], [math.sin(i)])
+    assert model.num_rfs == [16]
+    model.save(tmp_path / 'full.npz')
+    loaded = LWPR.load(tmp_path / 'full.npz')
+    rng = np.random.default_rng(3)
+    xs = np.concatenate([np.arange(16.0, 40.0), rng.uniform(0.0, 40.0, size=200)])
+    for x in xs:
+        a = model.update([x], [math.sin(x)])
+        b = loaded.update([x], [math.sin(x)])
+        assert np.array_equal(a, b)
+    assert model.num_rfs == loaded.num_rfs and model.num_rfs[0] >= 40
+    np.testing.assert_array_equal(model.predict_batch(xs[:, None]),
+                                  loaded.predict_batch(xs[:, None]))
+
+
+def test_parallel_predict_batch_equals_the_serial_one(trained):
+    model = trained['P2']
+    rng = np.random.default_rng(5)
+    xt = rng.uniform(-1.2, 1.2, size=(PARALLEL_MIN_QUERIES + 1000, 2))
+    whole = model.predict_batch(xt)                             # numba's threads
+    parts = np.concatenate([model.predict_batch(xt[i:i + 1000])  # serial
+                            for i in range(0, len(xt), 1000)])
+    np.testing.assert_array_equal(whole, parts)
+    np.testing.assert_allclose(whole[:200], [model.predict(x) for x in xt[:200]], rtol=0,
+                               atol=1e-12)
+
+
+def test_kernels_are_compiled_once_cached_and_release_the_gil():
+    # Signatures given (compiled at import, never again for other argument types), cached on
+    # disk (no compile at a node's start once warm) and nogil (style.md rule 1).
+    for kernel in (lwpr_kernels.update, lwpr_kernels.predict, lwpr_kernels.predict_conf,
+                   lwpr_kernels.predict_jacobian, lwpr_kernels.linear_models,
+                   lwpr_kernels.predict_batch, lwpr_kernels.predict_batch_parallel):
+        assert len(kernel.signatures) == 1
+        assert kernel.targetoptions['nogil'] is True
+        assert type(kernel._cache).__name__ == 'FunctionCache'

@@ -13,8 +13,9 @@ arithmetic is in :mod:`vsa_ros.core.lwpr_kernels`, plain loops compiled by numba
 the reference equation by equation (one update kernel and the prediction kernels, for any
 n_in, n_out, diagonal or full D, meta-learning on or off, pruning and normalisation).  Each
 output has an independent sub-model whose receptive fields (RFs) are stored *stacked*, one
-column per RF, in one float64 array of shape (n_out, n_fields, capacity); a field of shape
-(a, b) occupies a*b consecutive rows.
+row per RF, in one float64 array of shape (n_out, capacity, n_fields) (``_state`` is its view
+of shape (n_out, n_fields, capacity)); a field of shape (a, b) occupies a*b consecutive
+elements.
 
 The kernels keep the association order of the C code, so that for two inputs the state follows
 the reference to rounding (the golden traces in test/data/lwpr_golden/ are reproduced over all
@@ -54,13 +55,15 @@ FORMAT_NAME = 'vsa_ros.lwpr'
 FORMAT_VERSION = 1
 
 _GROW = 16                 # the reference grows its RF pointer arrays by 16
-_NO_CONF = np.empty(0)     # "no confidence wanted" for lwpr_kernels.predict
 
 #: predict_batch splits the queries over numba's threads from this many on (below it, starting
 #: the threads costs about what they save; bench/lwpr_bench.py measures both).
 PARALLEL_MIN_QUERIES = 2048
 # numba's workqueue threading layer must not be entered from two threads at once.
 _PARALLEL_LOCK = threading.Lock()
+# The two kernels of the control loop, as module globals (one attribute lookup less per call).
+_update = _kern.update
+_predict = _kern.predict
 
 _KERNELS = {'gaussian': 'Gaussian', 'bisquare': 'BiSquare'}
 
@@ -221,14 +224,10 @@ class LWPR:
         merged.update(params)
         self._set_params(merged)
         self._layout, self._n_rows = _layout(self._n_in)
-        # Model-level statistics of the raw input (informational only, §2.11.10):
-        # [n_data, mean_x (n_in), var_x (n_in)], updated by the update kernel.
-        self._stats = np.zeros(1 + 2 * self._n_in)
-        self._state = np.zeros((self._n_out, self._n_rows, _GROW))
-        # Row 0: RFs per output, row 1: RFs pruned per output (the kernels update both).
-        self._counts = np.zeros((2, self._n_out), dtype=np.int64)
-        self._k = self._counts[0]
-        self._n_pruned = self._counts[1]
+        # RF-major storage, one contiguous row per RF (lwpr_kernels); _state is its view of
+        # shape (n_out, n_rows, capacity), the field-major indexing of save and _from_arrays.
+        self._rf = np.zeros((self._n_out, _GROW, self._n_rows))
+        self._meta: FloatArray | None = None
         self._build_index()
 
     # ------------------------------------------------------------------ parameters
@@ -384,19 +383,29 @@ class LWPR:
     @property
     def num_rfs(self) -> list[int]:
         """Return the number of receptive fields, one count per output."""
-        return self._k.tolist()
+        return [int(k) for k in self._k]
 
     @property
     def n_pruned(self) -> list[int]:
         """Return the number of pruned receptive fields, one count per output."""
-        return self._n_pruned.tolist()
+        return [int(k) for k in self._n_pruned]
 
     # ------------------------------------------------------------------ state helpers
 
     def _build_index(self) -> None:
-        """Pack the parameters and the row layout into the arrays the kernels read."""
+        """
+        Pack the parameters into the vector ``_meta`` the kernels read (lwpr_kernels ``_split``).
+
+        ``_meta`` also holds the model statistics of the raw input ([n_data, mean_x, var_x],
+        §2.11.10; informational only) and the RF counts, which the update kernel keeps.
+        """
         p = self._p
         n = self._n_in
+        gauss = p['kernel'] == 'Gaussian'
+        # Activations at or below this need no exp in update (lwpr_kernels.q_skip).
+        thresholds = [_kern.W_UPDATE, 0.1 * p['w_gen']]
+        if p['w_prune'] < 1.0:
+            thresholds.append(p['w_prune'])
         scalars = {
             'w_gen': p['w_gen'],
             'w_prune': p['w_prune'],
@@ -407,35 +416,51 @@ class LWPR:
             'add_threshold': p['add_threshold'],
             'meta_rate': p['meta_rate'],
             'penalty2': p['penalty'] / n + p['penalty'] / n,   # C doubles the penalty (§2.5)
-            'gaussian': p['kernel'] == 'Gaussian',
+            'gaussian': gauss,
             'diag_only': p['diag_only'],
             'diag_q': self._diag_q,
             'update_D': p['update_D'],
             'meta': p['meta'],
             # Both kernels have w <= 1, so w_sec > w_prune >= 1 never happens (§2.1).
             'prune_on': p['w_prune'] < 1.0,
+            'q_skip_update': _kern.q_skip(min(thresholds), gauss),
         }
         head = np.array([float(scalars[name]) for name in _kern.PARAMS])
-        self._par = np.concatenate([head, p['norm_in'], p['norm_out'], p['init_D'].ravel(),
-                                    p['init_M'].ravel(), p['init_alpha'].ravel()])
-        self._lay = np.array([self._layout[name][0] for name in _kern.FIELDS], dtype=np.int64)
+        par = np.concatenate([head, p['norm_in'], p['norm_out'], p['init_D'].ravel(),
+                              p['init_M'].ravel(), p['init_alpha'].ravel()])
+        c0 = 1 + 2 * n
+        p0 = c0 + 2 * self._n_out
+        if self._meta is None:
+            self._meta = np.zeros(p0 + par.size)
+            self._stats = self._meta[:c0]
+            self._k = self._meta[c0:c0 + self._n_out]           # RFs per output
+            self._n_pruned = self._meta[c0 + self._n_out:p0]    # RFs pruned per output
+            self._par = self._meta[p0:]
+        self._par[:] = par
         self._norm_in = p['norm_in']
+        self._x_shape = (n,)
+        self._y_shape = (self._n_out,)
         self._row = {k: a for k, (a, b, _) in self._layout.items()}
+
+    @property
+    def _state(self) -> FloatArray:
+        # View (n_out, n_rows, capacity): _state[d][:, j] is RF j of output d.
+        return self._rf.transpose(0, 2, 1)
 
     def _grow(self, capacity: int | None = None) -> None:
         """Add _GROW free RF columns to every output (or grow to ``capacity``)."""
-        cap = self._state.shape[2]
+        cap = self._rf.shape[1]
         new_cap = cap + _GROW if capacity is None else capacity
-        new = np.zeros((self._n_out, self._n_rows, new_cap))
-        new[:, :, :cap] = self._state
-        self._state = new
+        new = np.zeros((self._n_out, new_cap, self._n_rows))
+        new[:, :cap] = self._rf
+        self._rf = new
 
     def _set_rfs(self, d: int, st: FloatArray) -> None:
         """Replace output d's RF columns by ``st`` (n_rows, capacity); zero the rest."""
-        if st.shape[1] > self._state.shape[2]:
+        if st.shape[1] > self._rf.shape[1]:
             self._grow(st.shape[1])
-        self._state[d] = 0.0
-        self._state[d, :, :st.shape[1]] = st
+        self._rf[d] = 0.0
+        self._rf[d, :st.shape[1]] = st.T
 
     # ------------------------------------------------------------------ input checks
 
@@ -491,11 +516,15 @@ class LWPR:
             If x or y has the wrong shape or is not finite; the model is then unchanged.
 
         """
-        x = self._check_x(x)
-        y = self._check_y(y)
+        # The common case inline (a microsecond matters here); the checks reshape the others.
+        x = np.asarray(x, dtype=np.float64)
+        if x.shape != self._x_shape:
+            x = self._check_x(x)
+        y = np.asarray(y, dtype=np.float64)
+        if y.shape != self._y_shape:
+            y = self._check_y(y)
         out = np.empty(self._n_out)
-        code = _kern.update(self._state, self._counts, self._stats, self._par, self._lay, x, y,
-                            out)
+        code = _update(self._rf, self._meta, x, y, out)
         if code != _kern.OK:
             if code == _kern.BAD_X:
                 raise ValueError('x must be finite (no NaN or infinity)')
@@ -505,8 +534,7 @@ class LWPR:
             # the sample now (NO_ROOM) or it was learned and the next one may need one (FULL).
             self._grow()
             if code == _kern.NO_ROOM:
-                code = _kern.update(self._state, self._counts, self._stats, self._par,
-                                    self._lay, x, y, out)
+                code = _kern.update(self._rf, self._meta, x, y, out)
                 if code == _kern.FULL:
                     self._grow()
         return out
@@ -532,11 +560,13 @@ class LWPR:
             projections, §2.8), 0 where none contributes.
 
         """
-        x = self._check_x(x)
-        c = self._check_cutoff(cutoff)
+        x = np.asarray(x, dtype=np.float64)
+        if x.shape != self._x_shape:
+            x = self._check_x(x)
+        if type(cutoff) is not float or not 0.0 <= cutoff < math.inf:
+            cutoff = self._check_cutoff(cutoff)
         out = np.empty(self._n_out)
-        if _kern.predict(self._state, self._counts, self._par, self._lay, x, c, out,
-                         _NO_CONF) != _kern.OK:
+        if _predict(self._rf, self._meta, x, cutoff, out) != _kern.OK:
             raise ValueError('x must be finite (no NaN or infinity)')
         return out
 
@@ -565,8 +595,7 @@ class LWPR:
         c = self._check_cutoff(cutoff)
         y = np.empty(self._n_out)
         conf = np.empty(self._n_out)
-        if _kern.predict(self._state, self._counts, self._par, self._lay, x, c, y,
-                         conf) != _kern.OK:
+        if _kern.predict_conf(self._rf, self._meta, x, c, y, conf) != _kern.OK:
             raise ValueError('x must be finite (no NaN or infinity)')
         return y, conf
 
@@ -596,8 +625,7 @@ class LWPR:
         c = self._check_cutoff(cutoff)
         y = np.empty(self._n_out)
         jac = np.empty((self._n_out, self._n_in))
-        if _kern.predict_jacobian(self._state, self._counts, self._par, self._lay, x, c, y,
-                                  jac) != _kern.OK:
+        if _kern.predict_jacobian(self._rf, self._meta, x, c, y, jac) != _kern.OK:
             raise ValueError('x must be finite (no NaN or infinity)')
         return y, jac
 
@@ -630,15 +658,8 @@ class LWPR:
         c = self._check_cutoff(cutoff)
         xn = np.ascontiguousarray(a / self._norm_in)
         out = np.empty((a.shape[0], self._n_out))
-        tab = _kern.linear_models(self._state, self._counts, self._par, self._lay)
-        # Beyond q_skip the activation is <= cutoff for certain, so the kernel skips its exp:
-        # Gaussian w(q_skip) = cutoff e^-0.5 (or exp(-750) = 0.0 for cutoff 0), BiSquare 0.
-        if self._p['kernel'] != 'Gaussian':
-            q_skip = 4.0
-        elif c > 0.0:
-            q_skip = -2.0 * math.log(c) + 1.0
-        else:
-            q_skip = 1500.0
+        tab = _kern.linear_models(self._rf, self._meta, self._n_in)
+        q_skip = _kern.q_skip(c, self._p['kernel'] == 'Gaussian')
         if a.shape[0] >= PARALLEL_MIN_QUERIES:
             with _PARALLEL_LOCK:
                 _kern.predict_batch_parallel(tab, self._par, xn, c, q_skip, out)
@@ -674,7 +695,7 @@ class LWPR:
                 scal[k] = v
         arrays['params_json'] = np.array(json.dumps(scal, sort_keys=True))
         for d in range(self._n_out):
-            st = self._state[d][:, :self._k[d]]
+            st = self._state[d][:, :int(self._k[d])]
             for name in _SAVED_FIELDS:
                 a, b, _ = self._layout[name]
                 arrays[f'rf{d}_{name}'] = st[a:b].copy()

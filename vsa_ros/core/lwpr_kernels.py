@@ -7,13 +7,15 @@ library (Klanke and Vijayakumar, 1.2.6) equation by equation; every step names t
 lwpr-reference.md it implements, and every expression keeps the C code's association order,
 so on the golden traces the state follows the reference to rounding (test_lwpr_golden.py).
 
-State: one float64 array ``st`` of shape (n_out, n_rows, capacity); output d's RF j is the
-column ``st[d, :, j]`` and a field of shape (a, b) occupies a*b consecutive rows from its first
-row ``lay[F_...]`` (lwpr.py ``_layout``; order of :data:`FIELDS`).  ``counts[0, d]`` is the
-number of RFs of output d, ``counts[1, d]`` how many were pruned.  ``par`` holds the scalar
-parameters at the ``P_...`` indices, then norm_in (n_in), norm_out (n_out), init_D, init_M and
-init_alpha (n_in x n_in each, row-major).  ``stats`` is [n_data, mean_x (n_in), var_x (n_in)]
-of the raw inputs.
+State: one float64 array ``st`` of shape (n_out, capacity, n_rows); output d's RF j is the
+contiguous row ``st[d, j]`` (the reference keeps one struct per RF: an update touches a few
+cache lines), and a field of shape (a, b) occupies a*b consecutive elements from its first,
+``lay[F_...]`` (:func:`_offsets`; order of :data:`FIELDS`).  Everything else is in one
+float64 vector ``meta`` (one argument: each array argument costs ~0.08 us of numba's dispatch):
+``stats`` = [n_data, mean_x (n_in), var_x (n_in)] of the raw inputs, ``counts`` = [RFs per
+output (n_out), RFs pruned per output (n_out)], then ``par``: the scalar parameters at the
+``P_...`` indices, norm_in (n_in), norm_out (n_out), init_D, init_M and init_alpha (n_in x n_in
+each, row-major); :func:`_split` cuts it.
 
 All signatures are given, so importing this module compiles them, or with a warm cache (numba
 writes it to ``__pycache__`` beside this file, or to NUMBA_CACHE_DIR / the user's cache
@@ -38,9 +40,10 @@ FIELDS = ('c', 'mean_x', 'beta0', 'var_x', 'D', 'M', 'alpha', 'b', 'h', 'U', 'P'
 #: Scalar parameters at the head of ``par`` (booleans as 0.0 / 1.0).
 PARAMS = ('w_gen', 'w_prune', 'init_lambda', 'tau_lambda', 'lambda_c', 'init_S2',
           'add_threshold', 'meta_rate', 'penalty2', 'gaussian', 'diag_only', 'diag_q',
-          'update_D', 'meta', 'prune_on')
+          'update_D', 'meta', 'prune_on', 'q_skip_update')
 (P_W_GEN, P_W_PRUNE, P_INIT_LAMBDA, P_TAU, P_LAM_C, P_INIT_S2, P_ADD_THR, P_META_RATE,
- P_PEN2, P_GAUSS, P_DIAG_ONLY, P_DIAG_Q, P_UPDATE_D, P_META, P_PRUNE_ON) = range(len(PARAMS))
+ P_PEN2, P_GAUSS, P_DIAG_ONLY, P_DIAG_Q, P_UPDATE_D, P_META, P_PRUNE_ON,
+ P_Q_SKIP) = range(len(PARAMS))
 N_PARAMS = len(PARAMS)
 
 W_UPDATE = 0.001        # activation needed to update an RF (§2.10)
@@ -53,44 +56,109 @@ OK, NO_ROOM, FULL, BAD_X, BAD_Y = 0, 1, 2, -1, -2
 
 _ST = 'float64[:, :, ::1]'
 _KERNEL = {'cache': True, 'nogil': True}
+# Small helpers called once per RF are inlined (numba IR): a call costs more than they do.
+_INLINE = {'cache': True, 'nogil': True, 'inline': 'always'}
 
 
-@njit(**_KERNEL)
+@njit(**_INLINE)
+def _offsets(n):
+    """
+    Return the first row of every field of :data:`FIELDS` for n inputs (R_max = n).
+
+    The same layout as lwpr.py ``_layout`` (test_lwpr.py checks that they agree).
+    """
+    nn = n * n
+    c = 0
+    mean_x = c + n
+    beta0 = mean_x + n
+    var_x = beta0 + 1
+    d = var_x + n
+    m = d + nn
+    alpha = m + nn
+    b = alpha + nn
+    h = b + nn
+    u = h + nn
+    p = u + nn
+    ssxres = p + nn
+    sxresyres = ssxres + nn
+    beta = sxresyres + nn
+    sss2 = beta + n
+    ssyres = sss2 + n
+    h_cv = ssyres + n
+    r_cv = h_cv + n
+    sum_w = r_cv + n
+    sum_e_cv2 = sum_w + n
+    n_data = sum_e_cv2 + n
+    lam = n_data + n
+    s = lam + n
+    sum_e2 = s + n
+    ssp = sum_e2 + 1
+    n_reg = ssp + 1
+    trust = n_reg + 1
+    return (c, mean_x, beta0, var_x, d, m, alpha, b, h, u, p, ssxres, sxresyres, beta, sss2,
+            ssyres, h_cv, r_cv, sum_w, sum_e_cv2, n_data, lam, s, sum_e2, ssp, n_reg, trust)
+
+
+@njit('UniTuple(int64, 27)(int64)', **_KERNEL)
+def offsets(n):
+    """Return the first row of every field of :data:`FIELDS` for n inputs (for tests)."""
+    return _offsets(n)
+
+
+@njit('float64(float64, boolean)', **_KERNEL)
+def q_skip(threshold, gauss):
+    """
+    Return a distance q beyond which the activation is certainly <= threshold (>= 0).
+
+    Beyond it a kernel skips the exp.  Gaussian: w(q0) = threshold at q0 = -2 ln(threshold),
+    plus a relative margin of 1e-9, far above the rounding of exp and log; a threshold of 0:
+    exp(-q/2) is 0.0 beyond q = 1490.  BiSquare: w = 0 from q = 4 on.
+    """
+    if not gauss:
+        return 4.0
+    if threshold <= 0.0:
+        return 1500.0
+    q0 = -2.0 * math.log(threshold)
+    return q0 + 1e-9 * (1.0 + abs(q0))
+
+
+@njit(**_INLINE)
 def _dot(st, row, j, v, n):
-    """Return sum_i st[row + i, j] v[i], summed from the first term as the C loops do."""
-    acc = st[row, j] * v[0]
+    """Return sum_i st[j, row + i] v[i], summed from the first term as the C loops do."""
+    acc = st[j, row] * v[0]
     for i in range(1, n):
-        acc += st[row + i, j] * v[i]
+        acc += st[j, row + i] * v[i]
     return acc
 
 
-@njit(**_KERNEL)
-def _activation(st, j, lay, xn, n, diag_q, dx):
+@njit(**_INLINE)
+def _distance(st, j, lay, xn, n, diag_q):
     """
-    Return q = dx^T D dx of RF j at xn, dx = xn - c written into ``dx`` (§2.3).
+    Return q = dx^T D dx of RF j at xn, dx = xn - c (§2.3).
 
     With a diagonal D the sum runs over D_ii dx_i dx_i; otherwise over columns, as
     lwpr_aux_update_one_T: q = sum_j dx_j (sum_i D_ij dx_i).
     """
     rc = lay[F_C]
     rd = lay[F_D]
-    for i in range(n):
-        dx[i] = xn[i] - st[rc + i, j]
     if diag_q:
-        q = st[rd, j] * dx[0] * dx[0]
+        dx = xn[0] - st[j, rc]
+        q = st[j, rd] * dx * dx
         for i in range(1, n):
-            q += st[rd + i * n + i, j] * dx[i] * dx[i]
+            dx = xn[i] - st[j, rc + i]
+            q += st[j, rd + i * n + i] * dx * dx
         return q
     q = 0.0
     for jj in range(n):
-        t = st[rd + jj, j] * dx[0]
+        t = st[j, rd + jj] * (xn[0] - st[j, rc])
         for i in range(1, n):
-            t += st[rd + i * n + jj, j] * dx[i]
-        q = dx[jj] * t if jj == 0 else q + dx[jj] * t
+            t += st[j, rd + i * n + jj] * (xn[i] - st[j, rc + i])
+        dxj = xn[jj] - st[j, rc + jj]
+        q = dxj * t if jj == 0 else q + dxj * t
     return q
 
 
-@njit(**_KERNEL)
+@njit(**_INLINE)
 def _weight(q, gauss):
     """Return the kernel activation w(q) (§2.3): Gaussian exp(-q/2), BiSquare (1 - q/4)^2."""
     if gauss:
@@ -101,30 +169,30 @@ def _weight(q, gauss):
     return t * t
 
 
-@njit(**_KERNEL)
+@njit(**_INLINE)
 def _idbd(st, rb, ra, rh, j, djdm, ddjdmdm, big_t, meta_rate):
     """
     One IDBD step of an element of M (Sutton 1992, with the reference's clips; §2.5).
 
     Updates b, alpha = exp(b) and the memory h at rows rb, ra, rh of RF j.
     """
-    aux = meta_rate * big_t * djdm * st[rh, j]
+    aux = meta_rate * big_t * djdm * st[j, rh]
     if aux > 0.1:
         aux = 0.1
     elif aux < -0.1:
         aux = -0.1
-    b = st[rb, j] - aux
+    b = st[j, rb] - aux
     if b > 10.0:
         b = 10.0
     elif b < -10.0:
         b = -10.0
-    st[rb, j] = b
+    st[j, rb] = b
     alpha = math.exp(b)
-    st[ra, j] = alpha
+    st[j, ra] = alpha
     aux = 1.0 - alpha * ddjdmdm * big_t
     if aux < 0.0:
         aux = 0.0
-    st[rh, j] = st[rh, j] * aux - alpha * big_t * djdm
+    st[j, rh] = st[j, rh] * aux - alpha * big_t * djdm
 
 
 @njit(**_KERNEL)
@@ -146,15 +214,15 @@ def _update_distance_metric(st, j, lay, par, n, n_reg, xn, w, dwdq, ddwdqdq, e_c
     ps = wk[0:n]
     pse = wk[n:2 * n]
     dx = wk[2 * n:3 * n]
-    lam0 = st[rl, j]
+    lam0 = st[j, rl]
     two_n = 2.0 * n
     # Leverage h = w sum_r s_r^2 / SSs2_r over the projections with derivOk.
     e_cv2 = e_cv * e_cv
     h = 0.0
     for r in range(n_reg):
-        s_r = st[rs + r, j]
-        ss2 = st[rss + r, j]
-        if st[rnd + r, j] * (1.0 - lam0) > 0.1:
+        s_r = st[j, rs + r]
+        ss2 = st[j, rss + r]
+        if st[j, rnd + r] * (1.0 - lam0) > 0.1:
             lev = s_r * s_r / ss2
             ps[r] = s_r / ss2
         else:
@@ -162,15 +230,15 @@ def _update_distance_metric(st, j, lay, par, n, n_reg, xn, w, dwdq, ddwdqdq, e_c
             ps[r] = 0.0
         h = lev if r == 0 else h + lev
     h = h * w
-    big_w = st[lay[F_SUM_W], j]
+    big_w = st[j, lay[F_SUM_W]]
     if n_reg == 1:
-        big_e = st[rsecv, j]
-    elif st[rnd + n_reg - 1, j] > two_n:
-        big_e = st[rsecv + n_reg - 1, j]
+        big_e = st[j, rsecv]
+    elif st[j, rnd + n_reg - 1] > two_n:
+        big_e = st[j, rsecv + n_reg - 1]
     else:
-        big_e = st[rsecv + n_reg - 2, j]
+        big_e = st[j, rsecv + n_reg - 2]
     # Transient multiplier T = min(1, (sum_e2 / (E + 1e-10))^4).
-    big_t = st[lay[F_SUM_E2], j] / (big_e + 1e-10)
+    big_t = st[j, lay[F_SUM_E2]] / (big_e + 1e-10)
     big_t = big_t * big_t
     big_t = big_t * big_t
     if big_t > 1.0:
@@ -179,7 +247,7 @@ def _update_distance_metric(st, j, lay, par, n, n_reg, xn, w, dwdq, ddwdqdq, e_c
     dj1 = -big_e / big_w + e_cv2
     for r in range(n_reg):
         pse[r] = e * ps[r]
-        dj1 = dj1 - (2.0 * pse[r] * st[rhh + r, j] + 2.0 * ps[r] * ps[r] * st[rrr + r, j])
+        dj1 = dj1 - (2.0 * pse[r] * st[j, rhh + r] + 2.0 * ps[r] * ps[r] * st[j, rrr + r])
     dj1 = dj1 / big_w
     w_w = w / big_w
     pen2 = par[P_PEN2]
@@ -187,17 +255,17 @@ def _update_distance_metric(st, j, lay, par, n, n_reg, xn, w, dwdq, ddwdqdq, e_c
     meta_rate = par[P_META_RATE]
     rc = lay[F_C]
     for i in range(n):
-        dx[i] = xn[i] - st[rc + i, j]
+        dx[i] = xn[i] - st[j, rc + i]
     ddj1 = 0.0
     if meta:
         # d2J1/dw2 = [2 (e^2 h / w - e_cv^2 / W) + E / W^2 + 4 sum_r (..) H_r] / W
         e2 = e * e
-        s_pse = st[rs, j] * pse[0]
+        s_pse = st[j, rs] * pse[0]
         for r in range(1, n_reg):
-            s_pse += st[rs + r, j] * pse[r]
+            s_pse += st[j, rs + r] * pse[r]
         ddj1 = 2.0 * (e2 * h / w - e_cv2 / big_w) + big_e / (big_w * big_w)
         for r in range(n_reg):
-            ddj1 = ddj1 + 4.0 * (pse[r] / big_w + ps[r] * s_pse) * st[rhh + r, j]
+            ddj1 = ddj1 + 4.0 * (pse[r] / big_w + ps[r] * s_pse) * st[j, rhh + r]
         ddj1 = ddj1 / big_w
     rm = lay[F_M]
     rd = lay[F_D]
@@ -205,15 +273,15 @@ def _update_distance_metric(st, j, lay, par, n, n_reg, xn, w, dwdq, ddwdqdq, e_c
     rb = lay[F_B]
     rh = lay[F_H]
     if par[P_DIAG_ONLY] != 0.0:
-        max_m = abs(st[rm, j])
+        max_m = abs(st[j, rm])
         for i in range(1, n):
-            a = abs(st[rm + i * n + i, j])
+            a = abs(st[j, rm + i * n + i])
             if not a <= max_m:            # max that propagates NaN, as numpy's
                 max_m = a
         for i in range(n):
             e_ii = i * n + i
-            m_ii = st[rm + e_ii, j]
-            d_ii = st[rd + e_ii, j]
+            m_ii = st[j, rm + e_ii]
+            d_ii = st[j, rd + e_ii]
             aux = 2.0 * m_ii
             dqdm = dx[i] * dx[i] * aux
             dwdm = dqdm * dwdq
@@ -224,31 +292,31 @@ def _update_distance_metric(st, j, lay, par, n, n_reg, xn, w, dwdq, ddwdqdq, e_c
                 ddj2 = pen2 * (2.0 * d_ii + aux * aux)
                 ddjdmdm = w_w * ddj2 + ddwdmdm * dj1 + dwdm * dwdm * ddj1
                 _idbd(st, rb + e_ii, ra + e_ii, rh + e_ii, j, djdm, ddjdmdm, big_t, meta_rate)
-            delta = st[ra + e_ii, j] * big_t * djdm
+            delta = st[j, ra + e_ii] * big_t * djdm
             # Signed step limit (§2.11.6): only a positive step is limited.
             if delta > 0.1 * max_m:
-                st[ra + e_ii, j] = st[ra + e_ii, j] * 0.5
+                st[j, ra + e_ii] = st[j, ra + e_ii] * 0.5
             else:
-                st[rm + e_ii, j] = m_ii - delta
-            st[rd + e_ii, j] = st[rm + e_ii, j] * st[rm + e_ii, j]
+                st[j, rm + e_ii] = m_ii - delta
+            st[j, rd + e_ii] = st[j, rm + e_ii] * st[j, rm + e_ii]
     else:
         mdx = wk[3 * n:4 * n]
         djdm_a = wk[4 * n:4 * n + n * n]
         ddjdmdm_a = wk[4 * n + n * n:4 * n + 2 * n * n]
-        max_m = abs(st[rm, j])
+        max_m = abs(st[j, rm])
         for e_ab in range(1, n * n):
-            a = abs(st[rm + e_ab, j])
+            a = abs(st[j, rm + e_ab])
             if not a <= max_m:
                 max_m = a
         for a in range(n):
-            mdx[a] = st[rm + a * n, j] * dx[0]          # (M dx)_a
+            mdx[a] = st[j, rm + a * n] * dx[0]          # (M dx)_a
             for b in range(1, n):
-                mdx[a] += st[rm + a * n + b, j] * dx[b]
+                mdx[a] += st[j, rm + a * n + b] * dx[b]
         for a in range(n):
             for m in range(a, n):
-                md = st[rm + a * n, j] * st[rd + m, j]    # (M D)_am
+                md = st[j, rm + a * n] * st[j, rd + m]    # (M D)_am
                 for i in range(1, n):
-                    md += st[rm + a * n + i, j] * st[rd + i * n + m, j]
+                    md += st[j, rm + a * n + i] * st[j, rd + i * n + m]
                 dqdm = mdx[a] * (2.0 * dx[m])
                 dwdm = dqdm * dwdq
                 djdm = w_w * ((2.0 * pen2) * md) + dwdm * dj1
@@ -256,11 +324,11 @@ def _update_distance_metric(st, j, lay, par, n, n_reg, xn, w, dwdq, ddwdqdq, e_c
                 if meta:
                     ddwdmdm = ddwdqdq * dqdm * dqdm + 2.0 * dwdq * dx[m] * dx[m]
                     # sum_i (i == m ? 2 : 1) M_ai^2 over the whole row (zeros below diag)
-                    aux1 = st[rm + a * n, j] * st[rm + a * n, j] * (2.0 if m == 0 else 1.0)
+                    aux1 = st[j, rm + a * n] * st[j, rm + a * n] * (2.0 if m == 0 else 1.0)
                     for i in range(1, n):
-                        mai = st[rm + a * n + i, j]
+                        mai = st[j, rm + a * n + i]
                         aux1 += mai * mai * (2.0 if i == m else 1.0)
-                    ddj2 = (2.0 * pen2) * (st[rd + m * n + m, j] + aux1)
+                    ddj2 = (2.0 * pen2) * (st[j, rd + m * n + m] + aux1)
                     ddjdmdm_a[a * n + m] = w_w * ddj2 + ddwdmdm * dj1 + dwdm * dwdm * ddj1
         for a in range(n):
             for m in range(a, n):
@@ -269,27 +337,27 @@ def _update_distance_metric(st, j, lay, par, n, n_reg, xn, w, dwdq, ddwdqdq, e_c
                 if meta:
                     _idbd(st, rb + e_am, ra + e_am, rh + e_am, j, djdm, ddjdmdm_a[e_am], big_t,
                           meta_rate)
-                delta = st[ra + e_am, j] * big_t * djdm
+                delta = st[j, ra + e_am] * big_t * djdm
                 if delta > 0.1 * max_m:
-                    st[ra + e_am, j] = st[ra + e_am, j] * 0.5
+                    st[j, ra + e_am] = st[j, ra + e_am] * 0.5
                 else:
-                    st[rm + e_am, j] = st[rm + e_am, j] - delta
+                    st[j, rm + e_am] = st[j, rm + e_am] - delta
         # D = M^T M (M upper triangular: terms with i > min(a, b) are zero)
         for a in range(n):
             for b in range(n):
-                acc = st[rm + a, j] * st[rm + b, j]
+                acc = st[j, rm + a] * st[j, rm + b]
                 for i in range(1, min(a, b) + 1):
-                    acc += st[rm + i * n + a, j] * st[rm + i * n + b, j]
-                st[rd + a * n + b, j] = acc
+                    acc += st[j, rm + i * n + a] * st[j, rm + i * n + b]
+                st[j, rd + a * n + b] = acc
     # Memory terms of the LOO gradient, for the projections with derivOk:
     # H = lam H + (w / (1 - h)) s e_cv T,  r = lam r + (w^2 e_cv^2 / (1 - h)) s^2 T.
     omh = 1.0 - h
     for r in range(n_reg):
-        if st[rnd + r, j] * (1.0 - lam0) > 0.1:
-            lam = st[rl + r, j]
-            s_r = st[rs + r, j]
-            st[rhh + r, j] = lam * st[rhh + r, j] + (w / omh) * s_r * e_cv * big_t
-            st[rrr + r, j] = lam * st[rrr + r, j] + (w * w * e_cv2 / omh) * s_r * s_r * big_t
+        if st[j, rnd + r] * (1.0 - lam0) > 0.1:
+            lam = st[j, rl + r]
+            s_r = st[j, rs + r]
+            st[j, rhh + r] = lam * st[j, rhh + r] + (w / omh) * s_r * e_cv * big_t
+            st[j, rrr + r] = lam * st[j, rrr + r] + (w * w * e_cv2 / omh) * s_r * s_r * big_t
 
 
 @njit(**_KERNEL)
@@ -300,7 +368,7 @@ def _update_rf(st, j, lay, par, n, xn, yn, w, dwdq, ddwdqdq, wk):
     update_means, update_regression, update_distance_metric, check_add_projection and the
     n_data / lambda step of lwpr_aux_update_one_T.
     """
-    n_reg = int(st[lay[F_N_REG], j])
+    n_reg = int(st[j, lay[F_N_REG]])
     rl = lay[F_LAMBDA]
     rsw = lay[F_SUM_W]
     rnd = lay[F_N_DATA]
@@ -323,20 +391,20 @@ def _update_rf(st, j, lay, par, n, xn, yn, w, dwdq, ddwdqdq, wk):
     dm_wk = wk[5 * n + n * n:]
 
     # §2.4 update_means: weighted, forgetting means of x and y (intercept beta0).
-    swl = st[rsw, j] * st[rl, j]
+    swl = st[j, rsw] * st[j, rl]
     inv = 1.0 / (swl + w)
     rmx = lay[F_MEAN_X]
     rvx = lay[F_VAR_X]
     rb0 = lay[F_BETA0]
     for i in range(n):
-        st[rmx + i, j] = (swl * st[rmx + i, j] + w * xn[i]) * inv
-    beta0 = (swl * st[rb0, j] + w * yn) * inv
-    st[rb0, j] = beta0
+        st[j, rmx + i] = (swl * st[j, rmx + i] + w * xn[i]) * inv
+    beta0 = (swl * st[j, rb0] + w * yn) * inv
+    st[j, rb0] = beta0
     for i in range(n):
-        xmz[i] = xn[i] - st[rmx + i, j]
+        xmz[i] = xn[i] - st[j, rmx + i]
     ymz = yn - beta0
     for i in range(n):
-        st[rvx + i, j] = (swl * st[rvx + i, j] + w * xmz[i] * xmz[i]) * inv
+        st[j, rvx + i] = (swl * st[j, rvx + i] + w * xmz[i] * xmz[i]) * inv
 
     # §2.4 update_regression (1): project with the current U, P: s_r = u_r^T z_r,
     # z_{r+1} = z_r - p_r s_r; (2) CV residuals with the current beta.
@@ -346,47 +414,47 @@ def _update_rf(st, j, lay, par, n, xn, yn, w, dwdq, ddwdqdq, wk):
         if r > 0:
             s_prev = s_old[r - 1]
             for i in range(n):
-                xres[r * n + i] = xres[(r - 1) * n + i] - st[rp + (r - 1) * n + i, j] * s_prev
+                xres[r * n + i] = xres[(r - 1) * n + i] - st[j, rp + (r - 1) * n + i] * s_prev
         s_old[r] = _dot(st, ru + r * n, j, xres[r * n:r * n + n], n)
     yhat = 0.0
     for r in range(n_reg):
-        bs = st[rbeta + r, j] * s_old[r]
+        bs = st[j, rbeta + r] * s_old[r]
         yhat = bs if r == 0 else bs + yhat
         e_cv[r] = ymz - yhat
     target[0] = ymz                          # t_1 = ymz, t_{r+1} = e_cv_r
     for r in range(1, n_reg):
         target[r] = e_cv[r - 1]
     for r in range(n_reg):
-        st[rsw + r, j] = st[rsw + r, j] * st[rl + r, j] + w
+        st[j, rsw + r] = st[j, rsw + r] * st[j, rl + r] + w
     ssp = 0.0
     for r in range(n_reg):
-        lam = st[rl + r, j]
+        lam = st[j, rl + r]
         ws = w * s_old[r]
         wt = w * target[r]
-        ss2 = lam * st[rss + r, j] + s_old[r] * ws
-        ssy = lam * st[rsy + r, j] + target[r] * ws
-        st[rss + r, j] = ss2
-        st[rsy + r, j] = ssy
+        ss2 = lam * st[j, rss + r] + s_old[r] * ws
+        ssy = lam * st[j, rsy + r] + target[r] * ws
+        st[j, rss + r] = ss2
+        st[j, rsy + r] = ssy
         lam_slow = 0.1 * lam + 0.9          # only for U's statistics
         for i in range(n):
             x_ri = xres[r * n + i]
-            st[rsx + r * n + i, j] = lam * st[rsx + r * n + i, j] + ws * x_ri
-            st[rsxy + r * n + i, j] = lam_slow * st[rsxy + r * n + i, j] + wt * x_ri
-        norm2 = st[rsxy + r * n, j] * st[rsxy + r * n, j]
+            st[j, rsx + r * n + i] = lam * st[j, rsx + r * n + i] + ws * x_ri
+            st[j, rsxy + r * n + i] = lam_slow * st[j, rsxy + r * n + i] + wt * x_ri
+        norm2 = st[j, rsxy + r * n] * st[j, rsxy + r * n]
         for i in range(1, n):
-            norm2 += st[rsxy + r * n + i, j] * st[rsxy + r * n + i, j]
+            norm2 += st[j, rsxy + r * n + i] * st[j, rsxy + r * n + i]
         if norm2 > 1e-24:
             inv_norm = 1.0 / math.sqrt(norm2)
             for i in range(n):
-                st[ru + r * n + i, j] = st[rsxy + r * n + i, j] * inv_norm
+                st[j, ru + r * n + i] = st[j, rsxy + r * n + i] * inv_norm
         inv_s = 1.0 / ss2
-        st[rbeta + r, j] = ssy * inv_s
+        st[j, rbeta + r] = ssy * inv_s
         for i in range(n):
-            st[rp + r * n + i, j] = st[rsx + r * n + i, j] * inv_s
+            st[j, rp + r * n + i] = st[j, rsx + r * n + i] * inv_s
         term = ws * ws * inv_s
         ssp = term if r == 0 else ssp + term
     rssp = lay[F_SSP]
-    st[rssp, j] = st[rl + n_reg - 1, j] * st[rssp, j] + ssp
+    st[j, rssp] = st[j, rl + n_reg - 1] * st[j, rssp] + ssp
 
     # (3) re-project with the new U, P (stored in s) and predict; a young last projection
     # (n_data_R <= 2N) is not used.
@@ -394,18 +462,18 @@ def _update_rf(st, j, lay, par, n, xn, yn, w, dwdq, ddwdqdq, wk):
         z[i] = xmz[i]
     for r in range(n_reg):
         if r > 0:
-            s_prev = st[rs + r - 1, j]
+            s_prev = st[j, rs + r - 1]
             for i in range(n):
-                z[i] = z[i] - st[rp + (r - 1) * n + i, j] * s_prev
-        st[rs + r, j] = _dot(st, ru + r * n, j, z, n)
+                z[i] = z[i] - st[j, rp + (r - 1) * n + i] * s_prev
+        st[j, rs + r] = _dot(st, ru + r * n, j, z, n)
     # part: sum over the first R - 1 directions (R >= 2), full: over all R.
-    part = st[rbeta, j] * st[rs, j]
+    part = st[j, rbeta] * st[j, rs]
     for r in range(1, n_reg - 1):
-        part = part + st[rbeta + r, j] * st[rs + r, j]
+        part = part + st[j, rbeta + r] * st[j, rs + r]
     full = part
     if n_reg > 1:
-        full = part + st[rbeta + n_reg - 1, j] * st[rs + n_reg - 1, j]
-    young = st[rnd + n_reg - 1, j] <= two_n
+        full = part + st[j, rbeta + n_reg - 1] * st[j, rs + n_reg - 1]
+    young = st[j, rnd + n_reg - 1] <= two_n
     if n_reg == 1:
         # The C code reads e_cv[-1] here (§2.11.7); the value is gated out: use ymz.
         ypred = 0.0 if young else full
@@ -414,17 +482,17 @@ def _update_rf(st, j, lay, par, n, xn, yn, w, dwdq, ddwdqdq, wk):
         ypred = part if young else full
         e_cv_used = e_cv[n_reg - 2] if young else e_cv[n_reg - 1]
     e = ymz - ypred
-    nd0 = st[rnd, j]
-    lam0 = st[rl, j]
+    nd0 = st[j, rnd]
+    lam0 = st[j, rl]
     gate = nd0 * (1.0 - lam0) > 0.1        # "enough data"; also derivOk[0] of §2.5
     if gate:
         rse2 = lay[F_SUM_E2]
-        st[rse2, j] = st[rse2, j] * st[rl + n_reg - 1, j] + w * e * e
+        st[j, rse2] = st[j, rse2] * st[j, rl + n_reg - 1] + w * e * e
         for r in range(n_reg):
-            st[rsecv + r, j] = st[rsecv + r, j] * st[rl + r, j] + w * e_cv[r] * e_cv[r]
+            st[j, rsecv + r] = st[j, rsecv + r] * st[j, rl + r] + w * e_cv[r] * e_cv[r]
     ypk = ypred + beta0
     if nd0 > two_n:
-        st[lay[F_TRUST], j] = 1.0            # sticky
+        st[j, lay[F_TRUST]] = 1.0            # sticky
 
     if gate and par[P_UPDATE_D] != 0.0:
         _update_distance_metric(st, j, lay, par, n, n_reg, xn, w, dwdq, ddwdqdq, e_cv_used, e,
@@ -433,29 +501,29 @@ def _update_rf(st, j, lay, par, n, xn, yn, w, dwdq, ddwdqdq, wk):
     # §2.6 check_add_projection
     added = False
     if n_reg < n:
-        nd_r = st[rnd + n_reg - 1, j]
-        mse_r = st[rsecv + n_reg - 1, j] / st[rsw + n_reg - 1, j] + 1e-10
-        mse_r1 = st[rsecv + n_reg - 2, j] / st[rsw + n_reg - 2, j] + 1e-10
+        nd_r = st[j, rnd + n_reg - 1]
+        mse_r = st[j, rsecv + n_reg - 1] / st[j, rsw + n_reg - 1] + 1e-10
+        mse_r1 = st[j, rsecv + n_reg - 2] / st[j, rsw + n_reg - 2] + 1e-10
         if (mse_r < par[P_ADD_THR] * mse_r1 and nd_r > 0.99 * nd0
-                and nd_r * (1.0 - st[rl + n_reg - 1, j]) > 0.5):
+                and nd_r * (1.0 - st[j, rl + n_reg - 1]) > 0.5):
             added = True
-            st[rss + n_reg, j] = par[P_INIT_S2]
-            st[ru + n_reg * n + n_reg, j] = 1.0
-            st[rp + n_reg * n + n_reg, j] = 1.0
-            st[rsw + n_reg, j] = INIT_SMALL
-            st[lay[F_N_REG], j] = n_reg + 1
-            st[rssp, j] = 0.0
+            st[j, rss + n_reg] = par[P_INIT_S2]
+            st[j, ru + n_reg * n + n_reg] = 1.0
+            st[j, rp + n_reg * n + n_reg] = 1.0
+            st[j, rsw + n_reg] = INIT_SMALL
+            st[j, lay[F_N_REG]] = n_reg + 1
+            st[j, rssp] = 0.0
 
     # §2.3: n_data_r = lambda_r n_data_r + 1, lambda_r = tau lambda_r + final (1 - tau)
     tau = par[P_TAU]
     lam_c = par[P_LAM_C]
     for r in range(n_reg):
-        st[rnd + r, j] = st[rnd + r, j] * st[rl + r, j] + 1.0
-        st[rl + r, j] = tau * st[rl + r, j] + lam_c
+        st[j, rnd + r] = st[j, rnd + r] * st[j, rl + r] + 1.0
+        st[j, rl + r] = tau * st[j, rl + r] + lam_c
     if added:
         # A new projection starts with n_data = 0 (lwpr_mem_realloc_rf zeroes it).
-        st[rnd + n_reg, j] = 1.0
-        st[rl + n_reg, j] = tau * par[P_INIT_LAMBDA] + lam_c
+        st[j, rnd + n_reg] = 1.0
+        st[j, rl + n_reg] = tau * par[P_INIT_LAMBDA] + lam_c
     return ypk
 
 
@@ -463,15 +531,15 @@ def _update_rf(st, j, lay, par, n, xn, yn, w, dwdq, ddwdqdq, wk):
 def _init_projections(st, j, lay, par, n, n_reg):
     """Projection statistics and IDBD log-rates of a new RF j (lwpr_aux_init_rf, §2.2)."""
     for i in range(n_reg):
-        st[lay[F_U] + i * n + i, j] = 1.0
-        st[lay[F_P] + i * n + i, j] = 1.0
-        st[lay[F_SSS2] + i, j] = par[P_INIT_S2]
-        st[lay[F_SUM_W] + i, j] = INIT_SMALL
-        st[lay[F_N_DATA] + i, j] = INIT_SMALL
-        st[lay[F_LAMBDA] + i, j] = par[P_INIT_LAMBDA]
+        st[j, lay[F_U] + i * n + i] = 1.0
+        st[j, lay[F_P] + i * n + i] = 1.0
+        st[j, lay[F_SSS2] + i] = par[P_INIT_S2]
+        st[j, lay[F_SUM_W] + i] = INIT_SMALL
+        st[j, lay[F_N_DATA] + i] = INIT_SMALL
+        st[j, lay[F_LAMBDA] + i] = par[P_INIT_LAMBDA]
     for a in range(n):
         for b in range(a, n):
-            st[lay[F_B] + a * n + b, j] = math.log(st[lay[F_ALPHA] + a * n + b, j] + 1e-10)
+            st[j, lay[F_B] + a * n + b] = math.log(st[j, lay[F_ALPHA] + a * n + b] + 1e-10)
 
 
 @njit(**_KERNEL)
@@ -483,53 +551,60 @@ def _add_or_prune(st, counts, d, lay, par, n, n_rows, xn, yn, w_max, i_max, w_se
     when that one is trustworthy and w_max > 0.1 w_gen (C; MATLAB resets R to 2, §2.11.3).
     Pruning removes the RF with the *smaller* trace of D, the wider one (C; §2.11.1).
     """
-    k = counts[0, d]
+    k = int(counts[d])
     sd = st[d]
     if w_max <= par[P_W_GEN]:
         for row in range(n_rows):
-            sd[row, k] = 0.0
+            sd[k, row] = 0.0
         nn = n * n
-        if i_max >= 0 and w_max > 0.1 * par[P_W_GEN] and sd[lay[F_TRUST], i_max] > 0.0:
+        if i_max >= 0 and w_max > 0.1 * par[P_W_GEN] and sd[i_max, lay[F_TRUST]] > 0.0:
             for e_ab in range(nn):
-                sd[lay[F_D] + e_ab, k] = sd[lay[F_D] + e_ab, i_max]
-                sd[lay[F_M] + e_ab, k] = sd[lay[F_M] + e_ab, i_max]
-                sd[lay[F_ALPHA] + e_ab, k] = sd[lay[F_ALPHA] + e_ab, i_max]
-            sd[lay[F_BETA0], k] = sd[lay[F_BETA0], i_max]
-            n_reg = int(sd[lay[F_N_REG], i_max])
+                sd[k, lay[F_D] + e_ab] = sd[i_max, lay[F_D] + e_ab]
+                sd[k, lay[F_M] + e_ab] = sd[i_max, lay[F_M] + e_ab]
+                sd[k, lay[F_ALPHA] + e_ab] = sd[i_max, lay[F_ALPHA] + e_ab]
+            sd[k, lay[F_BETA0]] = sd[i_max, lay[F_BETA0]]
+            n_reg = int(sd[i_max, lay[F_N_REG]])
         else:
-            base = N_PARAMS + n + st.shape[0]
+            base = N_PARAMS + n + st.shape[0]     # init_D, init_M, init_alpha
             for e_ab in range(nn):
-                sd[lay[F_D] + e_ab, k] = par[base + e_ab]
-                sd[lay[F_M] + e_ab, k] = par[base + nn + e_ab]
-                sd[lay[F_ALPHA] + e_ab, k] = par[base + 2 * nn + e_ab]
-            sd[lay[F_BETA0], k] = yn
+                sd[k, lay[F_D] + e_ab] = par[base + e_ab]
+                sd[k, lay[F_M] + e_ab] = par[base + nn + e_ab]
+                sd[k, lay[F_ALPHA] + e_ab] = par[base + 2 * nn + e_ab]
+            sd[k, lay[F_BETA0]] = yn
             n_reg = 2 if n > 1 else 1
-        sd[lay[F_N_REG], k] = n_reg
+        sd[k, lay[F_N_REG]] = n_reg
         _init_projections(sd, k, lay, par, n, n_reg)
         for i in range(n):
-            sd[lay[F_C] + i, k] = xn[i]
-        counts[0, d] = k + 1
+            sd[k, lay[F_C] + i] = xn[i]
+        counts[d] = k + 1
         return
     if par[P_PRUNE_ON] == 0.0 or k < 2 or not w_sec > par[P_W_PRUNE]:
         return
     rd = lay[F_D]
-    tr_max = sd[rd, i_max]
-    tr_sec = sd[rd, i_sec]
+    tr_max = sd[i_max, rd]
+    tr_sec = sd[i_sec, rd]
     for i in range(1, n):
-        tr_max += sd[rd + i * n + i, i_max]
-        tr_sec += sd[rd + i * n + i, i_sec]
+        tr_max += sd[i_max, rd + i * n + i]
+        tr_sec += sd[i_sec, rd + i * n + i]
     prune = i_max if tr_max < tr_sec else i_sec
     for row in range(n_rows):
         if prune < k - 1:
-            sd[row, prune] = sd[row, k - 1]
-        sd[row, k - 1] = 0.0
-    counts[0, d] = k - 1
-    counts[1, d] += 1
+            sd[prune, row] = sd[k - 1, row]
+        sd[k - 1, row] = 0.0
+    counts[d] = k - 1
+    counts[st.shape[0] + d] += 1
 
 
-@njit('int64(' + _ST + ', int64[:, ::1], float64[::1], float64[::1], int64[::1], float64[:], '
-      'float64[:], float64[::1])', **_KERNEL)
-def update(st, counts, stats, par, lay, x, y, out):
+@njit(**_INLINE)
+def _split(meta, n, n_out):
+    """Return the views (stats, counts, par) of ``meta`` for n inputs and n_out outputs."""
+    c0 = 1 + 2 * n
+    p0 = c0 + 2 * n_out
+    return meta[0:c0], meta[c0:p0], meta[p0:]
+
+
+@njit('int64(' + _ST + ', float64[::1], float64[:], float64[:], float64[::1])', **_KERNEL)
+def update(st, meta, x, y, out):
     """
     Learn one sample (x, y) in raw units; write the fit of every output into ``out`` (§2.3).
 
@@ -543,7 +618,9 @@ def update(st, counts, stats, par, lay, x, y, out):
     """
     n = x.shape[0]
     n_out = y.shape[0]
-    n_rows = st.shape[1]
+    n_rows = st.shape[2]
+    lay = _offsets(n)
+    stats, counts, par = _split(meta, n, n_out)
     for i in range(n):
         if not math.isfinite(x[i]):
             return BAD_X
@@ -551,13 +628,17 @@ def update(st, counts, stats, par, lay, x, y, out):
         if not math.isfinite(y[d]):
             return BAD_Y
     for d in range(n_out):
-        if counts[0, d] >= st.shape[2]:
+        if counts[d] >= st.shape[1]:
             return NO_ROOM
     # Model statistics of the raw input (lwpr_aux_update_model_stats; informational, §2.11.10)
     nd = stats[0]
     stats[0] = nd + 1.0
     inv_n1 = 1.0 / stats[0]
-    xn = np.empty(n)
+    # One allocation for the scratch: xn, per-RF work, the backup of an RF's column.
+    wk = np.empty(n + 10 * n + 3 * n * n + n_rows)
+    xn = wk[0:n]
+    rf_wk = wk[n:11 * n + 3 * n * n]
+    backup = wk[11 * n + 3 * n * n:]
     for i in range(n):
         m = (stats[1 + i] * nd + x[i]) * inv_n1
         stats[1 + i] = m
@@ -566,15 +647,12 @@ def update(st, counts, stats, par, lay, x, y, out):
         xn[i] = x[i] / par[N_PARAMS + i]
     gauss = par[P_GAUSS] != 0.0
     diag_q = par[P_DIAG_Q] != 0.0
-    meta = par[P_META] != 0.0
-    wk = np.empty(10 * n + 3 * n * n)
-    dx = wk[0:n]
-    rf_wk = wk[n:]
-    backup = np.empty(n_rows)
+    meta_on = par[P_META] != 0.0
+    q_skip_update = par[P_Q_SKIP]
     for d in range(n_out):
         sd = st[d]
         yn = y[d] / par[N_PARAMS + n + d]
-        k = counts[0, d]
+        k = int(counts[d])
         w_max = 0.0
         i_max = -1
         w_sec = -1.0
@@ -582,8 +660,10 @@ def update(st, counts, stats, par, lay, x, y, out):
         num = 0.0
         den = 0.0
         for j in range(k):
-            q = _activation(sd, j, lay, xn, n, diag_q, dx)
-            w = _weight(q, gauss)
+            q = _distance(sd, j, lay, xn, n, diag_q)
+            # Far RFs count as w = 0 (no exp): their w is below the update gate, 0.1 w_gen and
+            # w_prune, so every decision below is the same.
+            w = _weight(q, gauss) if q <= q_skip_update else 0.0
             # The two largest activations, first index on ties (argmax).
             if i_max < 0 or w > w_max:
                 w_sec = w_max if i_max >= 0 else -1.0
@@ -597,23 +677,33 @@ def update(st, counts, stats, par, lay, x, y, out):
                 continue
             if gauss:
                 dwdq = w * -0.5
-                ddwdqdq = 0.25 * w if meta else w
+                ddwdqdq = 0.25 * w if meta_on else w
             else:
                 dwdq = -0.5 * (1.0 - 0.25 * q)
                 ddwdqdq = 0.125
             for row in range(n_rows):
-                backup[row] = sd[row, j]
+                backup[row] = sd[j, row]
             ypk = _update_rf(sd, j, lay, par, n, xn, yn, w, dwdq, ddwdqdq, rf_wk)
-            finite = math.isfinite(ypk)
-            for row in range(n_rows):
-                if not math.isfinite(sd[row, j]):
-                    finite = False
-                    break
-            if not finite:
+            # x - x is 0 for a finite x, NaN for inf or NaN; four sums run in parallel.
+            t0 = ypk - ypk
+            t1 = 0.0
+            t2 = 0.0
+            t3 = 0.0
+            row = 0
+            while row + 4 <= n_rows:
+                t0 += sd[j, row] - sd[j, row]
+                t1 += sd[j, row + 1] - sd[j, row + 1]
+                t2 += sd[j, row + 2] - sd[j, row + 2]
+                t3 += sd[j, row + 3] - sd[j, row + 3]
+                row += 4
+            while row < n_rows:
+                t0 += sd[j, row] - sd[j, row]
+                row += 1
+            if not (t0 + t1) + (t2 + t3) == 0.0:
                 for row in range(n_rows):
-                    sd[row, j] = backup[row]
+                    sd[j, row] = backup[row]
                 continue
-            if sd[lay[F_TRUST], j] > 0.0:
+            if sd[j, lay[F_TRUST]] > 0.0:
                 num += w * ypk
                 den += w
         out[d] = (num / den if den > 0.0 else 0.0) * par[N_PARAMS + n + d]
@@ -621,21 +711,21 @@ def update(st, counts, stats, par, lay, x, y, out):
             w_max = 0.0
         _add_or_prune(st, counts, d, lay, par, n, n_rows, xn, yn, w_max, i_max, w_sec, i_sec)
     for d in range(n_out):
-        if counts[0, d] >= st.shape[2]:
+        if counts[d] >= st.shape[1]:
             return FULL
     return OK
 
 
-@njit(**_KERNEL)
+@njit(**_INLINE)
 def _used_projections(sd, j, lay, n):
     """Return R' of RF j: R, or R - 1 while the last projection is young (§2.8)."""
-    n_reg = int(sd[lay[F_N_REG], j])
-    if sd[lay[F_N_DATA] + n_reg - 1, j] <= 2.0 * n:
+    n_reg = int(sd[j, lay[F_N_REG]])
+    if sd[j, lay[F_N_DATA] + n_reg - 1] <= 2.0 * n:
         return n_reg - 1
     return n_reg
 
 
-@njit(**_KERNEL)
+@njit(**_INLINE)
 def _local_prediction(sd, j, lay, n, n_eff, xn, z, s):
     """
     Return yp_k of RF j at xn through its projections, s_r written into ``s`` (§2.8).
@@ -644,55 +734,57 @@ def _local_prediction(sd, j, lay, n, n_eff, xn, z, s):
     """
     rmx = lay[F_MEAN_X]
     for i in range(n):
-        z[i] = xn[i] - sd[rmx + i, j]
-    yk = sd[lay[F_BETA0], j]
+        z[i] = xn[i] - sd[j, rmx + i]
+    yk = sd[j, lay[F_BETA0]]
     ru = lay[F_U]
     rp = lay[F_P]
     for r in range(n_eff):
         s_r = _dot(sd, ru + r * n, j, z, n)
         s[r] = s_r
-        yk += s_r * sd[lay[F_BETA] + r, j]
+        yk += s_r * sd[j, lay[F_BETA] + r]
         if r < n_eff - 1:
             for i in range(n):
-                z[i] = z[i] - sd[rp + r * n + i, j] * s_r
+                z[i] = z[i] - sd[j, rp + r * n + i] * s_r
     return yk
 
 
-@njit('int64(' + _ST + ', int64[:, ::1], float64[::1], int64[::1], float64[:], float64, '
-      'float64[::1], float64[::1])', **_KERNEL)
-def predict(st, counts, par, lay, x, cutoff, out, conf):
+@njit(**_KERNEL)
+def _predict(st, meta, x, cutoff, out, conf, with_conf):
     """
     Predict every output at the raw input x into ``out``, their confidence into ``conf``.
 
     The weighted mean of the local predictions of the trustworthy RFs with w > cutoff
     (lwpr_aux_predict_one_T / predict_conf_one_T, §2.8); 0 and confidence 1e20 where none
-    contributes.  The confidence is computed only when ``conf`` has n_out elements.  Returns
-    BAD_X for a non-finite x, else OK.
+    contributes.  Returns BAD_X for a non-finite x, else OK.
     """
     n = x.shape[0]
+    lay = _offsets(n)
+    _, counts, par = _split(meta, n, out.shape[0])
     for i in range(n):
         if not math.isfinite(x[i]):
             return BAD_X
-    xn = np.empty(n)
-    for i in range(n):
-        xn[i] = x[i] / par[N_PARAMS + i]
     wk = np.empty(3 * n)
-    dx = wk[0:n]
+    xn = wk[0:n]
     z = wk[n:2 * n]
     s = wk[2 * n:3 * n]
+    for i in range(n):
+        xn[i] = x[i] / par[N_PARAMS + i]
     gauss = par[P_GAUSS] != 0.0
     diag_q = par[P_DIAG_Q] != 0.0
-    with_conf = conf.shape[0] == out.shape[0]
+    skip = q_skip(cutoff, gauss)
     for d in range(out.shape[0]):
         sd = st[d]
         sw = 0.0
         swy = 0.0
         sw_sigma2 = 0.0
         swyy = 0.0
-        for j in range(counts[0, d]):
-            if sd[lay[F_TRUST], j] == 0.0:
+        for j in range(int(counts[d])):
+            if sd[j, lay[F_TRUST]] == 0.0:
                 continue
-            w = _weight(_activation(sd, j, lay, xn, n, diag_q, dx), gauss)
+            q = _distance(sd, j, lay, xn, n, diag_q)
+            if q > skip:
+                continue
+            w = _weight(q, gauss)
             if not w > cutoff:
                 continue
             n_eff = _used_projections(sd, j, lay, n)
@@ -702,10 +794,10 @@ def predict(st, counts, par, lay, x, cutoff, out, conf):
             if with_conf:
                 sig = 0.0
                 for r in range(n_eff):
-                    sig += s[r] * s[r] / sd[lay[F_SSS2] + r, j]
+                    sig += s[r] * s[r] / sd[j, lay[F_SSS2] + r]
                 last = n_eff - 1
-                sigma2 = (sd[lay[F_SUM_E_CV2] + last, j]
-                          / (sd[lay[F_SUM_W] + last, j] - sd[lay[F_SSP], j]) * (1.0 + w * sig))
+                sigma2 = (sd[j, lay[F_SUM_E_CV2] + last]
+                          / (sd[j, lay[F_SUM_W] + last] - sd[j, lay[F_SSP]]) * (1.0 + w * sig))
                 sw_sigma2 += w * sigma2
                 swyy += w * yk * yk
         norm_out = par[N_PARAMS + n + d]
@@ -721,7 +813,20 @@ def predict(st, counts, par, lay, x, cutoff, out, conf):
     return OK
 
 
-@njit(**_KERNEL)
+@njit('int64(' + _ST + ', float64[::1], float64[:], float64, float64[::1])', **_KERNEL)
+def predict(st, meta, x, cutoff, out):
+    """Predict every output at the raw input x into ``out`` (see :func:`_predict`)."""
+    return _predict(st, meta, x, cutoff, out, out, False)
+
+
+@njit('int64(' + _ST + ', float64[::1], float64[:], float64, float64[::1], float64[::1])',
+      **_KERNEL)
+def predict_conf(st, meta, x, cutoff, out, conf):
+    """Predict every output at x into ``out`` and its confidence into ``conf`` (§2.8)."""
+    return _predict(st, meta, x, cutoff, out, conf, True)
+
+
+@njit(**_INLINE)
 def _slope(sd, j, lay, n, n_eff, a, slope):
     """
     Write the slope sum_r beta_r ds_r/dx of RF j into ``slope`` (shape (n,)).
@@ -732,27 +837,27 @@ def _slope(sd, j, lay, n, n_eff, a, slope):
     ru = lay[F_U]
     rp = lay[F_P]
     rbeta = lay[F_BETA]
-    b0 = sd[rbeta, j] if n_eff > 0 else 0.0
+    b0 = sd[j, rbeta] if n_eff > 0 else 0.0
     for i in range(n):
-        a[i] = sd[ru + i, j]
+        a[i] = sd[j, ru + i]
         slope[i] = b0 * a[i]
     for r in range(1, n_eff):
         for i in range(n):
-            a[r * n + i] = sd[ru + r * n + i, j]
+            a[r * n + i] = sd[j, ru + r * n + i]
         for k in range(r):
-            up = sd[ru + r * n, j] * sd[rp + k * n, j]
+            up = sd[j, ru + r * n] * sd[j, rp + k * n]
             for i in range(1, n):
-                up += sd[ru + r * n + i, j] * sd[rp + k * n + i, j]
+                up += sd[j, ru + r * n + i] * sd[j, rp + k * n + i]
             for i in range(n):
                 a[r * n + i] -= up * a[k * n + i]
-        b_r = sd[rbeta + r, j]
+        b_r = sd[j, rbeta + r]
         for i in range(n):
             slope[i] = slope[i] + b_r * a[r * n + i]
 
 
-@njit('int64(' + _ST + ', int64[:, ::1], float64[::1], int64[::1], float64[:], float64, '
-      'float64[::1], float64[:, ::1])', **_KERNEL)
-def predict_jacobian(st, counts, par, lay, x, cutoff, out, jac):
+@njit('int64(' + _ST + ', float64[::1], float64[:], float64, float64[::1], float64[:, ::1])',
+      **_KERNEL)
+def predict_jacobian(st, meta, x, cutoff, out, jac):
     """
     Predict every output at the raw input x into ``out`` and dy/dx into ``jac`` (n_out, n_in).
 
@@ -761,13 +866,15 @@ def predict_jacobian(st, counts, par, lay, x, cutoff, out, jac):
     :func:`_slope`, in raw units (norm_out / norm_in).  Returns BAD_X or OK.
     """
     n = x.shape[0]
+    lay = _offsets(n)
+    _, counts, par = _split(meta, n, out.shape[0])
     for i in range(n):
         if not math.isfinite(x[i]):
             return BAD_X
-    xn = np.empty(n)
+    wk = np.empty(9 * n + n * n)
+    xn = wk[8 * n:9 * n]
     for i in range(n):
         xn[i] = x[i] / par[N_PARAMS + i]
-    wk = np.empty(8 * n + n * n)
     dx = wk[0:n]
     z = wk[n:2 * n]
     s = wk[2 * n:3 * n]
@@ -776,9 +883,10 @@ def predict_jacobian(st, counts, par, lay, x, cutoff, out, jac):
     acc = wk[5 * n:6 * n]
     ddx = wk[6 * n:7 * n]
     acc_slope = wk[7 * n:8 * n]
-    a = wk[8 * n:]
+    a = wk[9 * n:]
     gauss = par[P_GAUSS] != 0.0
     diag_q = par[P_DIAG_Q] != 0.0
+    skip = q_skip(cutoff, gauss)
     rd = lay[F_D]
     for d in range(out.shape[0]):
         sd = st[d]
@@ -788,10 +896,12 @@ def predict_jacobian(st, counts, par, lay, x, cutoff, out, jac):
             sum_dwdx[i] = 0.0
             acc[i] = 0.0
             acc_slope[i] = 0.0
-        for j in range(counts[0, d]):
-            if sd[lay[F_TRUST], j] == 0.0:
+        for j in range(int(counts[d])):
+            if sd[j, lay[F_TRUST]] == 0.0:
                 continue
-            q = _activation(sd, j, lay, xn, n, diag_q, dx)
+            q = _distance(sd, j, lay, xn, n, diag_q)
+            if q > skip:
+                continue
             w = _weight(q, gauss)
             if not w > cutoff:
                 continue
@@ -799,15 +909,17 @@ def predict_jacobian(st, counts, par, lay, x, cutoff, out, jac):
             yk = _local_prediction(sd, j, lay, n, n_eff, xn, z, s)
             sw += w
             swy += w * yk
+            for i in range(n):
+                dx[i] = xn[i] - sd[j, lay[F_C] + i]
             _slope(sd, j, lay, n, n_eff, a, slope)
             dwdq = -0.5 * w if gauss else -0.5 * (1.0 - 0.25 * q)
             for i in range(n):                     # (D dx)_i
                 if diag_q:
-                    ddx[i] = sd[rd + i * n + i, j] * dx[i]
+                    ddx[i] = sd[j, rd + i * n + i] * dx[i]
                 else:
-                    ddx[i] = sd[rd + i, j] * dx[0]
+                    ddx[i] = sd[j, rd + i] * dx[0]
                     for m in range(1, n):
-                        ddx[i] += sd[rd + m * n + i, j] * dx[m]
+                        ddx[i] += sd[j, rd + m * n + i] * dx[m]
             for i in range(n):
                 dwdx = 2.0 * dwdq * ddx[i]
                 sum_dwdx[i] += dwdx
@@ -827,19 +939,20 @@ def predict_jacobian(st, counts, par, lay, x, cutoff, out, jac):
     return OK
 
 
-@njit('float64[:, ::1](' + _ST + ', int64[:, ::1], float64[::1], int64[::1])', **_KERNEL)
-def linear_models(st, counts, par, lay):
+@njit('float64[:, ::1](' + _ST + ', float64[::1], int64)', **_KERNEL)
+def linear_models(st, meta, n):
     """
     Return one row per trustworthy RF of every output: [d, c (n), D (n*n), offset, slope (n)].
 
     The local linear model yp_k = offset + slope . xn of each RF (the reference's cached slope,
     §2.8), for :func:`predict_batch`.
     """
-    n = (lay[F_MEAN_X] - lay[F_C])
+    lay = _offsets(n)
+    _, counts, _ = _split(meta, n, st.shape[0])
     total = 0
     for d in range(st.shape[0]):
-        for j in range(counts[0, d]):
-            if st[d, lay[F_TRUST], j] != 0.0:
+        for j in range(int(counts[d])):
+            if st[d, j, lay[F_TRUST]] != 0.0:
                 total += 1
     width = 2 + 2 * n + n * n
     tab = np.empty((total, width))
@@ -848,88 +961,87 @@ def linear_models(st, counts, par, lay):
     row = 0
     for d in range(st.shape[0]):
         sd = st[d]
-        for j in range(counts[0, d]):
-            if sd[lay[F_TRUST], j] == 0.0:
+        for j in range(int(counts[d])):
+            if sd[j, lay[F_TRUST]] == 0.0:
                 continue
             n_eff = _used_projections(sd, j, lay, n)
             _slope(sd, j, lay, n, n_eff, a, slope)
-            off = sd[lay[F_MEAN_X], j] * slope[0]
+            off = sd[j, lay[F_MEAN_X]] * slope[0]
             for i in range(1, n):
-                off += sd[lay[F_MEAN_X] + i, j] * slope[i]
+                off += sd[j, lay[F_MEAN_X] + i] * slope[i]
             tab[row, 0] = d
             for i in range(n):
-                tab[row, 1 + i] = sd[lay[F_C] + i, j]
+                tab[row, 1 + i] = sd[j, lay[F_C] + i]
             for e_ab in range(n * n):
-                tab[row, 1 + n + e_ab] = sd[lay[F_D] + e_ab, j]
-            tab[row, 1 + n + n * n] = sd[lay[F_BETA0], j] - off
+                tab[row, 1 + n + e_ab] = sd[j, lay[F_D] + e_ab]
+            tab[row, 1 + n + n * n] = sd[j, lay[F_BETA0]] - off
             for i in range(n):
                 tab[row, 2 + n + n * n + i] = slope[i]
             row += 1
     return tab
 
 
-@njit(**_KERNEL)
-def _batch_row(tab, par, xq, cutoff, q_skip, n, out_row):
-    """Predict one (normalised) query xq from the linear models ``tab`` into out_row."""
-    n_out = out_row.shape[0]
+@njit(**_INLINE)
+def _output_bounds(tab, n_out):
+    """Return where each output's rows of ``tab`` start (n_out + 1 entries; rows sorted by d)."""
+    bounds = np.zeros(n_out + 1, dtype=np.int64)
+    for k in range(tab.shape[0]):
+        bounds[int(tab[k, 0]) + 1] += 1
+    for d in range(n_out):
+        bounds[d + 1] += bounds[d]
+    return bounds
+
+
+@njit(**_INLINE)
+def _batch_query(tab, bounds, par, xn, i, cutoff, q_skip, out):
+    """Predict query i of the normalised inputs xn from the linear models ``tab`` into out[i]."""
+    n = xn.shape[1]
     gauss = par[P_GAUSS] != 0.0
     diag_q = par[P_DIAG_Q] != 0.0
-    for d in range(n_out):
-        out_row[d] = 0.0
-    d_cur = -1
-    sw = 0.0
-    swy = 0.0
-    for k in range(tab.shape[0]):
-        d = int(tab[k, 0])
-        if d != d_cur:
-            if d_cur >= 0 and sw > 0.0:
-                out_row[d_cur] = swy / sw
-            d_cur = d
-            sw = 0.0
-            swy = 0.0
-        if diag_q:
-            dx = xq[0] - tab[k, 1]
-            q = tab[k, 1 + n] * dx * dx
-            for i in range(1, n):
-                dx = xq[i] - tab[k, 1 + i]
-                q += tab[k, 1 + n + i * n + i] * dx * dx
-        else:
-            q = 0.0
-            for jj in range(n):
-                t = tab[k, 1 + n + jj] * (xq[0] - tab[k, 1])
-                for i in range(1, n):
-                    t += tab[k, 1 + n + i * n + jj] * (xq[i] - tab[k, 1 + i])
-                q = (xq[jj] - tab[k, 1 + jj]) * t if jj == 0 else q + (xq[jj] - tab[k, 1 + jj]) * t
-        if q > q_skip:                 # far outside: w <= cutoff for certain (no exp)
-            continue
-        w = _weight(q, gauss)
-        if not w > cutoff:
-            continue
-        yk = tab[k, 1 + n + n * n]
-        base = 2 + n + n * n
-        for i in range(n):
-            yk += tab[k, base + i] * xq[i]
-        sw += w
-        swy += w * yk
-    if d_cur >= 0 and sw > 0.0:
-        out_row[d_cur] = swy / sw
-    for d in range(n_out):
-        out_row[d] = out_row[d] * par[N_PARAMS + n + d]
+    for d in range(out.shape[1]):
+        sw = 0.0
+        swy = 0.0
+        for k in range(bounds[d], bounds[d + 1]):
+            if diag_q:
+                dx = xn[i, 0] - tab[k, 1]
+                q = tab[k, 1 + n] * dx * dx
+                for m in range(1, n):
+                    dx = xn[i, m] - tab[k, 1 + m]
+                    q += tab[k, 1 + n + m * n + m] * dx * dx
+            else:
+                q = 0.0
+                for jj in range(n):
+                    t = tab[k, 1 + n + jj] * (xn[i, 0] - tab[k, 1])
+                    for m in range(1, n):
+                        t += tab[k, 1 + n + m * n + jj] * (xn[i, m] - tab[k, 1 + m])
+                    dxj = xn[i, jj] - tab[k, 1 + jj]
+                    q = dxj * t if jj == 0 else q + dxj * t
+            if q > q_skip:                 # far: w <= cutoff for certain (no exp)
+                continue
+            w = _weight(q, gauss)
+            if not w > cutoff:
+                continue
+            yk = tab[k, 1 + n + n * n]
+            for m in range(n):
+                yk += tab[k, 2 + n + n * n + m] * xn[i, m]
+            sw += w
+            swy += w * yk
+        out[i, d] = (swy / sw if sw > 0.0 else 0.0) * par[N_PARAMS + n + d]
 
 
 @njit('void(float64[:, ::1], float64[::1], float64[:, ::1], float64, float64, '
       'float64[:, ::1])', **_KERNEL)
 def predict_batch(tab, par, xn, cutoff, q_skip, out):
     """Predict the normalised queries xn (n_queries, n_in) into out (n_queries, n_out)."""
-    n = xn.shape[1]
+    bounds = _output_bounds(tab, out.shape[1])
     for i in range(xn.shape[0]):
-        _batch_row(tab, par, xn[i], cutoff, q_skip, n, out[i])
+        _batch_query(tab, bounds, par, xn, i, cutoff, q_skip, out)
 
 
 @njit('void(float64[:, ::1], float64[::1], float64[:, ::1], float64, float64, '
       'float64[:, ::1])', parallel=True, **_KERNEL)
 def predict_batch_parallel(tab, par, xn, cutoff, q_skip, out):
     """:func:`predict_batch` with the queries split over numba's threads (prange)."""
-    n = xn.shape[1]
+    bounds = _output_bounds(tab, out.shape[1])
     for i in prange(xn.shape[0]):
-        _batch_row(tab, par, xn[i], cutoff, q_skip, n, out[i])
+        _batch_query(tab, bounds, par, xn, i, cutoff, q_skip, out)
