@@ -19,8 +19,10 @@ elements.
 
 The kernels keep the association order of the C code, so that for two inputs the state follows
 the reference to rounding (the golden traces in test/data/lwpr_golden/ are reproduced over all
-5000 steps: identical RF counts, per-step predictions within 1e-10).  For three or more inputs
-the C dot product sums in a different order (lwpr_math.c), so results agree to rounding only.
+5000 steps with identical RF counts; on this machine every prediction, fit and confidence to the
+last bit, and the test asks for 1e-10, which leaves room for another libm's exp and log).  For
+three or more inputs the C dot product sums in a different order (lwpr_math.c), so results agree
+to rounding only.
 ``predict_batch`` evaluates each RF through its local linear model (offset + slope . x), as the
 reference does once its ``slopeReady`` flag is set, which differs from ``predict``'s projection
 path by rounding only; with many queries it runs on numba's threads.
@@ -56,9 +58,11 @@ FORMAT_VERSION = 1
 
 _GROW = 16                 # the reference grows its RF pointer arrays by 16
 
-#: predict_batch splits the queries over numba's threads from this many on (below it, starting
-#: the threads costs about what they save; bench/lwpr_bench.py measures both).
-PARALLEL_MIN_QUERIES = 2048
+#: predict_batch splits the queries over numba's threads from this many on.  bench/lwpr_bench.py
+#: measures both kernels by batch size: on the shared 2-core machine of issue 12 the threads
+#: gained up to ~1.5x for 256-4096 queries when the other core was free and lost up to 10x when
+#: it was busy (a thread descheduled mid-batch), so batches of usual sizes stay serial.
+PARALLEL_MIN_QUERIES = 20000
 # numba's workqueue threading layer must not be entered from two threads at once.
 _PARALLEL_LOCK = threading.Lock()
 # The two kernels of the control loop, as module globals (one attribute lookup less per call).
