@@ -452,7 +452,7 @@ class LWPR:
         return self._rf.transpose(0, 2, 1)
 
     def _grow(self, capacity: int | None = None) -> None:
-        """Add _GROW free RF columns to every output (or grow to ``capacity``)."""
+        """Add room for _GROW more RFs to every output (or grow to ``capacity`` RFs)."""
         cap = self._rf.shape[1]
         new_cap = cap + _GROW if capacity is None else capacity
         new = np.zeros((self._n_out, new_cap, self._n_rows))
@@ -460,7 +460,7 @@ class LWPR:
         self._rf = new
 
     def _set_rfs(self, d: int, st: FloatArray) -> None:
-        """Replace output d's RF columns by ``st`` (n_rows, capacity); zero the rest."""
+        """Replace output d's RFs by the columns of ``st`` (n_rows, capacity); zero the rest."""
         if st.shape[1] > self._rf.shape[1]:
             self._grow(st.shape[1])
         self._rf[d] = 0.0
@@ -534,7 +534,7 @@ class LWPR:
                 raise ValueError('x must be finite (no NaN or infinity)')
             if code == _kern.BAD_Y:
                 raise ValueError('y must be finite (no NaN or infinity)')
-            # An output has no free column for the RF this sample may add: grow, and learn
+            # An output has no free row for the RF this sample may add: grow, and learn
             # the sample now (NO_ROOM) or it was learned and the next one may need one (FULL).
             self._grow()
             if code == _kern.NO_ROOM:

@@ -49,8 +49,8 @@ N_PARAMS = len(PARAMS)
 W_UPDATE = 0.001        # activation needed to update an RF (§2.10)
 INIT_SMALL = 1e-10      # initial sum_w and n_data of a projection (§2.2)
 
-#: Return codes of :func:`update`: done; nothing done for want of a free column (grow, call
-#: again); done, but an output has no free column left (grow before the next call); bad input,
+#: Return codes of :func:`update`: done; nothing done for want of a free RF row (grow, call
+#: again); done, but an output has no free RF row left (grow before the next call); bad input,
 #: nothing changed.
 OK, NO_ROOM, FULL, BAD_X, BAD_Y = 0, 1, 2, -1, -2
 
@@ -609,7 +609,7 @@ def update(st, meta, x, y, out):
     Learn one sample (x, y) in raw units; write the fit of every output into ``out`` (§2.3).
 
     Returns OK; NO_ROOM (nothing done: grow the capacity and call again) when an output has no
-    free column for a new RF; FULL (done) when one has none left after this sample; BAD_X /
+    free row for a new RF; FULL (done) when one has none left after this sample; BAD_X /
     BAD_Y (nothing changed) for a non-finite input.
     The fit is the reference's: the weighted yp_k of the trustworthy RFs *after* they absorbed
     the sample, 0 where none is trustworthy.  An RF whose update is not finite (an overflowing
@@ -634,7 +634,7 @@ def update(st, meta, x, y, out):
     nd = stats[0]
     stats[0] = nd + 1.0
     inv_n1 = 1.0 / stats[0]
-    # One allocation for the scratch: xn, per-RF work, the backup of an RF's column.
+    # One allocation for the scratch: xn, per-RF work, the backup of an RF's row.
     wk = np.empty(n + 10 * n + 3 * n * n + n_rows)
     xn = wk[0:n]
     rf_wk = wk[n:11 * n + 3 * n * n]
