@@ -7,8 +7,9 @@ the same 20 epochs of 1000 fresh samples of the 2-D cross (about 55 RFs,
 lwpr-reference.md §4.2), then timed on the same calls, batch by batch in turn (this 2-core
 machine is shared and noisy): update, predict, predict_conf, predict_J, an update + predict
 pair, predict_batch on 10 000 inputs (compiled: serial and on numba's threads, by batch size),
-and the same for a model with two outputs (the cross and -0.5 times it), the shape of the
-controller's residual models (LWPR(2, 2)).  The baseline is bench/lwpr_numpy_baseline.py, the
+how late a sleeping thread wakes beside one that learns (the GIL), and update and predict for a
+model with two outputs (the cross and -0.5 times it), the shape of the controller's residual
+models (LWPR(2, 2)).  The baseline is bench/lwpr_numpy_baseline.py, the
 numpy code as of commit 735d015, run in this process.  Targets (issue 12): update <= 2.5 us,
 predict <= 1.2 us, LWPR(2, 2) update <= 4 us, predict_batch >= 3e6 queries/s.
 
@@ -28,6 +29,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 
 import numba
@@ -132,6 +134,45 @@ def print_batch_scaling(model, rng):
               f'{rates["parallel"]:12,.0f}')
 
 
+def wake_delays(count=300, period=0.001):
+    """Return the delays [s] past ``period`` with which this thread wakes from time.sleep."""
+    out = []
+    for _ in range(count):
+        t0 = time.perf_counter()
+        time.sleep(period)
+        out.append(time.perf_counter() - t0 - period)
+    return out
+
+
+def print_wake_delays(models, samples):
+    """
+    Print how late a timer thread wakes while another thread learns (an executor's view).
+
+    A thread waking from sleep needs the GIL.  The update kernels release it while they run,
+    so the sleeper gets it within microseconds; the numpy code holds it but for the interpreter's
+    switch interval (sys.getswitchinterval(), 5 ms).
+    """
+    delays = {'alone': wake_delays()}
+    for name, model in models.items():
+        stop = threading.Event()
+
+        def learn(model=model):
+            while not stop.is_set():
+                for x, y in samples:
+                    model.update(x, y)
+
+        thread = threading.Thread(target=learn)
+        thread.start()
+        delays[name] = wake_delays()
+        stop.set()
+        thread.join()
+    text = ', '.join(f'{label} {statistics.median(delays[key]) * 1e3:.2f} / '
+                     f'{np.percentile(delays[key], 99) * 1e3:.2f} ms'
+                     for key, label in (('alone', 'no learner'), ('new', 'compiled learner'),
+                                        ('old', 'numpy learner')))
+    print(f'1 ms sleep in a thread beside one that learns, wake-up delay median / p99: {text}')
+
+
 def main():
     """Train, time and print."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
@@ -193,6 +234,7 @@ def main():
           f'{statistics.median(rates["old"]):10,.0f} (best {max(rates["old"]):,.0f})   '
           f'target >= 3,000,000 (wall time, median of 9)')
     print_batch_scaling(model, rng)
+    print_wake_delays({'new': model, 'old': base}, upd[:200])
 
     model2 = LWPR(2, 2, **params)
     base2 = NumpyLWPR(2, 2, **params)
