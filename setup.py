@@ -15,7 +15,7 @@ setup(
         ('share/' + package_name + '/config', glob('config/*')),
         ('share/' + package_name + '/launch', glob('launch/*')),
     ],
-    install_requires=['setuptools'],
+    install_requires=['setuptools', 'numba'],
     # colcon test runs pytest only when the package declares it (else unittest: "NO TESTS RAN").
     extras_require={'test': ['pytest', 'pytest-timeout', 'hypothesis', 'pyyaml']},
     zip_safe=False,
