@@ -39,6 +39,7 @@ import math
 import threading
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from lifecycle_msgs.srv import ChangeState
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
@@ -165,6 +166,31 @@ class QbmoveDriverNode(LifecycleNode):
         self._entities: list = []
         self._joint_pub = None
         self._diag_pub = None
+        # rclpy 7.1 answers ~/change_state by *id* for a transition the current state does not
+        # have with an uncaught RCLError that kills the process (ros2/rclpy#1209; by label it
+        # refuses cleanly).  The executor calls the service's callback attribute, so a check
+        # in front of rclpy's own handler refuses such a request and keeps the state.
+        self._lifecycle_change_state = self._service_change_state.callback
+        self._service_change_state.callback = self._on_change_state
+
+    def _on_change_state(self, request: ChangeState.Request,
+                         response: ChangeState.Response) -> ChangeState.Response:
+        transition = request.transition
+        available = self._state_machine.available_transitions
+        if transition.label:
+            allowed = any(label == transition.label for _, label, *_ in available)
+            asked = f'label {transition.label[:40]!r}'
+        else:
+            allowed = any(tid == transition.id for tid, *_ in available)
+            asked = f'id {transition.id}'
+        if not allowed:
+            state = self._state_machine.current_state[1]
+            self.get_logger().warning(
+                f'change_state refused: transition {asked} is not available in state {state!r} '
+                f'(available: {sorted(label for _, label, *_ in available)})')
+            response.success = False
+            return response
+        return self._lifecycle_change_state(request, response)
 
     # ------------------------------------------------------------------- parameters
 
