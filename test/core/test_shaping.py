@@ -295,6 +295,9 @@ def test_result_converts_to_plain_types():
     ({'seed': 'abc'}, ValueError, 'seed'),
     ({'maxiter': 0}, ValueError, 'maxiter'),
     ({'clock': 3.0}, TypeError, 'clock'),
+    ({'time_budget': 0.0}, ValueError, 'time_budget'),
+    ({'time_budget': float('nan')}, ValueError, 'time_budget'),
+    ({'should_stop': 1}, TypeError, 'should_stop'),
 ])
 def test_bad_input_names_the_argument(kwargs, error, match):
     call = {'target_position': (0.1, 0.2), 'target_stiffness': (100.0, 100.0)}
@@ -420,3 +423,67 @@ def test_target_on_the_workspace_boundary_reports_the_stiffness_as_unreachable()
     assert np.linalg.norm(ARM.fk(result.q) - [0.4, 0.0]) <= 1e-6
     assert result.position_error <= 1e-6
     assert result.norm > 1e3
+
+
+# -- time budget (issue 15: one request must not hold the solver for ever) -------------------
+
+class TickingClock:
+    """A clock that advances a fixed step on every reading: the solve's time is its calls."""
+
+    def __init__(self, step):
+        self.step = step
+        self.now = 0.0
+        self.readings = 0
+
+    def __call__(self):
+        self.readings += 1
+        self.now += self.step
+        return self.now
+
+
+def test_time_budget_stops_an_unreachable_search_with_the_best_found():
+    # (0.01, 0.01) N/m is out of reach (see above), so without a budget every start runs.
+    clock = TickingClock(1e-3)
+    result = shape_stiffness(ARM, (0.15, 0.2), (0.01, 0.01), q0=[0.5] * 4, n_starts=1000,
+                             time_budget=0.05, clock=clock)
+    assert result.status == 'time_budget'
+    assert not result.success
+    assert 'time budget of 0.05 s ran out' in result.message
+    assert 1 <= result.n_starts < 1000
+    # About 50 readings fit in the budget; the search stopped within a few of them.
+    assert clock.readings < 80
+    error, norm = check_solution(result, ARM, (0.15, 0.2), (0.01, 0.01), (1.0, 1.0))
+    assert f'norm {norm:.6g} N/m' in result.message
+
+
+def test_best_found_is_the_best_of_the_starts_run_before_the_budget():
+    # The budgeted search's answer equals the unbudgeted search over the same starts.
+    clock = TickingClock(1e-3)
+    cut = shape_stiffness(ARM, (0.15, 0.2), (0.01, 0.01), q0=[0.5] * 4, n_starts=1000,
+                          time_budget=0.2, clock=clock)
+    assert cut.status == 'time_budget' and cut.n_starts >= 3
+    full = shape_stiffness(ARM, (0.15, 0.2), (0.01, 0.01), q0=[0.5] * 4,
+                           n_starts=cut.n_starts - 1)
+    assert cut.norm <= full.norm + 1e-12
+
+
+def test_should_stop_ends_the_solve_at_once():
+    polls = []
+
+    def should_stop():
+        polls.append(1)
+        return len(polls) > 3
+
+    result = shape_stiffness(ARM, (0.15, 0.2), (0.01, 0.01), q0=[0.5] * 4, n_starts=1000,
+                             should_stop=should_stop)
+    assert result.status == 'time_budget'
+    assert 'the solve was stopped' in result.message
+    assert result.n_starts == 1 and len(polls) == 4
+
+
+def test_a_budget_does_not_change_a_reachable_solve():
+    position, target = (0.15, 0.2), (300.0, 200.0)
+    plain = shape_stiffness(ARM, position, target, q0=[0.5] * 4)
+    budgeted = shape_stiffness(ARM, position, target, q0=[0.5] * 4, time_budget=60.0)
+    assert plain.status == budgeted.status == 'ok'
+    np.testing.assert_array_equal(plain.q, budgeted.q)

@@ -11,7 +11,7 @@ from rclpy.parameter import Parameter
 from vsa_interfaces.msg import CartesianStiffness, JointReferences
 from vsa_interfaces.srv import ShapeStiffness
 
-from vsa_test_support import wait_for
+from vsa_test_support import spinning, wait_for
 
 from vsa_ros.core.kinematics import PlanarArm
 from vsa_ros.nodes.stiffness_shaper_node import LATCHED_QOS, StiffnessShaperNode
@@ -113,6 +113,14 @@ def test_without_apply_nothing_is_published(shaper):
     ({'target_x': 0.1, 'target_y': 0.2, 'target_kx': -5.0, 'target_ky': 100.0}, 'stiffness'),
     ({'target_x': 0.1, 'target_y': 0.2, 'target_kx': 100.0, 'target_ky': 100.0,
       'initial_positions': [0.1, 0.2]}, 'initial_positions'),
+    # Issue 15: the request's n_starts has the parameter's bound (1000); 2**31 - 1 with an
+    # unreachable target held the node for ever.
+    ({'target_x': 0.15, 'target_y': 0.2, 'target_kx': 0.01, 'target_ky': 0.01,
+      'n_starts': 2147483647}, 'n_starts must be in 0..1000'),
+    ({'target_x': 0.15, 'target_y': 0.2, 'target_kx': 100.0, 'target_ky': 100.0,
+      'n_starts': -1}, 'n_starts must be in 0..1000'),
+    ({'target_x': 0.15, 'target_y': 0.2, 'target_kx': 100.0, 'target_ky': 100.0,
+      'initial_positions': [1e308, 0.5, 0.5, 0.5]}, 'within the joint limits'),
 ])
 def test_malformed_requests_are_refused_with_a_message(shaper, fields, words):
     client, received = shaper
@@ -152,3 +160,31 @@ def test_bad_parameters_refuse_to_start(ros_context):
     with pytest.raises(ValueError, match='joint_names'):
         StiffnessShaperNode(context=ros_context, parameter_overrides=[
             Parameter('joint_names', value=['a', 'b'])])
+    with pytest.raises(ValueError, match='initial_positions'):
+        StiffnessShaperNode(context=ros_context, parameter_overrides=[
+            Parameter('initial_positions', value=[1e308, 0.5, 0.5, 0.5])])
+
+
+def test_a_long_search_answers_with_the_best_found_within_the_time_budget(ros_context,
+                                                                          ros_executor):
+    node = StiffnessShaperNode(context=ros_context, parameter_overrides=[
+        Parameter('solve_time_budget', value=0.3)])
+    client_node = Node('shaper_budget_client', context=ros_context)
+    ros_executor.add_node(node)
+    ros_executor.add_node(client_node)
+    client = client_node.create_client(ShapeStiffness, '/stiffness_shaper/shape_stiffness')
+    with spinning(ros_executor):
+        assert client.wait_for_service(timeout_sec=10.0)
+        # 0.01 N/m is softer than any configuration allows: without a budget all 1000 starts
+        # run (tens of seconds).
+        response = call(client, target_x=0.15, target_y=0.2, target_kx=0.01, target_ky=0.01,
+                        n_starts=1000, apply=True)
+        assert response.status == 'time_budget', response.message
+        assert not response.success and not response.applied
+        assert 'time budget of 0.3 s ran out' in response.message
+        assert 1 <= response.n_starts < 1000
+        assert response.solve_time < 0.3 + 0.5   # the running SLSQP stops at its next step
+        np.testing.assert_allclose(ARM.fk(response.joint_positions), [0.15, 0.2], atol=1e-6)
+        # The node answers the next request as usual.
+        assert call(client, target_x=0.1125, target_y=0.3198, target_kx=150.0,
+                    target_ky=500.0).success

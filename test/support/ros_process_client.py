@@ -76,10 +76,10 @@ class NodeProcess:
         """Whether the process still runs."""
         return self.process.poll() is None
 
-    def interrupt(self, timeout=20.0):
-        """Send SIGINT, wait for the exit and return the exit status."""
+    def interrupt(self, timeout=20.0, signal_number=signal.SIGINT):
+        """Send SIGINT (or ``signal_number``), wait for the exit and return the exit status."""
         if self.alive():
-            self.process.send_signal(signal.SIGINT)
+            self.process.send_signal(signal_number)
         try:
             return self.process.wait(timeout=timeout)
         finally:

@@ -55,6 +55,8 @@ _DEFAULT_OPTIONS = {
     'ftol': 1e-16,
     'max_joint_step': 0.5,
     'clock': time.perf_counter,
+    'time_budget': math.inf,
+    'should_stop': None,
 }
 
 # A local solve stops once position error and norm are below this fraction of their
@@ -66,6 +68,9 @@ STATUS_OK = 'ok'
 STATUS_OUTSIDE_WORKSPACE = 'outside_workspace'
 STATUS_POSITION_UNREACHABLE = 'position_unreachable'
 STATUS_STIFFNESS_UNREACHABLE = 'stiffness_unreachable'
+#: The time budget ran out (or ``should_stop`` said so) before a start succeeded: the result is
+#: the best solution found until then.
+STATUS_TIME_BUDGET = 'time_budget'
 
 
 @dataclass
@@ -90,7 +95,8 @@ class ShapingResult:
     message : str
         What was reached, or which part of the target is unreachable.
     status : str
-        'ok', 'outside_workspace', 'position_unreachable' or 'stiffness_unreachable'.
+        'ok', 'outside_workspace', 'position_unreachable', 'stiffness_unreachable' or
+        'time_budget' (stopped by the time budget or ``should_stop``: the best found so far).
     n_starts : int
         Local solves run (0 when the workspace check rejected the target).
     solve_time : float
@@ -275,6 +281,12 @@ def _options(options: dict[str, object]) -> dict[str, object]:
         raise ValueError('seed must be a non-negative integer')
     if not callable(merged['clock']):
         raise TypeError('clock must be a callable returning seconds')
+    budget = merged['time_budget']
+    if isinstance(budget, bool) or not isinstance(budget, (int, float, np.floating)) \
+            or not budget > 0.0:
+        raise ValueError('time_budget must be a positive number of seconds (inf: no budget)')
+    if merged['should_stop'] is not None and not callable(merged['should_stop']):
+        raise TypeError('should_stop must be None or a callable returning bool')
     return merged
 
 
@@ -456,10 +468,12 @@ class _Local:
     position_error: float
     norm: float
     n_iterations: int
+    #: Stopped early by the time budget or ``should_stop``.
+    cut_short: bool = False
 
 
 def _local_solve(problem: _Problem, x0: FloatArray, bounds: list[tuple[float, float]],
-                 opts: dict[str, object]) -> _Local:
+                 opts: dict[str, object], out_of_time: Callable[[], bool]) -> _Local:
     lower = np.array([b[0] for b in bounds])
     upper = np.array([b[1] for b in bounds])
     # Stop as soon as the iterate is well inside the success tolerances: at a reachable target
@@ -472,9 +486,15 @@ def _local_solve(problem: _Problem, x0: FloatArray, bounds: list[tuple[float, fl
         return (math.hypot(problem.ex - problem.px, problem.ey - problem.py) <= position_goal
                 and problem.sq <= norm_goal_sq)
 
+    cut_short = [False]
+
     def stop_when_reached(intermediate_result) -> None:
         problem.update(intermediate_result.x)
         if reached():
+            raise StopIteration
+        if out_of_time():
+            # SLSQP returns its current iterate, which the caller ranks as any other.
+            cut_short[0] = True
             raise StopIteration
 
     problem.update(x0)
@@ -490,7 +510,8 @@ def _local_solve(problem: _Problem, x0: FloatArray, bounds: list[tuple[float, fl
         n_iterations = int(res.nit)
     problem.update(x)
     return _Local(x=x, position_error=math.hypot(problem.ex - problem.px, problem.ey - problem.py),
-                  norm=math.sqrt(max(problem.sq, 0.0)), n_iterations=n_iterations)
+                  norm=math.sqrt(max(problem.sq, 0.0)), n_iterations=n_iterations,
+                  cut_short=cut_short[0])
 
 
 def _singular_nudge(arm: PlanarArm, q: FloatArray, k: FloatArray) -> FloatArray:
@@ -549,6 +570,14 @@ def _solve(arm: PlanarArm, problem: _Problem, q0: FloatArray, k0: FloatArray,
     """Run the (multi-)start search; with a reference, prefer the successful nearest to it."""
     clock: Callable[[], float] = opts['clock']
     start_time = clock()
+    deadline = start_time + float(opts['time_budget'])
+    timed = math.isfinite(deadline)  # without a budget the clock is read only for solve_time
+    should_stop: Callable[[], bool] | None = opts['should_stop']
+
+    def out_of_time() -> bool:
+        return ((timed and clock() >= deadline)
+                or (should_stop is not None and bool(should_stop())))
+
     n = arm.n_joints
     position_tol = float(opts['position_tol'])
     objective_tol = float(opts['objective_tol'])
@@ -566,7 +595,11 @@ def _solve(arm: PlanarArm, problem: _Problem, q0: FloatArray, k0: FloatArray,
     best_success: _Local | None = None
     n_iterations = 0
     n_run = 0
+    stopped = False
     for start in range(int(opts['n_starts'])):
+        if start > 0 and out_of_time():
+            stopped = True
+            break
         if start == 0:
             q_start, k_start = q0, k0
         elif reference is not None and start % 2 == 1:
@@ -580,8 +613,9 @@ def _solve(arm: PlanarArm, problem: _Problem, q0: FloatArray, k0: FloatArray,
             q_start = rng.uniform(q_lo, q_hi)
             k_start = np.exp(rng.uniform(np.log(k_lo), np.log(k_hi)))
         x0 = np.concatenate((_singular_nudge(arm, q_start, k_start), k_start))
-        local = _local_solve(problem, x0, bounds, opts)
+        local = _local_solve(problem, x0, bounds, opts, out_of_time)
         n_run += 1
+        stopped = local.cut_short
         n_iterations += local.n_iterations
         if _better(local, best, position_tol):
             best = local
@@ -595,6 +629,8 @@ def _solve(arm: PlanarArm, problem: _Problem, q0: FloatArray, k0: FloatArray,
                 best_success = local
             if step <= float(opts['max_joint_step']):
                 break
+        if stopped:
+            break
     elapsed = clock() - start_time
     if best_success is not None:
         message = (f'target reached: position error {best_success.position_error:.3g} m, '
@@ -602,6 +638,14 @@ def _solve(arm: PlanarArm, problem: _Problem, q0: FloatArray, k0: FloatArray,
         return _result(arm, problem, best_success.x, STATUS_OK, message, n_run, n_iterations,
                        elapsed, weights)
     assert best is not None
+    if stopped:
+        budget = float(opts['time_budget'])
+        why = (f'the time budget of {budget:g} s ran out' if timed and clock() >= deadline
+               else 'the solve was stopped')
+        message = (f'{why} after {n_run} start(s) without reaching the target; best found: '
+                   f'position error {best.position_error:.3g} m, norm {best.norm:.6g} N/m')
+        return _result(arm, problem, best.x, STATUS_TIME_BUDGET, message, n_run, n_iterations,
+                       elapsed, weights)
     if best.position_error > position_tol:
         # Tell "the position is out of reach" from "the position is reachable, but not with
         # anything near this stiffness": solve the position alone (eq. 14-15). On the
@@ -730,7 +774,15 @@ def shape_stiffness(arm: PlanarArm, target_position: npt.ArrayLike,
         max_joint_step : float, default 0.5
             Used by `shape_trajectory` only [rad].
         clock : callable, default time.perf_counter
-            Source of seconds for `solve_time` (inject a fake for deterministic tests).
+            Source of seconds for `solve_time` and `time_budget` (inject a fake for
+            deterministic tests).
+        time_budget : float, default inf
+            Seconds after which no further start begins and the running SLSQP stops at its
+            next iteration; without success by then the result has status 'time_budget' and
+            is the best solution found.
+        should_stop : callable, optional
+            Polled as often as the budget; returning True stops the solve the same way (a
+            node passes "is shutting down", so a solve never holds up shutdown).
 
     Returns
     -------

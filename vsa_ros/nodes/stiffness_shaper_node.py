@@ -7,8 +7,11 @@ Service `~/shape_stiffness` (vsa_interfaces/srv/ShapeStiffness) runs
 achieved Cartesian stiffness of the solution on `commanded_stiffness`
 (vsa_interfaces/msg/CartesianStiffness) and an RViz ellipse on `commanded_stiffness_marker`.
 
-A request never crashes the node: malformed targets (NaN, non-positive stiffness, wrong number of
-initial positions) and unreachable ones are answered with success=false and a message.
+A request never crashes or holds the node: malformed targets (NaN, non-positive stiffness, wrong
+number of initial positions, positions beyond the joint limits, n_starts beyond the parameter's
+bound) and unreachable ones are answered with success=false and a message.  Every solve has a
+time budget (``solve_time_budget``) after which it answers with the best solution found and status
+``time_budget``; a solve also stops as soon as the node shuts down, so SIGINT is never held up.
 
 """
 
@@ -27,9 +30,12 @@ from vsa_interfaces.srv import ShapeStiffness
 
 from vsa_ros.core.estimation import ellipse
 from vsa_ros.core.kinematics import PlanarArm
-from vsa_ros.core.shaping import shape_stiffness
+from vsa_ros.core.shaping import shape_stiffness, STATUS_TIME_BUDGET
 from vsa_ros.nodes.conversions import ellipse_marker, make_cartesian_stiffness
 from vsa_ros.nodes.runner import spin_node
+
+#: Upper bound of n_starts, as parameter and in a request.
+MAX_STARTS = 1000
 
 #: Latched topics: a late subscriber (RViz, the estimator) still gets the last command.
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -68,8 +74,12 @@ class StiffnessShaperNode(Node):
             'Joint positions the first solve starts from when a request gives none [rad].'))
         self.declare_parameter('n_starts', 10, _descriptor(
             'Local solves per request when the request asks for the default (n_starts = 0); 1 '
-            'is a single local solve from the start configuration.', read_only=False,
-            integer_range=(1, 1000)))
+            'is a single local solve from the start configuration. Also the bound of a '
+            "request's own n_starts.", read_only=False,
+            integer_range=(1, MAX_STARTS)))
+        self.declare_parameter('solve_time_budget', 5.0, _descriptor(
+            'Wall time a request may take [s]; then it is answered with the best solution '
+            "found and status 'time_budget'.", read_only=False, float_range=(0.01, 600.0)))
         self.declare_parameter('position_tolerance', 1e-6, _descriptor(
             'Position error accepted as success [m].', read_only=False,
             float_range=(1e-12, 0.01)))
@@ -88,9 +98,9 @@ class StiffnessShaperNode(Node):
                              f'{self._arm.n_joints} links')
         self._frame_id = str(self.get_parameter('frame_id').value)
         initial = np.asarray(self.get_parameter('initial_positions').value, dtype=float)
-        if initial.shape != (self._arm.n_joints,) or not np.all(np.isfinite(initial)):
-            raise ValueError(f'initial_positions must be {self._arm.n_joints} finite values '
-                             f'[rad], got {initial.tolist()}')
+        if initial.shape != (self._arm.n_joints,) or not self._within_joint_limits(initial):
+            raise ValueError(f'initial_positions must be {self._arm.n_joints} values within '
+                             f'joint_position_limits [rad], got {initial.tolist()[:8]}')
         stiffness0 = float(self.get_parameter('initial_stiffness').value)
         # The warm start: the last solution, so consecutive targets move the arm continuously.
         self._lock = threading.Lock()
@@ -106,6 +116,11 @@ class StiffnessShaperNode(Node):
         self.get_logger().info(
             f'stiffness_shaper ready: {self._arm.n_joints} links '
             f'{self._arm.link_lengths.tolist()} m, joints {self._joint_names}')
+
+    def _within_joint_limits(self, q: np.ndarray) -> bool:
+        limits = self._arm.joint_limits
+        return bool(np.all(np.isfinite(q)) and np.all(q >= limits[:, 0])
+                    and np.all(q <= limits[:, 1]))
 
     def _arm_from_parameters(self) -> PlanarArm:
         links = np.asarray(self.get_parameter('link_lengths').value, dtype=float)
@@ -150,14 +165,18 @@ class StiffnessShaperNode(Node):
         else:
             target_stiffness = (kx, ky)
         n_starts = int(request.n_starts) or int(self.get_parameter('n_starts').value)
-        if n_starts < 0:
-            raise ValueError(f'n_starts must be >= 0, got {request.n_starts}')
+        if not 0 <= request.n_starts <= MAX_STARTS:
+            raise ValueError(f'n_starts must be in 0..{MAX_STARTS} (0: the parameter), got '
+                             f'{request.n_starts}')
         with self._lock:
             if len(request.initial_positions):
                 q0 = np.asarray(request.initial_positions, dtype=float)
                 if q0.shape != (self._arm.n_joints,):
                     raise ValueError(f'initial_positions needs {self._arm.n_joints} values, '
                                      f'got {q0.size}')
+                if not self._within_joint_limits(q0):
+                    raise ValueError('initial_positions must be finite and within the joint '
+                                     f'limits {self._arm.joint_limits.tolist()} rad')
             else:
                 q0 = self._q_last
             k0 = self._k_last
@@ -165,7 +184,12 @@ class StiffnessShaperNode(Node):
             self._arm, target_position, target_stiffness,
             weights=(request.weight_x, request.weight_y), q0=q0, k0=k0, n_starts=n_starts,
             position_tol=float(self.get_parameter('position_tolerance').value),
-            objective_tol=float(self.get_parameter('objective_tolerance').value))
+            objective_tol=float(self.get_parameter('objective_tolerance').value),
+            time_budget=float(self.get_parameter('solve_time_budget').value),
+            # SIGINT shuts the context down; the solve then ends at its next iteration.
+            should_stop=lambda: not self.context.ok())
+        if result.status == STATUS_TIME_BUDGET:
+            self.get_logger().warning(f'shape_stiffness: {result.message}')
 
         response.success = bool(result.success)
         response.message = result.message
