@@ -262,3 +262,15 @@ def test_model_is_saved_at_shutdown_after_learning(ros_context, tmp_path):
 def test_missing_or_invalid_parameters_are_refused(ros_context, overrides, match):
     with pytest.raises(ValueError, match=match):
         LwprControllerNode(context=ros_context, parameter_overrides=overrides)
+
+
+def test_use_sim_time_is_refused_at_runtime_and_commands_are_still_re_sent(harness_factory):
+    # Issue 15: switched to /clock (none published) the re-send and save timers stopped.
+    harness = harness_factory(command_period=0.05)
+    harness.send_references(['j1'], [0.1], [5.0])
+    assert wait_for(lambda: len(harness.commands) > 2)
+    result = harness.controller.set_parameters([Parameter('use_sim_time', value=True)])[0]
+    assert not result.successful and 'use_sim_time cannot change' in result.reason
+    assert not harness.controller.get_clock().ros_time_is_active
+    count = len(harness.commands)
+    assert wait_for(lambda: len(harness.commands) > count + 5, timeout=10.0)

@@ -425,3 +425,28 @@ def test_a_board_silent_at_configure_gets_the_watchdog_when_it_answers(ros, sim)
         port.boards.append(late)
     assert wait_for(lambda: node.bus.boards[2].responding, timeout=10.0)
     assert wait_for(lambda: late.watchdog_ticks == configured, timeout=5.0)
+
+
+# ------------------------------------------------------------------------- sim time (issue 15)
+
+
+def test_use_sim_time_is_refused_at_runtime_and_joint_states_go_on(ros, sim):
+    node = active_driver(ros, sim)
+    assert wait_for(lambda: ros.state_count() > 3)
+    result = node.set_parameters([Parameter('use_sim_time', value=True)])[0]
+    assert not result.successful
+    assert 'use_sim_time cannot change' in result.reason
+    assert node.get_parameter('use_sim_time').value is False
+    assert not node.get_clock().ros_time_is_active
+    count = ros.state_count()
+    assert wait_for(lambda: ros.state_count() > count + 10, timeout=10.0)
+    # Setting the value it already has is no change.
+    assert node.set_parameters([Parameter('use_sim_time', value=False)])[0].successful
+
+
+def test_driver_started_with_sim_time_and_no_clock_still_publishes(ros, sim):
+    # No /clock yet: ROS time is 0, earlier than a reading's age; stamps must not fail.
+    node = active_driver(ros, sim, use_sim_time=True)
+    assert node.get_clock().ros_time_is_active
+    assert wait_for(lambda: ros.state_count() > 10, timeout=10.0)
+    assert wait_for(lambda: ros.latest_diagnostics(), timeout=10.0)

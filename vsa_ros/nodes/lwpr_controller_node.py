@@ -56,6 +56,7 @@ from vsa_ros.nodes.conversions import (
     stamp_to_seconds,
 )
 from vsa_ros.nodes.runner import spin_node
+from vsa_ros.nodes.sim_time import refuse_sim_time_changes
 
 #: File name suffix of a joint's model inside a model directory.
 MODEL_SUFFIX = '.lwpr'
@@ -160,6 +161,8 @@ class LwprControllerNode(Node):
             self.create_timer(p['command_period'], self._publish_commands)
         if p['save_period'] > 0.0 and self._files:
             self.create_timer(p['save_period'], self._on_save_timer)
+        # A clock switched to /clock at runtime would stop both timers (re-send and saves).
+        refuse_sim_time_changes(self)
         self.get_logger().info(
             f'controlling {self.joint_names}; models '
             f'{self._files if self._files else "not saved (model_path empty)"}; '

@@ -43,6 +43,7 @@ from lifecycle_msgs.srv import ChangeState
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
@@ -61,6 +62,7 @@ from vsa_ros.io.driver_config import DEFAULT_MOTOR_LIMIT, DriverConfig, MAX_WATC
 from vsa_ros.io.qbmove_bus import BusWorker, CycleResult, QbmoveBus, TransportError
 from vsa_ros.nodes import conversions
 from vsa_ros.nodes.runner import spin_node
+from vsa_ros.nodes.sim_time import refuse_sim_time_changes
 
 __all__ = ['QbmoveDriverNode', 'main']
 
@@ -172,6 +174,8 @@ class QbmoveDriverNode(LifecycleNode):
         # in front of rclpy's own handler refuses such a request and keeps the state.
         self._lifecycle_change_state = self._service_change_state.callback
         self._service_change_state.callback = self._on_change_state
+        refuse_sim_time_changes(self)
+        self._steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
 
     def _on_change_state(self, request: ChangeState.Request,
                          response: ChangeState.Response) -> ChangeState.Response:
@@ -293,7 +297,9 @@ class QbmoveDriverNode(LifecycleNode):
                                 callback_group=services),
             self.create_service(GetInfo, '~/get_info', self._on_get_info_service,
                                 callback_group=services),
-            self.create_timer(config.diagnostics_period, self._publish_diagnostics),
+            # Steady time: hardware diagnostics must not stop with a simulated clock.
+            self.create_timer(config.diagnostics_period, self._publish_diagnostics,
+                              clock=self._steady_clock),
         ]
 
     def _destroy_entities(self) -> None:
@@ -408,9 +414,13 @@ class QbmoveDriverNode(LifecycleNode):
             logger.error(text)
 
     def _stamp(self, result: CycleResult):
-        # The measurement happened ``age`` seconds ago on the bus clock (monotonic).
+        # The measurement happened ``age`` seconds ago on the bus clock (monotonic).  Under
+        # use_sim_time before the first /clock message ROS time is 0, earlier than the age: the
+        # stamp is then 0 rather than an exception every cycle (which stopped joint_states).
         age = max(0.0, self.bus.clock() - result.stamp) if self.bus is not None else 0.0
-        return (self.get_clock().now() - Duration(nanoseconds=int(age * 1e9))).to_msg()
+        now = self.get_clock().now()
+        age_ns = min(int(age * 1e9), now.nanoseconds)
+        return (now - Duration(nanoseconds=age_ns)).to_msg()
 
     # ------------------------------------------------------------------ executor side
 
@@ -579,7 +589,7 @@ class QbmoveDriverNode(LifecycleNode):
             else:
                 self.get_logger().info(f'autostart: active after {attempts[0]} attempt(s)')
 
-        timer = self.create_timer(period, attempt)
+        timer = self.create_timer(period, attempt, clock=self._steady_clock)
         attempt()
 
 
