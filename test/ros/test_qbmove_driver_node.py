@@ -26,7 +26,7 @@ from vsa_test_support import wait_for
 
 from vsa_ros.nodes.qbmove_driver_node import QbmoveDriverNode
 from vsa_ros.sim.pty_bus import PtyBus
-from vsa_ros.sim.qbmove_board import BoardConfig
+from vsa_ros.sim.qbmove_board import BoardConfig, QbmoveBoard
 
 SUCCESS = TransitionCallbackReturn.SUCCESS
 FAILURE = TransitionCallbackReturn.FAILURE
@@ -450,3 +450,23 @@ def test_driver_started_with_sim_time_and_no_clock_still_publishes(ros, sim):
     assert node.get_clock().ros_time_is_active
     assert wait_for(lambda: ros.state_count() > 10, timeout=10.0)
     assert wait_for(lambda: ros.latest_diagnostics(), timeout=10.0)
+
+
+def test_a_different_board_after_a_replug_is_an_error_in_diagnostics(ros, sim):
+    port = sim.port()
+    node = active_driver(ros, sim)
+    port.unplug()
+    assert wait_for(lambda: node.bus is not None and not node.bus.is_open, timeout=10.0)
+    stranger = QbmoveBoard(BoardConfig(device_id=2, firmware_version='QBADV v6.9.9'))
+    with port.lock:
+        port.boards[port.boards.index(port.board(2))] = stranger
+    port.replug()
+
+    def stranger_reported():
+        return any(s.level == DiagnosticStatus.ERROR and 'not the board configured' in s.message
+                   and '(ID 2)' in s.name for s in ros.latest_diagnostics())
+
+    assert wait_for(stranger_reported, timeout=10.0)
+    # Board 1 is the one configure read: it is powered again; the stranger is not.
+    assert wait_for(lambda: port.board(1).motors_on, timeout=10.0)
+    assert not stranger.motors_on and stranger.counters['set_inputs'] == 0

@@ -23,7 +23,7 @@ from vsa_ros.core.qbmove_protocol import DeviceTimeoutError
 from vsa_ros.io.qbmove_bus import BusWorker, QbmoveBus
 from vsa_ros.io.serial_transport import SerialTransport, TransportError
 from vsa_ros.sim.pty_bus import PtyBus
-from vsa_ros.sim.qbmove_board import BoardConfig
+from vsa_ros.sim.qbmove_board import BoardConfig, QbmoveBoard
 
 RAD_PER_INTERNAL_TICK = 2 * math.pi / 65536
 # Encoder quantum: 16 internal ticks (12-bit sensor, §3.1).
@@ -508,3 +508,85 @@ def test_set_inputs_with_ack_is_answered_by_firmware_62_only():
                 bus.set_inputs(2, 0.1, 0.1)
         finally:
             bus.close()
+
+
+# ------------------------------------------------- what answers after a reopen (issue 15, 4)
+
+
+def test_a_foreign_device_at_the_port_path_after_an_unplug_gets_no_motor_references(sim):
+    # The simulator is gone and another pty now sits behind the same path: the bus reopens
+    # it and polls it, but it never answered as the configured board, so it must get no
+    # SET_INPUTS (before the fix: ~80 per board ID a second).
+    port = sim.port()
+    bus = make_bus(port, [1, 2], reconnect_period=0.05)
+    for device_id in (1, 2):
+        bus.read_board_config(device_id)
+    worker = BusWorker(bus, rate=100.0)
+    worker.start()
+    master = slave = -1
+    try:
+        assert worker.set_motors(True) == {}
+        assert wait_for(lambda: port.board(1).counters['set_inputs'] > 5)
+        port.unplug()
+        assert wait_for(lambda: not bus.is_open, timeout=10.0)
+        master, slave = os.openpty()
+        os.symlink(os.ttyname(slave), port.path)
+        assert wait_for(lambda: bus.reconnects == 1 and bus.is_open, timeout=10.0)
+        cycles = worker.cycles
+        received = bytearray()
+        os.set_blocking(master, False)
+
+        def read_some():
+            try:
+                received.extend(os.read(master, 65536))
+            except BlockingIOError:
+                pass
+            return worker.cycles > cycles + 50
+
+        assert wait_for(read_some, timeout=20.0)
+        read_some()
+        frames = qp.FrameParser().feed(bytes(received))
+        commands = {frame.command for frame in frames}
+        assert qp.Command.GET_MEASUREMENTS in commands     # it is polled ...
+        assert qp.Command.SET_INPUTS not in commands       # ... but never driven
+        assert qp.Command.ACTIVATE not in commands
+        assert not any(bus.boards[i].verified for i in (1, 2))
+    finally:
+        worker.stop()
+        bus.close()
+        for fd in (master, slave):
+            if fd >= 0:
+                os.close(fd)
+        if os.path.islink(port.path):
+            os.unlink(port.path)
+
+
+def test_a_different_board_behind_the_port_after_a_replug_stays_off(sim):
+    port = sim.port()
+    bus = make_bus(port, [1], reconnect_period=0.05)
+    bus.read_board_config(1)
+    worker = BusWorker(bus, rate=100.0)
+    worker.start()
+    try:
+        assert worker.set_motors(True) == {}
+        port.unplug()
+        assert wait_for(lambda: not bus.is_open, timeout=10.0)
+        # Same ID, other firmware: not the board configure read.
+        stranger = QbmoveBoard(BoardConfig(device_id=1, firmware_version='QBADV v6.9.9'))
+        with port.lock:
+            port.boards[port.boards.index(port.board(1))] = stranger
+        port.replug()
+        assert wait_for(lambda: bus.boards[1].identity_error is not None, timeout=10.0)
+        assert 'firmware' in bus.boards[1].identity_error
+        assert 'QBADV v6.9.9' in bus.boards[1].identity_error
+        cycles = worker.cycles
+        assert wait_for(lambda: worker.cycles > cycles + 30, timeout=10.0)
+        assert worker.latest().ok.all()                    # measured, ...
+        assert stranger.counters['set_inputs'] == 0        # ... never given references
+        assert not stranger.motors_on
+        failures = worker.set_motors(True)
+        assert failures[0].refused and 'not the board configured' in failures[0].text
+        assert stranger.counters['set_inputs'] == 0 and not stranger.motors_on
+    finally:
+        worker.stop()
+        bus.close()

@@ -146,6 +146,19 @@ class BoardStatus:
     next_probe: float = 0.0
     #: The watchdog period last set [s] (None: never set), re-sent when the board answers again.
     watchdog: float | None = None
+    #: What the first ``read_board_config`` read (ID, parameter values, firmware, maximum
+    #: stiffness); None until then.  A board must read back the same after a reopen.
+    identity: tuple | None = None
+    #: Motor references may be sent: true until the port is lost, then false until the board
+    #: answered ``read_board_config`` with its ``identity`` (whatever now sits at the port
+    #: path may be another device, §12 of qbmove-protocol.md on ptys and USB renumbering).
+    verified: bool = True
+    #: Why the board failed verification (None: it did not); cleared when the port is lost.
+    identity_error: str | None = None
+    #: Values of the parameter list last read, (index, values) pairs.
+    param_values: tuple = ()
+    #: Monotonic time of the next verification attempt of an unverified answering board [s].
+    next_verify: float = 0.0
 
 
 @dataclasses.dataclass
@@ -311,12 +324,15 @@ class QbmoveBus:
             if self._ever_open:
                 self.reconnects += 1
             self._ever_open = True
-            # Every board must prove itself again; the cycle reports them as recovered.
+            # Every board must prove itself again; the cycle reports them as recovered, and
+            # none gets motor references until its identity is read back (verify_identity).
             for board in self.boards.values():
                 board.responding = False
                 board.silent = False
                 board.motors_on = None
                 board.next_probe = 0.0
+                board.verified = False
+                board.identity_error = None
             return True
 
     def _lost(self, error: TransportError) -> None:
@@ -325,6 +341,7 @@ class QbmoveBus:
         self._next_reopen = self.clock() + self.reconnect_period
         for board in self.boards.values():
             board.responding = False
+            board.verified = False
         _log.debug('lost %s: %s', self.transport.port, error)
 
     def _board(self, device_id: int) -> BoardStatus:
@@ -578,6 +595,9 @@ class QbmoveBus:
         """
         with self.lock:
             board = self._board(device_id)
+            if not board.verified:
+                raise ProtocolError(f'board {device_id}: no motor references before its '
+                                    'identity is verified after the port was reopened')
             low, high = self.motor_limits
             res = board.resolutions
             t1 = int(qp.rad_to_ticks(min(max(float(motor1), low), high), res[0]))
@@ -712,6 +732,8 @@ class QbmoveBus:
                     board.counters.malformed += 1
                     continue
                 self._replied(board)
+                board.param_values = tuple((index, tuple(entry.values))
+                                           for index, entry in sorted(params.entries.items()))
                 board.resolutions = tuple(int(r) for r in resolutions)  # type: ignore
                 res = [board.resolutions[0], board.resolutions[0],
                        board.resolutions[1], board.resolutions[1]]
@@ -723,15 +745,36 @@ class QbmoveBus:
 
     def read_board_config(self, device_id: int) -> BoardStatus:
         """
-        Read the parameter list and the info text of a board and return its status.
+        Read the parameter list and the info text of a board, verify it, return its status.
 
         The resolutions must be known before any tick is converted (§3.1), so the driver calls
-        this for every board when it configures.
+        this for every board when it configures.  The first call records the board's
+        ``identity``; a later one (after a reopen) sets ``verified`` only if the board reads
+        back the same, else ``identity_error`` says what differs and motor references stay
+        blocked.
         """
         with self.lock:
-            self.get_param_list(device_id)
+            board = self.boards[device_id]
+            params = self.get_param_list(device_id)
             self.get_info(device_id)
-            return self.boards[device_id]
+            identity = (params.device_id, board.param_values, board.firmware_version,
+                        board.max_stiffness)
+            if board.identity is None:
+                board.identity = identity
+            if identity == board.identity:
+                board.verified = True
+                board.identity_error = None
+            else:
+                board.verified = False
+                names = ('ID', 'parameters', 'firmware', 'maximum stiffness')
+                differs = [name for name, now, then in zip(names, identity, board.identity)
+                           if now != then]
+                board.identity_error = (
+                    f'board {device_id} is not the board configured: its {", ".join(differs)} '
+                    f'differ (firmware now {board.firmware_version!r}, was '
+                    f'{board.identity[2]!r}); its motors stay off, cleanup and configure to '
+                    'accept it')
+            return board
 
     # ----------------------------------------------------------------------- the cycle
 
@@ -751,7 +794,8 @@ class QbmoveBus:
         Parameters
         ----------
         commands : array_like, shape (n_boards, 2), optional
-            Motor 1 and motor 2 references [rad]; a row with NaN sends nothing to that board;
+            Motor 1 and motor 2 references [rad]; a row with NaN sends nothing to that board,
+            nor does a board not ``verified`` since a reopen;
             None sends no references at all.
 
         """
@@ -819,10 +863,11 @@ class QbmoveBus:
         # per-call overhead on (n, 2) arrays, and this runs every cycle.
         for k, (motor1, motor2) in enumerate(refs):
             motor1, motor2 = float(motor1), float(motor2)
-            if not (math.isfinite(motor1) and math.isfinite(motor2)):
+            board = self.boards[self.device_ids[k]]
+            if not (board.verified and math.isfinite(motor1) and math.isfinite(motor2)):
                 rows.append(b'')
                 continue
-            res = self.boards[self.device_ids[k]].resolutions
+            res = board.resolutions
             rows.append(encode(self.device_ids[k],
                                qp.rad_to_ticks(min(max(motor1, low), high), res[0]),
                                qp.rad_to_ticks(min(max(motor2, low), high), res[1])))
@@ -1022,6 +1067,11 @@ class BusWorker:
     def _power_on(self, k: int) -> str | None:
         bus = self.bus
         device_id = bus.device_ids[k]
+        board = bus.boards[device_id]
+        if not board.verified:
+            bus.read_board_config(device_id)
+            if not board.verified:
+                return board.identity_error
         positions = bus.get_measurements(device_id)
         if np.any(np.abs(positions) > ACTIVATION_LIMIT):
             # The firmware would refuse anyway (§2 notes); say why.
@@ -1080,7 +1130,7 @@ class BusWorker:
                         self._event('warn', f'port {bus.transport.port} lost; reopening every '
                                     f'{bus.reconnect_period:g} s')
                     was_open = result.port_open
-                if result.recovered:
+                if result.recovered or result.port_open:
                     self._recover(result)
             except Exception as error:  # the loop must survive anything a board can cause
                 _log.exception('bus cycle failed')
@@ -1113,23 +1163,40 @@ class BusWorker:
 
     def _recover(self, result: CycleResult) -> None:
         # A board answers again (after an unplug, or after it went silent): if its motors are
-        # meant to be on, hold them at the measured positions and power them again.
+        # meant to be on, hold them at the measured positions and power them again.  A board
+        # that answers but could not be verified yet is retried once per reconnect period.
+        bus = self.bus
+        now = bus.clock()
+        retry = [k for k, device_id in enumerate(bus.device_ids)
+                 if k not in result.recovered and result.ok[k]
+                 and not bus.boards[device_id].verified
+                 and bus.boards[device_id].identity_error is None
+                 and now >= bus.boards[device_id].next_verify]
+        if not result.recovered and not retry:
+            return
         wanted = self.motors_wanted()
-        with self.bus.lock:
-            for k in result.recovered:
+        with bus.lock:
+            for k in (*result.recovered, *retry):
                 self._recover_board(k, bool(wanted[k]))
 
     def _recover_board(self, k: int, wanted: bool) -> None:
         device_id = self.bus.device_ids[k]
-        if not self.bus.boards[device_id].position_limits:
-            # First contact with a board that was silent at configure: its resolutions are
-            # needed before any tick is converted (§3.1).
+        board = self.bus.boards[device_id]
+        if not board.position_limits or not board.verified:
+            # First contact with a board that was silent at configure (its resolutions are
+            # needed before any tick is converted, §3.1), or after a reopen: whatever answers
+            # at the port path must be the board configure read before it gets references.
+            board.next_verify = self.bus.clock() + self.bus.reconnect_period
             try:
                 self.bus.read_board_config(device_id)
             except (DeviceTimeoutError, ProtocolError, TransportError) as error:
                 self._event('warn', f'board {device_id} answers but its configuration could '
-                            f'not be read: {error}')
-        board = self.bus.boards[device_id]
+                            f'not be read ({error}); retrying every '
+                            f'{self.bus.reconnect_period:g} s, no motor references until then')
+                return
+            if board.identity_error is not None:
+                self._event('error', board.identity_error)
+                return
         if board.watchdog is not None:
             # A board silent at configure never got it; a power-cycled one lost it.
             try:

@@ -31,6 +31,10 @@ Decisions
 - Commands: NaN/inf or malformed messages are refused whole; values beyond ``motor_limits`` are
   clamped (warned, throttled, counted in /diagnostics).  Motors are only powered at their
   measured positions, also when a board comes back after an unplug.
+- After the port was lost and reopened, a board gets no motor references until it answered
+  the parameter list and info requests with what configure read (ID, parameters, firmware):
+  whatever now sits at the port path may be another device.  A different board is an error in
+  /diagnostics and its motors stay off until cleanup and configure.
 """
 
 from __future__ import annotations
@@ -547,6 +551,12 @@ class QbmoveDriverNode(LifecycleNode):
             if not port_open or not board.responding:
                 status.level = DiagnosticStatus.ERROR
                 status.message = 'not answering' if port_open else 'port lost'
+            elif board.identity_error is not None:
+                status.level = DiagnosticStatus.ERROR
+                status.message = board.identity_error
+            elif not board.verified:
+                status.level = DiagnosticStatus.WARN
+                status.message = 'answers; identity not verified yet (no motor references)'
             elif counters.consecutive_failures:
                 status.level = DiagnosticStatus.WARN
                 status.message = f'{counters.consecutive_failures} failed requests in a row'
@@ -556,6 +566,7 @@ class QbmoveDriverNode(LifecycleNode):
             age = (bus.clock() - board.last_reply) if board.last_reply is not None else -1.0
             status.values = _key_values({
                 'connected': bool(port_open and board.responding),
+                'identity_verified': board.verified,
                 'motors_wanted_on': bool(wanted[k]), 'motors_on': board.motors_on,
                 'firmware': board.firmware_version, 'resolutions': list(board.resolutions),
                 'last_reply_age_s': round(age, 4), **counters.as_dict()})
