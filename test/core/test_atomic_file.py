@@ -4,7 +4,8 @@ import os
 
 import pytest
 
-from vsa_ros.core.atomic_file import write_bytes_atomically, write_text_atomically
+from vsa_ros.core.atomic_file import (
+    remove_stale_temporaries, write_bytes_atomically, write_text_atomically)
 
 
 def test_new_content_replaces_the_old(tmp_path):
@@ -33,3 +34,17 @@ def test_text_is_written_as_utf8(tmp_path):
 def test_a_missing_directory_is_an_error(tmp_path):
     with pytest.raises(FileNotFoundError):
         write_bytes_atomically(tmp_path / 'absent' / 'model.bin', b'x')
+
+
+def test_leftovers_of_a_killed_save_are_removed_and_nothing_else(tmp_path):
+    target = tmp_path / 'j1.lwpr'
+    target.write_bytes(b'model')
+    leftovers = [tmp_path / '.j1.lwpr-a8x1_k.tmp', tmp_path / '.j1.lwpr-zz.tmp']
+    kept = [tmp_path / '.j2.lwpr-a8x1_k.tmp', tmp_path / 'j1.lwpr.tmp',
+            tmp_path / '.j1.lwpr-notes.txt']
+    for path in leftovers + kept:
+        path.write_bytes(b'partial')
+    removed = remove_stale_temporaries(target)
+    assert sorted(removed) == sorted(str(p) for p in leftovers)
+    assert sorted(os.listdir(tmp_path)) == sorted(['j1.lwpr'] + [p.name for p in kept])
+    assert remove_stale_temporaries(tmp_path / 'absent' / 'x.lwpr') == []

@@ -14,6 +14,7 @@ from vsa_interfaces.msg import JointReferences, VsaJointState
 
 from vsa_test_support import wait_for
 
+from vsa_ros.core.joint_learner import JointLearner
 from vsa_ros.core.lwpr import LWPR
 from vsa_ros.nodes.conversions import joint_state_from_measurements, seconds_to_stamp
 from vsa_ros.nodes.lwpr_controller_node import LwprControllerNode
@@ -274,3 +275,41 @@ def test_use_sim_time_is_refused_at_runtime_and_commands_are_still_re_sent(harne
     assert not harness.controller.get_clock().ros_time_is_active
     count = len(harness.commands)
     assert wait_for(lambda: len(harness.commands) > count + 5, timeout=10.0)
+
+
+def crafted_model(path):
+    """Write a model file claiming 1e15 receptive fields (MemoryError at start before issue 15)."""
+    JointLearner().model.save(path)
+    with np.load(path) as data:
+        arrays = {key: data[key] for key in data.files}
+    arrays['num_rfs'] = np.array([10 ** 15], dtype=np.int64)
+    with open(path, 'wb') as stream:
+        np.savez(stream, **arrays)
+
+
+def test_crafted_model_and_observer_files_are_moved_aside_and_the_node_starts_fresh(
+        ros_context, tmp_path):
+    model = tmp_path / 'j1.lwpr'
+    crafted_model(model)
+    crafted = model.read_bytes()
+    observer = tmp_path / 'j1.lwpr.observer.npz'
+    observer.write_bytes(b'PK\x05\x06' + bytes(18))   # an empty zip: no tables
+    # A save killed mid-write left its temporaries behind.
+    leftovers = [tmp_path / '.j1.lwpr-3kq9.tmp', tmp_path / '.j1.lwpr.observer.npz-x1.tmp']
+    for leftover in leftovers:
+        leftover.write_bytes(b'partial')
+    node = LwprControllerNode(
+        context=ros_context,
+        parameter_overrides=[Parameter('joint_names', value=['j1']),
+                             Parameter('torque_constant', value=1 / 1.5),
+                             Parameter('model_path', value=str(tmp_path))])
+    try:
+        assert node.joints['j1'].learner.num_rfs == 0
+        assert (tmp_path / 'j1.lwpr.corrupt').read_bytes() == crafted
+        assert not model.exists()
+        assert (tmp_path / 'j1.lwpr.observer.npz.corrupt').exists() and not observer.exists()
+        assert not any(leftover.exists() for leftover in leftovers)
+        assert node.save_models()[0]
+        assert sum(LWPR.load(model).num_rfs) == 0
+    finally:
+        node.destroy_node()

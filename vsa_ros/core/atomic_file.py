@@ -12,7 +12,52 @@ from __future__ import annotations
 import os
 import tempfile
 
-__all__ = ['write_bytes_atomically', 'write_text_atomically']
+__all__ = ['remove_stale_temporaries', 'write_bytes_atomically', 'write_text_atomically']
+
+
+_TEMPORARY_SUFFIX = '.tmp'
+
+
+def _temporary_prefix(path: str) -> str:
+    return '.' + os.path.basename(path) + '-'
+
+
+def remove_stale_temporaries(path: str | os.PathLike[str]) -> list[str]:
+    """
+    Remove the temporary files that saves of ``path`` killed mid-write left behind.
+
+    Only the owner of ``path`` should call this, at start, before it saves: a save running in
+    another process at that moment would lose its temporary file (and fail cleanly).
+
+    Parameters
+    ----------
+    path : str or path-like
+        The target file (it need not exist).
+
+    Returns
+    -------
+    list of str
+        The files removed.
+
+    """
+    path = os.fspath(path)
+    directory = os.path.dirname(os.path.abspath(path))
+    prefix = _temporary_prefix(path)
+    removed = []
+    try:
+        names = os.listdir(directory)
+    except OSError:
+        return removed
+    for name in names:
+        if name.startswith(prefix) and name.endswith(_TEMPORARY_SUFFIX):
+            candidate = os.path.join(directory, name)
+            try:
+                if os.path.isfile(candidate) and not os.path.islink(candidate):
+                    os.unlink(candidate)
+                    removed.append(candidate)
+            except OSError:
+                pass
+    return removed
 
 
 def write_bytes_atomically(path: str | os.PathLike[str], data: bytes) -> None:
@@ -29,7 +74,7 @@ def write_bytes_atomically(path: str | os.PathLike[str], data: bytes) -> None:
     """
     path = os.fspath(path)
     directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix='.' + os.path.basename(path) + '-', suffix='.tmp',
+    fd, tmp = tempfile.mkstemp(prefix=_temporary_prefix(path), suffix=_TEMPORARY_SUFFIX,
                                dir=directory)
     try:
         with os.fdopen(fd, 'wb') as stream:

@@ -75,13 +75,13 @@ import io
 import math
 import os
 from typing import Any, Callable, Mapping
-import zipfile
 
 import numpy as np
 import numpy.typing as npt
 
 from vsa_ros.core.atomic_file import write_bytes_atomically
 from vsa_ros.core.lwpr import LWPR
+from vsa_ros.core.npz_file import read_npz
 from vsa_ros.core.qbmove_model import QbmoveModel
 from vsa_ros.core.stiffness_observer import StiffnessObserver
 
@@ -711,10 +711,12 @@ def load_observer_state(path: str | os.PathLike[str], observer: StiffnessObserve
     if not os.path.exists(state_path):
         return False
     try:
-        with np.load(state_path, allow_pickle=False) as data:
-            state = {key: data[key] for key in data.files}
-    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as error:
-        raise ValueError(f'{state_path}: not a readable observer state ({error})') from None
+        # Limits checked before anything is allocated (a crafted file must not exhaust memory);
+        # the tables are a few kB.
+        state = read_npz(state_path, max_file_bytes=16 << 20, max_member_bytes=16 << 20,
+                         max_total_bytes=16 << 20)
+    except (OSError, ValueError) as error:
+        raise ValueError(f'not a readable observer state ({error})') from None
     observer.set_state(state)
     return True
 

@@ -46,12 +46,12 @@ import json
 import math
 import os
 from typing import Any
-import zipfile
 
 import numpy as np
 import numpy.typing as npt
 
 from vsa_ros.core.atomic_file import write_bytes_atomically
+from vsa_ros.core.npz_file import read_npz
 
 __all__ = ['LWPR', 'FORMAT_NAME', 'FORMAT_VERSION']
 
@@ -1770,26 +1770,36 @@ class LWPR:
         """
         Read a model written by :meth:`save`.
 
+        Sizes and shapes are checked against limits before anything is allocated (a crafted
+        file must not exhaust memory): at most 64 MiB of file, 128 MiB of arrays, 256 inputs
+        and outputs, 1e6 receptive fields per output, no member the format does not have.
+
         Raises
         ------
         ValueError
-            If the file is truncated, corrupt, not an LWPR file of this package or of another
-            format version.  Nothing is modified: a new model is returned only on success.
+            If the file is truncated, corrupt, beyond those limits, not an LWPR file of this
+            package or of another format version.  Nothing is modified: a new model is
+            returned only on success.
         FileNotFoundError
             If ``path`` does not exist.
 
         """
         path = os.fspath(path)
-        with open(path, 'rb') as f:
-            raw = f.read()
+        max_dim, max_rfs = 256, 1_000_000
+        fields = set(_SAVED_FIELDS)
+        scalars = {'format', 'version', 'n_in', 'n_out', 'n_data', 'mean_x', 'var_x', 'num_rfs',
+                   'n_pruned', 'params_json'}
+
+        def known(name: str) -> bool:
+            head, _, field = name.partition('_')
+            return (name in scalars or name.startswith('param_')
+                    or (head[:2] == 'rf' and head[2:].isdigit() and field in fields))
+
         try:
-            z = np.load(io.BytesIO(raw), allow_pickle=False)
-            if not isinstance(z, np.lib.npyio.NpzFile):
-                raise ValueError('not an .npz archive')
-            with z:
-                data = {k: z[k] for k in z.files}
-        except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError) as exc:
-            raise ValueError(f'{path}: not a readable LWPR model file ({exc})') from None
+            data = read_npz(path, max_file_bytes=64 << 20, max_member_bytes=128 << 20,
+                            max_total_bytes=128 << 20, known=known)
+        except ValueError as exc:
+            raise ValueError(f'not a readable LWPR model file ({exc})') from None
         try:
             fmt = str(data['format'])
             version = int(data['version'])
@@ -1801,6 +1811,21 @@ class LWPR:
             raise ValueError(f'{path}: unsupported LWPR file version {version} '
                              f'(this code reads version {FORMAT_VERSION})')
         try:
+            # What the constructor and the RF tables allocate must agree with the arrays read.
+            n_in, n_out = int(data['n_in']), int(data['n_out'])
+            if not (1 <= n_in <= max_dim and 1 <= n_out <= max_dim):
+                raise ValueError(f'n_in {n_in} and n_out {n_out} must be in 1..{max_dim}')
+            num = np.asarray(data['num_rfs'])
+            if num.shape != (n_out,) or num.dtype.kind not in 'iu':
+                raise ValueError(f'num_rfs has shape {num.shape}, expected ({n_out},)')
+            for d, k in enumerate(num.tolist()):
+                if not 0 <= k <= max_rfs:
+                    raise ValueError(f'num_rfs[{d}] = {k} is not in 0..{max_rfs}')
+                for name in _SAVED_FIELDS:
+                    shape = np.shape(data[f'rf{d}_{name}'])
+                    if len(shape) != 2 or shape[1] != k:
+                        raise ValueError(f'rf{d}_{name} has shape {shape}, expected '
+                                         f'(rows, {k})')
             return cls._from_arrays(data)
         except (KeyError, TypeError, ValueError, json.JSONDecodeError) as exc:
             raise ValueError(f'{path}: corrupt LWPR model file ({exc})') from None

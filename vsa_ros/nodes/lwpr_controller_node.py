@@ -23,9 +23,11 @@ Services
 
 Models are files ``<model_path>/<joint>.lwpr`` (``model_path`` a directory) or ``model_path``
 itself for a single joint; each has its observer's tables beside it (``.observer.npz``). They are
-loaded at start if present; a corrupt file is logged as an error, moved aside to
-``<file>.corrupt`` and the joint starts from the static prior. Saves are atomic, every
-``save_period`` seconds when something was learned, and at shutdown.
+loaded at start if present, after size and shape checks that run before anything is allocated;
+a corrupt or oversized file (model or observer tables) is logged as an error, moved aside to
+``<file>.corrupt`` and the joint starts from the static prior (or a fresh observer). Saves are
+atomic, every ``save_period`` seconds when something was learned, and at shutdown; temporary
+files that a save killed mid-write left behind are removed at start.
 """
 
 from __future__ import annotations
@@ -42,8 +44,10 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 from vsa_interfaces.msg import JointReferences, VsaJointState
 
+from vsa_ros.core.atomic_file import remove_stale_temporaries
 from vsa_ros.core.joint_learner import (
-    GateConfig, JointLearner, load_observer_state, ObservedJoint, save_joint)
+    GateConfig, JointLearner, load_observer_state, ObservedJoint, observer_state_path,
+    save_joint)
 from vsa_ros.core.lwpr import LWPR
 from vsa_ros.core.qbmove_model import QbmoveModel, SpringParameters
 from vsa_ros.core.stiffness_observer import StiffnessObserver, StiffnessObserverConfig
@@ -242,22 +246,30 @@ class LwprControllerNode(Node):
 
     # -- model files ------------------------------------------------------------------------
 
+    def _move_aside(self, path: str, what: str, error: Exception) -> None:
+        aside = path + '.corrupt'
+        self.get_logger().error(f'{what} at {path} is unusable ({error}); moved to {aside}, '
+                                'starting fresh')
+        try:
+            os.replace(path, aside)
+        except OSError as move_error:
+            self.get_logger().error(f'could not move {path} aside: {move_error}')
+
     def _load_model(self, name: str) -> LWPR | None:
         path = self._files.get(name)
-        if path is None or not os.path.exists(path):
+        if path is None:
+            return None
+        # Saves killed mid-write (power cut, SIGKILL) leave their temporary files behind.
+        for leftover in (remove_stale_temporaries(path)
+                         + remove_stale_temporaries(observer_state_path(path))):
+            self.get_logger().info(f'removed {leftover}, left by an interrupted save')
+        if not os.path.exists(path):
             return None
         try:
             model = LWPR.load(path)
             JointLearner(model=model)  # checks 2 inputs, 2 outputs
         except (ValueError, OSError) as error:
-            aside = path + '.corrupt'
-            self.get_logger().error(
-                f'model of {name} at {path} is unusable ({error}); moved to {aside}, starting '
-                f'from the static model')
-            try:
-                os.replace(path, aside)
-            except OSError as move_error:
-                self.get_logger().error(f'could not move {path} aside: {move_error}')
+            self._move_aside(path, f'model of {name}', error)
             return None
         self.get_logger().info(f'loaded model of {name} from {path} '
                                f'({int(np.sum(model.num_rfs))} receptive fields)')
@@ -269,9 +281,8 @@ class LwprControllerNode(Node):
             return
         try:
             load_observer_state(path, observer)
-        except ValueError as error:
-            self.get_logger().error(f'observer state of {name} is unusable ({error}); the '
-                                    f'observer starts from scratch')
+        except (ValueError, TypeError) as error:  # TypeError: a table of the wrong kind
+            self._move_aside(observer_state_path(path), f'observer state of {name}', error)
 
     def save_models(self) -> tuple[bool, str]:
         """Save every joint's model and observer state atomically; return (success, message)."""
