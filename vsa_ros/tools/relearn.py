@@ -23,8 +23,13 @@ The model (and the observer tables) are written atomically, and only after the b
 completely and learning succeeded: a bag without the needed topic, with corrupt messages, or
 without enough quasi-static data leaves the model file byte-identical.
 
-Exit codes: 0 model updated; 2 usage; 3 bag unreadable, topic missing or corrupt messages;
-4 model file missing or corrupt; 5 not enough usable data in the bag.
+The joint learned is ``--joint``, else the model file's name (``qbmove2.lwpr``: qbmove2), else the
+only board in the bag; a bag without that joint is refused (another board's data must not go
+into this joint's model), and the summary names the joint used.
+
+Exit codes: 0 model updated; 2 usage; 3 bag unreadable, topic missing, corrupt messages or the
+joint not in the bag; 4 model or observer file missing, corrupt or beyond the size limits;
+5 not enough usable data in the bag.
 """
 
 from __future__ import annotations
@@ -48,6 +53,8 @@ from vsa_ros.io.bags import bag_topics, BagError, deserialize, make_typestore, r
 
 JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
 EXIT_OK, EXIT_USAGE, EXIT_BAG, EXIT_MODEL, EXIT_DATA = 0, 2, 3, 4, 5
+#: Bound of --passes (each pass is a full sweep over the samples).
+MAX_PASSES = 1000
 
 
 class RelearnError(Exception):
@@ -78,6 +85,9 @@ class RelearnSummary:
     springs: str
     rejected: dict[str, int]
     output: str
+    joint: str = ''
+    #: Where the joint name came from: '--joint', 'the model file name' or 'the only board'.
+    joint_source: str = ''
 
 
 def read_joint_samples(bag: str, topic: str, joint: str | None,
@@ -126,6 +136,7 @@ def read_joint_samples(bag: str, topic: str, joint: str | None,
     store = make_typestore([JOINT_STATE_TYPE])
     rows = []
     messages = 0
+    boards: set[str] = set()
     try:
         iterator = read_bag(bag, [topic])
         for message in tqdm(iterator, total=count, desc='reading', unit='msg',
@@ -137,12 +148,14 @@ def read_joint_samples(bag: str, topic: str, joint: str | None,
                 raise RelearnError(f'message {messages} of {topic} at {message.timestamp} ns: '
                                    f'{error}', EXIT_BAG) from None
             names = list(msg.name)
+            here = {n[:-len('_shaft')] for n in names if n.endswith('_shaft')}
+            if len(boards) < 100:  # only for the message below
+                boards.update(sorted(here)[:100])
             if joint is None:
-                boards = sorted({n[:-len('_shaft')] for n in names if n.endswith('_shaft')})
-                if len(boards) != 1:
-                    raise RelearnError(f'the bag has boards {boards}: choose one with --joint',
-                                       EXIT_USAGE)
-                joint = boards[0]
+                if len(here) != 1:
+                    raise RelearnError(f'the bag has boards {sorted(here)[:20]}: choose one '
+                                       'with --joint', EXIT_USAGE)
+                joint = next(iter(here))
             index = {n: i for i, n in enumerate(names)}
             keys = (f'{joint}_motor1', f'{joint}_motor2', f'{joint}_shaft')
             if not all(k in index for k in keys):
@@ -160,7 +173,9 @@ def read_joint_samples(bag: str, topic: str, joint: str | None,
     except BagError as error:
         raise RelearnError(str(error), EXIT_BAG) from None
     if not rows:
-        raise RelearnError(f'no message of {topic} in {bag} carries joint {joint!r}', EXIT_DATA)
+        raise RelearnError(f'no message of {topic} in {bag} carries joint {joint!r} (the bag '
+                           f'has boards {sorted(boards)[:20]}); give --joint to learn another '
+                           "board's data into this model", EXIT_BAG)
     return str(joint), np.asarray(rows, dtype=np.float64), messages
 
 
@@ -188,15 +203,15 @@ def relearn(bag: str, model_path: str, output: str | None = None, joint: str | N
     """
     if holdout_every < 2:
         raise RelearnError(f'--holdout-every must be >= 2, got {holdout_every}', EXIT_USAGE)
-    if passes < 1:
-        raise RelearnError(f'--passes must be >= 1, got {passes}', EXIT_USAGE)
+    if not 1 <= passes <= MAX_PASSES:
+        raise RelearnError(f'--passes must be in 1..{MAX_PASSES}, got {passes}', EXIT_USAGE)
     output = model_path if output is None else output
     prior = QbmoveModel() if prior is None else prior
     if os.path.exists(model_path):
         try:
             model = LWPR.load(model_path)
             learner = JointLearner(prior=prior, model=model, gate=gate)
-        except (ValueError, OSError) as error:
+        except (ValueError, TypeError, OSError, MemoryError) as error:  # any bad model: 4
             raise RelearnError(f'model {model_path}: {error}', EXIT_MODEL) from None
     elif new:
         learner = JointLearner(prior=prior, gate=gate)
@@ -208,19 +223,16 @@ def relearn(bag: str, model_path: str, output: str | None = None, joint: str | N
         prior=prior, bin_memory=observer_bin_memory))
     try:
         load_observer_state(model_path, observer)
-    except ValueError as error:
+    except (ValueError, TypeError, OSError, MemoryError) as error:
         raise RelearnError(f'observer tables beside {model_path}: {error}', EXIT_MODEL) from None
+    source = '--joint'
     if joint is None:
         stem = os.path.basename(model_path)
         joint = stem[:-len('.lwpr')] if stem.endswith('.lwpr') else None
-    try:
-        joint, samples, messages = read_joint_samples(bag, topic, joint, progress)
-    except RelearnError as error:
-        if error.code == EXIT_DATA and joint is not None:
-            # The model file's stem may not be a board name: fall back to the only board.
-            joint, samples, messages = read_joint_samples(bag, topic, None, progress)
-        else:
-            raise
+        source = 'the model file name' if joint else 'the only board in the bag'
+    # No fall-back to another board when the model's own joint is absent: that learned one
+    # board's data into another's model.
+    joint, samples, messages = read_joint_samples(bag, topic, joint, progress)
     finite = np.all(np.isfinite(samples), axis=1)
 
     # Pass 1: gate every sample and let the observer identify the springs from all of them.
@@ -299,7 +311,8 @@ def relearn(bag: str, model_path: str, output: str | None = None, joint: str | N
         rfs_before=rfs_before, rfs_after=learner.num_rfs, identified=identified,
         springs=(f'k1 {springs.spring1.k:.5f} N*m a1 {springs.spring1.a:.4f} /rad, '
                  f'k2 {springs.spring2.k:.5f} N*m a2 {springs.spring2.a:.4f} /rad'),
-        rejected=dict(learner.stats.rejected), output=output)
+        rejected=dict(learner.stats.rejected), output=output, joint=joint,
+        joint_source=source)
 
 
 def format_summary(summary: RelearnSummary, joint_hint: str = '') -> str:
@@ -307,6 +320,7 @@ def format_summary(summary: RelearnSummary, joint_hint: str = '') -> str:
     mrad = 1e3
     lines = [
         f'vsa_relearn summary{joint_hint}',
+        f'  joint                    {summary.joint} (from {summary.joint_source})',
         f'  messages read            {summary.messages}',
         f'  samples of the joint     {summary.samples}',
         f'  quasi-static samples     {summary.quasi_static}',
@@ -325,6 +339,12 @@ def format_summary(summary: RelearnSummary, joint_hint: str = '') -> str:
     if summary.rejected:
         lines.append(f'  rejected samples         {summary.rejected}')
     return '\n'.join(lines)
+
+
+_BOUNDS = (('--torque-constant-ratio', 1e-3, 1e3), ('--max-shaft-speed', 1e-6, 100.0),
+           ('--max-motor-speed', 1e-6, 100.0), ('--min-duration', 0.0, 100.0),
+           ('--velocity-window', 1e-4, 10.0), ('--prior-k', 1e-6, 10.0),
+           ('--prior-a', 1e-3, 100.0), ('--max-preset', 1e-3, 1.5))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -364,6 +384,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run vsa_relearn; return the exit code."""
     args = build_parser().parse_args(argv)
     try:
+        # The bounds of lwpr_controller's parameters of the same names.
+        for option, low, high in _BOUNDS:
+            value = getattr(args, option.lstrip('-').replace('-', '_'))
+            if not (math.isfinite(value) and low <= value <= high):
+                raise ValueError(f'{option} must be in [{low:g}, {high:g}], got {value}')
         gate = GateConfig(max_shaft_speed=args.max_shaft_speed,
                           max_motor_speed=args.max_motor_speed, min_duration=args.min_duration,
                           velocity_window=args.velocity_window)
