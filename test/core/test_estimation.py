@@ -13,6 +13,7 @@ import pytest
 from vsa_ros.core.estimation import (
     ellipse,
     estimate_stiffness,
+    is_positive_definite,
     OnlineStiffnessEstimator,
     orientation_error,
     orientation_error_percent,
@@ -483,3 +484,15 @@ def test_ellipse_refuses_non_symmetric_or_non_finite_matrices():
         ellipse([[1.0, np.nan], [np.nan, 1.0]])
     with pytest.raises(ValueError, match='k_ref'):
         orientation_error(np.eye(3), np.eye(2))
+
+
+@pytest.mark.parametrize('matrix, expected', [
+    ([[300.0, 40.0], [40.0, 120.0]], True),
+    ([[-300.0, -40.0], [-40.0, -120.0]], False),     # a flipped force sign
+    ([[100.0, 0.0], [0.0, -50.0]], False),            # indefinite
+    ([[100.0, 100.0], [100.0, 100.0]], False),        # singular
+    ([[1.0, 0.0], [0.0, float('nan')]], False),
+    ([[1.0, 0.0, 0.0]], False),
+])
+def test_is_positive_definite(matrix, expected):
+    assert is_positive_definite(matrix) is expected

@@ -274,3 +274,59 @@ def test_reaction_wrench_is_negated_and_known_equilibrium_used(ros_context, ros_
     np.testing.assert_allclose(estimate, K_TRUE, atol=0.02 * 300.0)
     # With the equilibrium known only the bias is fitted: it is recovered too.
     np.testing.assert_allclose(harness.node.last_estimate.bias, BIAS, atol=0.02)
+
+
+# -- implausible estimates (issue 15, 7) -------------------------------------------------------
+
+def publish_spring(harness, stiffness, n=200, seed=7, spread=(0.015, 0.015), spikes=()):
+    """Publish n pairs of a spring ``stiffness`` around EQUILIBRIUM; spikes: index -> force."""
+    rng = np.random.default_rng(seed)
+    start = harness.now()
+    for i in range(n):
+        dx = rng.uniform(-1.0, 1.0, size=2) * spread
+        force = np.asarray(stiffness) @ dx + BIAS + rng.normal(0.0, 0.02, size=2)
+        harness.publish(start + 0.002 * i, EQUILIBRIUM + dx, dict(spikes).get(i, force))
+        if i % 10 == 9:
+            time.sleep(0.01)
+
+
+@pytest.mark.parametrize('stiffness, words', [
+    (-K_TRUE, 'not positive definite'),                     # the force sign flipped: R^2 = 1
+    ([[100.0, 0.0], [0.0, -50.0]], 'not positive definite'),  # no spring at all
+])
+def test_an_estimate_that_is_no_spring_is_not_published(ros_context, ros_executor, capfd,
+                                                        stiffness, words):
+    harness = Harness(ros_context, ros_executor)
+    with spinning(ros_executor):
+        publish_spring(harness, stiffness)
+        assert wait_for(lambda: harness.node.n_paired == 200)
+        count = harness.node.refused_estimates
+        # Two more timer ticks on the full data, each refused: nothing was published.
+        assert wait_for(lambda: harness.node.refused_estimates >= count + 2)
+    assert harness.estimates == []
+    assert words in capfd.readouterr().err
+
+
+def test_an_ill_conditioned_estimate_is_not_published(ros_context, ros_executor, capfd):
+    # y barely excited (a 12:1 spread): condition number ~12 > the limit of 5 set here.
+    harness = Harness(ros_context, ros_executor, max_condition_number=5.0)
+    with spinning(ros_executor):
+        publish_spring(harness, K_TRUE, spread=(0.015, 0.00125))
+        assert wait_for(lambda: harness.node.n_paired == 200)
+        count = harness.node.refused_estimates
+        assert wait_for(lambda: harness.node.refused_estimates >= count + 2)
+    assert harness.estimates == []
+    assert 'ill-conditioned' in capfd.readouterr().err
+
+
+def test_one_force_spike_does_not_move_the_default_estimate(ros_context, ros_executor):
+    # One 1e6 N sample among 200 good ones gave ~1e6 N/m with plain least squares.
+    harness = Harness(ros_context, ros_executor)
+    with spinning(ros_executor):
+        publish_spring(harness, K_TRUE, spikes={100: [1e6, 0.0]})
+        assert wait_for(lambda: any(m.n_samples == 200 for m in harness.estimates))
+    final = [m for m in harness.estimates if m.n_samples == 200][-1]
+    estimate = np.array([[final.k11, final.k12], [final.k12, final.k22]])
+    np.testing.assert_allclose(estimate, K_TRUE, atol=0.02 * 300.0)
+    assert final.positive_definite
+    assert harness.node.get_parameter('loss').value == 'huber'

@@ -13,5 +13,6 @@ float64 residual_rms          # RMS of the force residuals [N]
 float64 r_squared             # fraction of force variance explained
 float64 condition_number      # of the least-squares design matrix
 uint32 n_samples              # samples the estimate is based on
+bool positive_definite        # both eigenvalues > 0 (a spring); the estimator publishes only these
 float64 orientation_error_deg # major-axis angle to the reference matrix [deg]
 string source                 # "commanded", "estimated", "true" ...

@@ -40,6 +40,7 @@ __all__ = [
     'StiffnessEstimate',
     'ellipse',
     'estimate_stiffness',
+    'is_positive_definite',
     'orientation_error',
     'orientation_error_percent',
     'relative_error',
@@ -681,6 +682,23 @@ def _symmetric_2x2(k: npt.ArrayLike, name: str) -> FloatArray:
     if abs(m[0, 1] - m[1, 0]) > 1e-9 * max(np.abs(m).max(), 1e-300):
         raise ValueError(f'{name} must be symmetric, got {m.tolist()}')
     return 0.5 * (m + m.T)
+
+
+def is_positive_definite(k: npt.ArrayLike) -> bool:
+    """
+    Return whether a symmetric 2x2 stiffness [N/m] has both eigenvalues > 0 (is a spring).
+
+    Parameters
+    ----------
+    k : array_like, shape (2, 2)
+        Symmetric stiffness matrix [N/m]; the upper triangle is used. NaN gives False.
+
+    """
+    m = np.asarray(k, dtype=float)
+    if m.shape != (2, 2) or not np.all(np.isfinite(m)):
+        return False
+    # Sylvester's criterion on the upper triangle.
+    return bool(m[0, 0] > 0.0 and m[0, 0] * m[1, 1] - m[0, 1] * m[0, 1] > 0.0)
 
 
 def ellipse(k: npt.ArrayLike) -> tuple[FloatArray, float]:

@@ -20,6 +20,8 @@ from visualization_msgs.msg import Marker
 
 from vsa_interfaces.msg import CartesianStiffness, JointReferences, VsaJointState
 
+from vsa_ros.core.estimation import is_positive_definite
+
 FloatArray = npt.NDArray[np.float64]
 
 # --------------------------------------------------------------------------------------------
@@ -170,7 +172,8 @@ def make_cartesian_stiffness(stamp: Time, frame_id: str, matrix: npt.ArrayLike, 
                              std_errors: npt.ArrayLike | None = None,
                              residual_rms: float = math.nan, r_squared: float = math.nan,
                              condition_number: float = math.nan, n_samples: int = 0,
-                             orientation_error_deg: float = math.nan) -> CartesianStiffness:
+                             orientation_error_deg: float = math.nan,
+                             positive_definite: bool | None = None) -> CartesianStiffness:
     """
     Return a CartesianStiffness message; quality figures default to NaN (not applicable).
 
@@ -196,6 +199,8 @@ def make_cartesian_stiffness(stamp: Time, frame_id: str, matrix: npt.ArrayLike, 
         Samples the estimate uses.
     orientation_error_deg : float
         Major-axis angle to the reference matrix [deg].
+    positive_definite : bool, optional
+        Whether the matrix is a spring; None: checked here (``is_positive_definite``).
 
     """
     k = np.asarray(matrix, dtype=float)
@@ -210,6 +215,8 @@ def make_cartesian_stiffness(stamp: Time, frame_id: str, matrix: npt.ArrayLike, 
     msg.condition_number = float(condition_number)
     msg.n_samples = int(n_samples)
     msg.orientation_error_deg = float(orientation_error_deg)
+    msg.positive_definite = bool(is_positive_definite(k) if positive_definite is None
+                                 else positive_definite)
     msg.source = source
     return msg
 

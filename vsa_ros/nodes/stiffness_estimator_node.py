@@ -10,8 +10,13 @@ Subscribes
     ellipse.
 Publishes
     ``estimated_stiffness`` (vsa_interfaces/CartesianStiffness, source "estimated") with standard
-    errors, residual RMS, R^2, condition number, sample count and the orientation error to the
-    commanded matrix [deg] (NaN until one is received);
+    errors, residual RMS, R^2, condition number, sample count, positive definiteness and the
+    orientation error to the commanded matrix [deg] (NaN until one is received).  An estimate
+    that is not positive definite (not a spring: a flipped force sign, data of no spring) or
+    whose condition number exceeds ``max_condition_number`` (one direction barely excited) is
+    not published as the stiffness; a throttled warning says why.  The default loss is Huber
+    (IRLS): one force spike among good samples would otherwise dominate a plain least-squares
+    fit;
     ``estimated_stiffness_marker`` (visualization_msgs/Marker): flat CYLINDER markers, namespace
     "estimated" (id 0) and "commanded" (id 1), diameters 2 * principal stiffness *
     ``marker_scale`` [m per N/m], centred on the mean end-effector position.
@@ -122,6 +127,8 @@ class StiffnessEstimatorNode(Node):
         self.n_paired = 0
         self.received = {'wrench': 0, 'pose': 0}
         self.last_estimate = None
+        #: Estimates not published (not positive definite or ill-conditioned).
+        self.refused_estimates = 0
         self._reset_streams()
 
         # Deep queues: a burst (a bag replay, a stalled executor) must not silently lose samples.
@@ -158,8 +165,11 @@ class StiffnessEstimatorNode(Node):
              {'floating_point_range': _float_range(0.0, 3600.0)}),
             ('min_samples', 50, 'samples needed before an estimate is published',
              {'integer_range': [IntegerRange(from_value=3, to_value=100000, step=1)]}),
-            ('loss', 'linear', "least-squares loss: 'linear' (eq. 18), 'huber', 'soft_l1', "
-             "'cauchy'", {}),
+            ('loss', 'huber', "least-squares loss: 'linear' (eq. 18), or robust 'huber', "
+             "'soft_l1', 'cauchy' (outlying force samples weigh less)", {}),
+            ('max_condition_number', 100.0,
+             'estimates with a larger condition number (one direction barely excited) are not '
+             'published', {'floating_point_range': _float_range(1.0, 1e12)}),
             ('fit_bias', True, 'fit a constant force offset (F/T bias and unknown equilibrium)',
              {}),
             ('equilibrium', Parameter.Type.DOUBLE_ARRAY,
@@ -310,6 +320,12 @@ class StiffnessEstimatorNode(Node):
             except ValueError as exc:
                 self.get_logger().warning(f'no estimate: {exc}', throttle_duration_sec=5.0)
                 estimate = None
+            problem = None if estimate is None else self._implausible(estimate)
+            if problem is not None:
+                self.refused_estimates += 1
+                self.get_logger().warning(f'estimate not published: {problem}',
+                                          throttle_duration_sec=5.0)
+                estimate = None
             if estimate is not None:
                 self.last_estimate = estimate
                 error = math.nan
@@ -319,7 +335,8 @@ class StiffnessEstimatorNode(Node):
                     stamp, frame, estimate.matrix, 'estimated',
                     std_errors=estimate.std_errors, residual_rms=estimate.residual_rms,
                     r_squared=estimate.r_squared, condition_number=estimate.condition_number,
-                    n_samples=estimate.n_samples, orientation_error_deg=error))
+                    n_samples=estimate.n_samples, orientation_error_deg=error,
+                    positive_definite=estimate.positive_definite))
                 self._publish_marker(stamp, 'estimated', 0, estimate.reference_position,
                                      estimate.matrix, _ESTIMATED_COLOR)
         if self._commanded is not None:
@@ -327,6 +344,21 @@ class StiffnessEstimatorNode(Node):
                       else np.zeros(2))
             self._publish_marker(stamp, 'commanded', 1, centre, self._commanded,
                                  _COMMANDED_COLOR)
+
+    def _implausible(self, estimate: Any) -> str | None:
+        # Why an estimate must not be published as the stiffness (None: it may).
+        k = estimate.matrix
+        if not estimate.positive_definite:
+            return (f'not positive definite (k11 {k[0, 0]:.4g}, k12 {k[0, 1]:.4g}, k22 '
+                    f'{k[1, 1]:.4g} N/m, R^2 {estimate.r_squared:.3f}): no spring gives this; '
+                    'check the wrench sign (reaction_wrench) and that the samples come from one '
+                    'equilibrium')
+        limit = self._params['max_condition_number']
+        if not estimate.condition_number <= limit:
+            return (f'ill-conditioned: condition number {estimate.condition_number:.3g} > '
+                    f'max_condition_number {limit:g}; perturb the end effector in both '
+                    'directions')
+        return None
 
     def _publish_marker(self, stamp: Any, namespace: str, marker_id: int, centre: np.ndarray,
                         matrix: np.ndarray, color: tuple[float, float, float, float]) -> None:
