@@ -496,3 +496,14 @@ def test_ellipse_refuses_non_symmetric_or_non_finite_matrices():
 ])
 def test_is_positive_definite(matrix, expected):
     assert is_positive_definite(matrix) is expected
+
+
+def test_discard_newer_than_removes_only_the_samples_stamped_after():
+    online = OnlineStiffnessEstimator(window=None)
+    assert online.last_stamp == -math.inf
+    for stamp in (1.0, 2.0, 3.0, 3.5):
+        online.add((0.0, 0.0), (0.0, 0.0), stamp=stamp)
+    assert online.discard_newer_than(2.5) == 2
+    assert online.n_samples == 2 and online.last_stamp == 2.0
+    online.add((0.0, 0.0), (0.0, 0.0), stamp=2.6)    # in order again after the cut
+    assert online.discard_newer_than(10.0) == 0 and online.n_samples == 3

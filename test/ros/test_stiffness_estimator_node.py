@@ -330,3 +330,41 @@ def test_one_force_spike_does_not_move_the_default_estimate(ros_context, ros_exe
     np.testing.assert_allclose(estimate, K_TRUE, atol=0.02 * 300.0)
     assert final.positive_definite
     assert harness.node.get_parameter('loss').value == 'huber'
+
+
+# -- one wrongly stamped pair (issue 15, 8) ----------------------------------------------------
+
+def test_one_pair_stamped_ahead_does_not_discard_the_data_after_it(ros_context, ros_executor):
+    # A pair stamped 0.95 s ahead (inside stale_timeout) made every later good pair "out of
+    # order": nothing was published again.
+    harness = Harness(ros_context, ros_executor, stale_timeout=1.0)
+    rng = np.random.default_rng(11)
+    with spinning(ros_executor):
+        start = harness.now()
+        for i in range(150):
+            dx = rng.uniform(-0.015, 0.015, size=2)
+            stamp = start + 0.002 * i + (0.95 if i == 50 else 0.0)
+            harness.publish_in_turn(stamp, EQUILIBRIUM + dx, K_TRUE @ dx + BIAS)
+        assert wait_for(lambda: harness.estimates and harness.estimates[-1].n_samples == 149)
+    assert harness.node.n_paired == 149
+    # The odd pair is discarded as stamped in the future; nothing else is lost.
+    assert harness.node.dropped == {'nan': 0, 'future': 1, 'stale': 0, 'out_of_order': 0,
+                                    'unpaired': 0}
+    final = harness.estimates[-1]
+    estimate = np.array([[final.k11, final.k12], [final.k12, final.k22]])
+    np.testing.assert_allclose(estimate, K_TRUE, atol=0.02 * 300.0)
+
+
+def test_a_single_late_message_is_dropped_and_the_stream_goes_on(ros_context, ros_executor):
+    harness = Harness(ros_context, ros_executor)
+    with spinning(ros_executor):
+        t0 = harness.now()
+        send = harness.publish_in_turn
+        for i in range(5):
+            send(t0 + 0.01 * i, EQUILIBRIUM, [1.0, 2.0])
+        send(t0 + 0.015, position=EQUILIBRIUM)                  # one late pose
+        for i in range(5, 10):
+            send(t0 + 0.01 * i, EQUILIBRIUM, [1.0, 2.0])
+    assert harness.node.n_paired == 10
+    assert harness.node.dropped['out_of_order'] == 1
+    assert harness.node.dropped['future'] == 0

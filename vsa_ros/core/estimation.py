@@ -583,6 +583,13 @@ class OnlineStiffnessEstimator:
         """Return the number of stored samples."""
         return len(self._positions)
 
+    @property
+    def last_stamp(self) -> float:
+        """Return the newest sample's stamp [s] (-inf without samples or stamps)."""
+        if not self._stamps or not math.isfinite(self._stamps[-1]):
+            return -math.inf
+        return self._stamps[-1]
+
     def reset(self) -> None:
         """Forget all samples."""
         self._positions.clear()
@@ -631,6 +638,21 @@ class OnlineStiffnessEstimator:
         self._positions.append((float(p[0]), float(p[1])))
         self._forces.append((float(fv[0]), float(fv[1])))
         self._stamps.append(stamp_value)
+
+    def discard_newer_than(self, stamp: float) -> int:
+        """
+        Remove the newest samples whose stamp is later than ``stamp`` [s]; return how many.
+
+        For a sample whose stamp turned out to be wrong (ahead of its stream): later samples
+        with correct, earlier stamps could not be added after it.
+        """
+        removed = 0
+        while self._stamps and self._stamps[-1] > stamp:
+            self._stamps.pop()
+            self._positions.pop()
+            self._forces.pop()
+            removed += 1
+        return removed
 
     def _drop_older_than(self, limit: float) -> None:
         while self._stamps and self._stamps[0] < limit:

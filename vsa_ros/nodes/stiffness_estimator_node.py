@@ -34,7 +34,12 @@ Messages are dropped, counted in ``dropped`` and reported in a throttled warning
   (``stale``: old relative to the stream itself, e.g. a late burst from a reconnected publisher,
   or one topic lagging the other so far that it can never pair);
 - their stamp is older than the previous message's on the same topic or than the last paired
-  sample, by less than that (``out_of_order``);
+  sample, by less than that (``out_of_order``).  Such messages are held back first: when
+  ``_REANCHOR`` of them in a row are in order among themselves, the stamp they are behind was
+  the odd one (a single pair stamped ahead of its stream), so the samples stamped after the
+  first held message are discarded (counted as ``future``) and the held messages are used;
+  a message in order with the stream instead ends the hold and the held ones count as
+  ``out_of_order``;
 - no partner arrives in time (``unpaired``).
 
 Staleness is relative to the stream, not to the node clock, on purpose: a subscriber that lags its
@@ -82,6 +87,9 @@ DROP_REASONS = ('nan', 'future', 'stale', 'out_of_order', 'unpaired')
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 _BUFFER = 200  # unpaired messages kept per topic while waiting for a partner
+# Messages in a row, in order among themselves but older than the stream, that show the stream's
+# newest stamp was the wrong one (one pair stamped ahead).
+_REANCHOR = 3
 _ESTIMATED_COLOR = (0.1, 0.4, 1.0, 0.6)
 _COMMANDED_COLOR = (1.0, 0.5, 0.0, 0.4)
 
@@ -218,6 +226,8 @@ class StiffnessEstimatorNode(Node):
         self._poses: deque[tuple[float, np.ndarray]] = deque()
         self._last_stamp = {'wrench': -math.inf, 'pose': -math.inf}
         self._last_paired = -math.inf
+        # Messages older than the stream's newest stamp, held back (see the module docstring).
+        self._held: dict[str, list[tuple[float, np.ndarray]]] = {'wrench': [], 'pose': []}
 
     def _drop(self, reason: str, topic: str, detail: str) -> None:
         self.dropped[reason] += 1
@@ -243,11 +253,44 @@ class StiffnessEstimatorNode(Node):
                        f'than the newest received ({newest:.3f} s)')
             return False
         if stamp < self._last_stamp[topic] or stamp < self._last_paired:
-            self._drop('out_of_order', topic,
-                       f'stamp {stamp:.6f} s older than {self._last_stamp[topic]:.6f} s')
+            held = self._held[topic]
+            if held and stamp < held[-1][0]:
+                self._drop('out_of_order', topic,
+                           f'stamp {stamp:.6f} s older than {self._last_stamp[topic]:.6f} s')
+                return False
+            held.append((stamp, value))
+            if len(held) >= _REANCHOR:
+                self._reanchor(topic)
             return False
+        for _ in self._held[topic]:   # the stream went on past them: they were late
+            self._drop('out_of_order', topic, 'older than the stream')
+        self._held[topic].clear()
         self._last_stamp[topic] = stamp
         return True
+
+    def _reanchor(self, topic: str) -> None:
+        # _REANCHOR messages in a row agree that the stream's newest stamp was wrong: discard
+        # what was stamped after the first of them and use them, and the other topic's held
+        # messages, in stamp order.
+        cut = self._held[topic][0][0]
+        removed = self._estimator.discard_newer_than(cut)
+        self.n_paired -= removed
+        for _ in range(removed):
+            self._drop('future', topic, f'stamped after {cut:.6f} s, the stream it is ahead '
+                       'of went on earlier')
+        for partners in (self._wrenches, self._poses):
+            while partners and partners[-1][0] > cut:
+                partners.pop()
+        held = sorted(((stamp, name, value) for name in self._held
+                       for stamp, value in self._held[name]), key=lambda item: item[0])
+        self._held = {'wrench': [], 'pose': []}
+        self._last_stamp = {'wrench': -math.inf, 'pose': -math.inf}
+        self._last_paired = self._estimator.last_stamp
+        for stamp, name, value in held:
+            if self._admit(name, stamp, value):
+                own, other = ((self._wrenches, self._poses) if name == 'wrench'
+                              else (self._poses, self._wrenches))
+                self._pair(name, stamp, value, own, other)
 
     def _on_wrench(self, msg: WrenchStamped) -> None:
         self.received['wrench'] += 1
