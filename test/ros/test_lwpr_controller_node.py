@@ -259,6 +259,13 @@ def test_model_is_saved_at_shutdown_after_learning(ros_context, tmp_path):
      'unique'),
     ([Parameter('joint_names', value=['a', 'b']), Parameter('torque_constant', value=1.0),
       Parameter('model_path', value='/tmp/some_file_not_a_dir.lwpr')], 'directory'),
+    # Issue 15: names become file names <model_path>/<name>.lwpr; '../../x' wrote outside.
+    ([Parameter('joint_names', value=['../../x']), Parameter('torque_constant', value=1.0),
+      Parameter('model_path', value='/tmp/models/')], 'identifiers'),
+    ([Parameter('joint_names', value=['a/b']), Parameter('torque_constant', value=1.0)],
+     'identifiers'),
+    ([Parameter('joint_names', value=['j1', 'j 2']), Parameter('torque_constant', value=1.0)],
+     'identifiers'),
 ])
 def test_missing_or_invalid_parameters_are_refused(ros_context, overrides, match):
     with pytest.raises(ValueError, match=match):

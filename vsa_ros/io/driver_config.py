@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import re
 from typing import Sequence
 
+from vsa_ros.core.names import check_identifier
 from vsa_ros.io.thread_timing import check_cpu_affinity
 
 __all__ = [
@@ -26,7 +26,6 @@ MAX_WATCHDOG = 5.0
 # One wire tick at resolution 0 is pi/32768 rad; at the default resolution 1 the int16 wire
 # value covers +-2 pi (§3.1).  Limits beyond one turn make no sense for a qbmove.
 _MAX_LIMIT = math.pi
-_NAME_RE = re.compile(r'^[A-Za-z_][A-Za-z0-9_]*$')
 
 
 def default_joint_names(device_ids: Sequence[int]) -> tuple[str, ...]:
@@ -129,9 +128,7 @@ class DriverConfig:
             raise ValueError(f'joint_names must have one name per device ID ({len(ids)}), '
                              f'got {len(names)}')
         for name in names:
-            if not isinstance(name, str) or not _NAME_RE.match(name):
-                raise ValueError(f'joint_names entries must be identifiers '
-                                 f'([A-Za-z_][A-Za-z0-9_]*), got {name!r}')
+            check_identifier(name, 'joint_names entries')
         if len(set(names)) != len(names):
             raise ValueError(f'joint_names must be unique, got {list(names)}')
         object.__setattr__(self, 'joint_names', names)

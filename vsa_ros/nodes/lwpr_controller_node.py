@@ -49,6 +49,7 @@ from vsa_ros.core.joint_learner import (
     GateConfig, JointLearner, load_observer_state, ObservedJoint, observer_state_path,
     save_joint)
 from vsa_ros.core.lwpr import LWPR
+from vsa_ros.core.names import check_identifier
 from vsa_ros.core.qbmove_model import QbmoveModel, SpringParameters
 from vsa_ros.core.stiffness_observer import StiffnessObserver, StiffnessObserverConfig
 from vsa_ros.nodes.conversions import (
@@ -234,7 +235,9 @@ class LwprControllerNode(Node):
         if not names:
             raise ValueError('joint_names is required (the boards this controller drives)')
         if len(set(names)) != len(names) or not all(names):
-            raise ValueError(f'joint_names must be unique and non-empty, got {list(names)}')
+            raise ValueError(f'joint_names must be unique and non-empty, got {list(names)[:20]}')
+        for name in names:  # they become file names: <model_path>/<name>.lwpr
+            check_identifier(name, 'joint_names entries')
         if values['torque_constant'] is None:
             raise ValueError('torque_constant is required (spring-side N*m/A of motor 1)')
         if values['observer_bin_memory'] < 1:
