@@ -7,6 +7,7 @@ springs), not from the node.  The boards are FW-ADV: wire frame = negated intern
 """
 
 import math
+import os
 import threading
 import time
 
@@ -14,6 +15,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import numpy as np
 import pytest
 import rclpy
+import rclpy.context
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter
@@ -470,3 +472,24 @@ def test_a_different_board_after_a_replug_is_an_error_in_diagnostics(ros, sim):
     # Board 1 is the one configure read: it is powered again; the stranger is not.
     assert wait_for(lambda: port.board(1).motors_on, timeout=10.0)
     assert not stranger.motors_on and stranger.counters['set_inputs'] == 0
+
+
+def test_a_context_shut_down_under_the_bus_thread_logs_no_error(sim, caplog):
+    # SIGINT shuts the context down while the bus thread publishes: "publisher's context is
+    # invalid" was logged with a traceback on every cycle until destroy_node.
+    context = rclpy.context.Context()
+    rclpy.init(context=context, domain_id=int(os.environ['VSA_TEST_DOMAIN_BASE']) + 7)
+    node = QbmoveDriverNode(context=context, parameter_overrides=[
+        Parameter(name, value=value) for name, value in base_params(sim).items()])
+    try:
+        assert node.trigger_configure() == SUCCESS
+        assert node.trigger_activate() == SUCCESS
+        assert wait_for(lambda: node.worker.cycles > 5)
+        caplog.clear()
+        context.try_shutdown()
+        cycles = node.worker.cycles
+        assert wait_for(lambda: node.worker.cycles > cycles + 20)
+        assert not [r for r in caplog.records if 'on_cycle failed' in r.getMessage()]
+    finally:
+        node.destroy_node()
+        context.try_shutdown()

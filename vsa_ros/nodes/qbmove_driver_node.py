@@ -402,10 +402,16 @@ class QbmoveDriverNode(LifecycleNode):
                 # Port lost or every board silent: no fresh measurement, so nothing to publish
                 # (consumers see the gap in the stamps; /diagnostics says why).
                 return
+            if not self.context.ok():
+                return   # shutting down (SIGINT): the publisher's context is gone
             self._msg = conversions.joint_state_from_measurements(
                 self.config.joint_names, result.positions, result.currents,
                 stamp=self._stamp(result), msg=self._msg)
-            self._joint_pub.publish(self._msg)
+            try:
+                self._joint_pub.publish(self._msg)
+            except Exception:  # noqa: B902 - the context went between the check and here
+                if self.context.ok():
+                    raise
 
     def _on_worker_event(self, level: str, text: str) -> None:
         # One call site per severity: rclpy loggers refuse a severity change at one site.

@@ -5,6 +5,14 @@ Jazzy's pattern (style.md, ros2/demos): ``rclpy.init(args=args)``, spin, ``Keybo
 ``ExternalShutdownException`` end it quietly, the node is destroyed and ``rclpy.try_shutdown()``
 runs in ``finally``. A node whose parameters are refused raises ValueError in its constructor;
 that is reported as one line on stderr and exit status 1, not as a traceback.
+
+SIGINT can arrive at any moment, and rclpy's handler shuts the context down from another thread
+before (or without) Python raising KeyboardInterrupt.  Two races made a clean SIGINT exit 1 with a
+traceback: rclpy.spin creating its executor after the context was shut down ("failed to create
+guard_condition: context is not valid", then ``'SingleThreadedExecutor' object has no attribute
+'_sigint_gc'`` from its ``__del__``), and a callback publishing just after the shutdown
+("publisher's context is invalid").  So the executor is made right after ``rclpy.init``, before
+anything can take time, and an error raised once the context is shut down counts as shutdown.
 """
 
 from __future__ import annotations
@@ -14,7 +22,7 @@ import sys
 
 import rclpy
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 
@@ -35,20 +43,32 @@ def spin_node(make_node: Callable[[], Node], args: list[str] | None = None, *,
     """
     rclpy.init(args=args)
     node = None
+    executor = None
     try:
+        # A SingleThreadedExecutor (see qbmove_driver_node.main for why not more), made first:
+        # from here on a SIGINT at any point ends spin() cleanly.
+        executor = SingleThreadedExecutor()
         node = make_node()
+        executor.add_node(node)
         if on_start is not None:
             on_start(node)
-        # rclpy.spin: a SingleThreadedExecutor (see qbmove_driver_node.main for why not more).
-        rclpy.spin(node)
+        executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, ParameterException) as error:
-        if node is not None:  # an error while running, not a refused parameter: keep it loud
+        if not rclpy.ok():
+            pass   # raised by the shutdown racing with a callback, not by a parameter
+        elif node is not None:  # an error while running, not a refused parameter: keep it loud
             raise
-        print(f'error: {error}', file=sys.stderr)
-        raise SystemExit(1)
+        else:
+            print(f'error: {error}', file=sys.stderr)
+            raise SystemExit(1)
+    except Exception:  # noqa: B902 - anything else is loud, unless it raced with shutdown
+        if rclpy.ok():
+            raise
     finally:
+        if executor is not None:
+            executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
