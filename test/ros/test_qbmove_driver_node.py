@@ -493,3 +493,17 @@ def test_a_context_shut_down_under_the_bus_thread_logs_no_error(sim, caplog):
     finally:
         node.destroy_node()
         context.try_shutdown()
+
+
+def test_diagnostics_and_get_info_answer_while_unconfigured(ros):
+    # Issue 15: /diagnostics was silent and ~/get_info did not exist before a configure.
+    node = ros.driver(port='/nonexistent/ttyUSB9', diagnostics_period=0.1)
+    assert wait_for(lambda: any('not configured' in s.message
+                                for s in ros.latest_diagnostics()), timeout=10.0)
+    status = ros.latest_diagnostics()[0]
+    assert status.level == DiagnosticStatus.WARN and 'unconfigured' in status.message
+    assert status.hardware_id == '/nonexistent/ttyUSB9'
+    reply = ros.call(node, GetInfo, 'get_info', GetInfo.Request(device_id=0))
+    assert not reply.success and 'not configured' in reply.message
+    reply = ros.call(node, SetBool, 'activate', SetBool.Request(data=True))
+    assert not reply.success and 'not active' in reply.message

@@ -180,6 +180,17 @@ class QbmoveDriverNode(LifecycleNode):
         self._service_change_state.callback = self._on_change_state
         refuse_sim_time_changes(self)
         self._steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
+        # In every lifecycle state: /diagnostics (a driver that cannot configure says so) and
+        # the services, which answer 'not configured' / 'not active' until they can act.
+        services = MutuallyExclusiveCallbackGroup()
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_service(SetBool, '~/activate', self._on_activate_service,
+                            callback_group=services)
+        self.create_service(GetInfo, '~/get_info', self._on_get_info_service,
+                            callback_group=services)
+        # Steady time: hardware diagnostics must not stop with a simulated clock.
+        self.create_timer(float(self.get_parameter('diagnostics_period').value),
+                          self._publish_diagnostics, clock=self._steady_clock)
 
     def _on_change_state(self, request: ChangeState.Request,
                          response: ChangeState.Response) -> ChangeState.Response:
@@ -291,19 +302,10 @@ class QbmoveDriverNode(LifecycleNode):
         return _SUCCESS
 
     def _create_entities(self, config: DriverConfig) -> None:
-        services = MutuallyExclusiveCallbackGroup()
         self._joint_pub = self.create_lifecycle_publisher(JointState, 'joint_states', 10)
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._entities = [
             self.create_subscription(JointState, 'motor_commands', self._on_motor_commands,
                                      qos_profile_sensor_data),
-            self.create_service(SetBool, '~/activate', self._on_activate_service,
-                                callback_group=services),
-            self.create_service(GetInfo, '~/get_info', self._on_get_info_service,
-                                callback_group=services),
-            # Steady time: hardware diagnostics must not stop with a simulated clock.
-            self.create_timer(config.diagnostics_period, self._publish_diagnostics,
-                              clock=self._steady_clock),
         ]
 
     def _destroy_entities(self) -> None:
@@ -319,9 +321,6 @@ class QbmoveDriverNode(LifecycleNode):
             joint_pub, self._joint_pub = self._joint_pub, None
         if joint_pub is not None:
             self.destroy_lifecycle_publisher(joint_pub)
-        if self._diag_pub is not None:
-            self.destroy_publisher(self._diag_pub)
-            self._diag_pub = None
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         config, worker = self.config, self.worker
@@ -510,9 +509,6 @@ class QbmoveDriverNode(LifecycleNode):
         return response
 
     def _publish_diagnostics(self) -> None:
-        bus, worker, config = self.bus, self.worker, self.config
-        if bus is None or worker is None or config is None or self._diag_pub is None:
-            return
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.status = self.diagnostics()
@@ -521,9 +517,16 @@ class QbmoveDriverNode(LifecycleNode):
     def diagnostics(self) -> list[DiagnosticStatus]:
         """Return the diagnostic statuses: the bus, then one per board."""
         bus, worker, config = self.bus, self.worker, self.config
-        if bus is None or worker is None or config is None:
-            return []
         name = self.get_name()
+        if bus is None or worker is None or config is None:
+            state = self._state_machine.current_state[1]
+            try:
+                port = str(self.get_parameter('port').value)
+            except ParameterUninitializedException:
+                port = ''
+            return [DiagnosticStatus(
+                name=f'{name}: bus', level=DiagnosticStatus.WARN, hardware_id=port,
+                message=f'not configured (lifecycle state {state}): no port open, motors off')]
         rate = worker.achieved_rate()
         port_open = bus.is_open
         bus_status = DiagnosticStatus(name=f'{name}: bus', hardware_id=config.port)
