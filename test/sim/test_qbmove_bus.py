@@ -590,3 +590,56 @@ def test_a_different_board_behind_the_port_after_a_replug_stays_off(sim):
     finally:
         worker.stop()
         bus.close()
+
+
+def test_a_board_going_silent_is_reported_once_and_its_return_once_rate_limited(sim):
+    # Issue 15: nothing was logged when a board went silent, and a flapping board logged
+    # "answers again" 124 times in 13 min.
+    port = sim.port()
+    bus = make_bus(port, [1, 2], reconnect_period=0.05)
+    for device_id in (1, 2):     # as the driver's configure does
+        bus.read_board_config(device_id)
+    bus.forget_recovered()
+    events = []
+    worker = BusWorker(bus, rate=100.0, on_event=lambda level, text: events.append(text))
+    worker.start()
+    silent = port.board(2)
+
+    def unplug_board():
+        with port.lock:
+            port.boards.remove(silent)
+        assert wait_for(lambda: not bus.boards[2].responding, timeout=10.0)
+
+    def replug_board():
+        with port.lock:
+            port.boards.append(silent)
+        assert wait_for(lambda: bus.boards[2].responding, timeout=10.0)
+
+    def reports():
+        return [e for e in events if 'board 2' in e]
+
+    try:
+        assert wait_for(lambda: worker.latest() is not None and worker.latest().ok.all())
+        unplug_board()
+        assert wait_for(lambda: len(reports()) == 1), events
+        assert 'board 2 stopped answering' in reports()[0]
+        replug_board()
+        assert wait_for(lambda: len(reports()) == 2)
+        assert 'board 2 answers again' in reports()[1]
+        # Five more flaps within REPORT_INTERVAL: none reported ...
+        for _ in range(5):
+            unplug_board()
+            replug_board()
+        cycles = worker.cycles
+        assert wait_for(lambda: worker.cycles > cycles + 10)
+        assert len(reports()) == 2
+        # ... until the interval has passed: the next silence says how many were not.
+        worker.REPORT_INTERVAL = 0.0
+        worker._next_report = [0.0, 0.0]
+        unplug_board()
+        assert wait_for(lambda: len(reports()) == 3)
+        assert '5 more times since the last report' in reports()[2]
+        assert not any('board 1' in e for e in events)
+    finally:
+        worker.stop()
+        bus.close()

@@ -967,6 +967,16 @@ class BusWorker:
         self._ends: collections.deque[float] = collections.deque(maxlen=max(8, int(rate * 2)))
         self.last_duration = 0.0
         self.max_duration = 0.0
+        # Per board: answering at the last cycle, and the rate limit of its silent/answers
+        # again reports (a flapping board logged "answers again" 124 times in 13 min).
+        self._answering = [True] * n
+        self._next_report = [-math.inf] * n
+        self._unreported = [0] * n
+        # Its last silence was reported, so its return is too (reports come in pairs).
+        self._silence_reported = [True] * n
+
+    #: Shortest time between two silent/answers-again reports of one board [s].
+    REPORT_INTERVAL = 10.0
 
     # ------------------------------------------------------------------------ control
 
@@ -1097,6 +1107,34 @@ class BusWorker:
             return 0.0
         return (len(ends) - 1) / (ends[-1] - ends[0])
 
+    def _board_event(self, k: int, level: str, text: str) -> None:
+        # A board's return is reported when its silence was.
+        if self._silence_reported[k]:
+            self._event(level, text)
+
+    def _report_silent(self, result: CycleResult) -> None:
+        # Once when a board stops answering (the port is open: a lost port is its own report),
+        # at most once per REPORT_INTERVAL; the next report counts the silences not reported.
+        bus = self.bus
+        now = bus.clock()
+        for k, device_id in enumerate(bus.device_ids):
+            answering = bus.boards[device_id].responding
+            if not result.port_open:
+                self._silence_reported[k] = True
+            elif self._answering[k] and not answering:
+                if now < self._next_report[k]:
+                    self._unreported[k] += 1
+                    self._silence_reported[k] = False
+                else:
+                    more = (f' ({self._unreported[k]} more times since the last report)'
+                            if self._unreported[k] else '')
+                    self._event('warn', f'board {device_id} stopped answering; probing it '
+                                f'every {bus.reconnect_period:g} s{more}')
+                    self._unreported[k] = 0
+                    self._next_report[k] = now + self.REPORT_INTERVAL
+                    self._silence_reported[k] = True
+            self._answering[k] = answering
+
     def _event(self, level: str, text: str) -> None:
         if self.on_event is not None:
             try:
@@ -1132,6 +1170,7 @@ class BusWorker:
                     was_open = result.port_open
                 if result.recovered or result.port_open:
                     self._recover(result)
+                self._report_silent(result)
             except Exception as error:  # the loop must survive anything a board can cause
                 _log.exception('bus cycle failed')
                 self._event('error', f'bus cycle failed: {error!r}; reopening the port')
@@ -1204,14 +1243,14 @@ class BusWorker:
             except TransportError as error:
                 self._event('warn', f'board {device_id}: watchdog not set: {error}')
         if not wanted:
-            self._event('info', f'board {device_id} answers again')
+            self._board_event(k, 'info', f'board {device_id} answers again')
             return
         try:
             failure = self._power_on(k)
         except (DeviceTimeoutError, ProtocolError, TransportError) as error:
             failure = str(error)
         if failure:
-            self._event('warn', f'board {device_id} answers again but: {failure}')
+            self._board_event(k, 'warn', f'board {device_id} answers again but: {failure}')
         else:
-            self._event('info', f'board {device_id} answers again; motors re-activated '
-                        'at the measured positions')
+            self._board_event(k, 'info', f'board {device_id} answers again; motors '
+                              're-activated at the measured positions')
