@@ -507,3 +507,19 @@ def test_diagnostics_and_get_info_answer_while_unconfigured(ros):
     assert not reply.success and 'not configured' in reply.message
     reply = ros.call(node, SetBool, 'activate', SetBool.Request(data=True))
     assert not reply.success and 'not active' in reply.message
+
+
+def test_a_command_naming_3000_unknown_joints_gives_one_short_warning(ros, sim, capfd):
+    # Issue 15: the warning listed every name, a 66 kB line.
+    active_driver(ros, sim)
+    names = [f'stranger_{i:05d}_motor1' for i in range(3000)]
+    ros.command(names, [0.0] * 3000)
+
+    def warning():
+        text = capfd.readouterr().err
+        lines[:] = [line for line in text.splitlines() if 'unknown joints' in line] or lines
+        return lines
+
+    lines = []
+    assert wait_for(warning, timeout=10.0)
+    assert '3000 unknown joints' in lines[0] and len(lines[0]) < 600, lines[0][:200]

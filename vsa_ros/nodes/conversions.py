@@ -24,6 +24,27 @@ from vsa_ros.core.estimation import is_positive_definite
 
 FloatArray = npt.NDArray[np.float64]
 
+
+def names_text(names: Sequence[str], limit: int = 5, width: int = 40) -> str:
+    """
+    Return a log-friendly list of names of bounded length: the first ``limit``, each cut.
+
+    A message naming 3000 unknown joints made a 66 kB log line; this keeps any warning short.
+
+    Parameters
+    ----------
+    names : sequence of str
+        The names (any length).
+    limit : int
+        Names shown.
+    width : int
+        Characters shown of each name.
+
+    """
+    shown = [repr(n[:width] + ('...' if len(n) > width else '')) for n in list(names)[:limit]]
+    more = len(names) - limit
+    return '[' + ', '.join(shown) + (f', ... {more} more' if more > 0 else '') + ']'
+
 # --------------------------------------------------------------------------------------------
 # Stiffness verification (stiffness_estimator, vsa_sim): stamps, wrench, pose, K_c, ellipses
 # --------------------------------------------------------------------------------------------
@@ -410,7 +431,8 @@ def motor_commands_from_joint_state(msg: JointState, index: dict[str, tuple[int,
             unknown.append(name)
             continue
         if not math.isfinite(value):
-            raise CommandError(f'motor command for {name} is {value}, not a finite angle')
+            raise CommandError(f'motor command for {names_text([name])} is {value}, not a '
+                               'finite angle')
         refs[where] = value
     return refs, unknown
 
@@ -525,13 +547,14 @@ def joint_references_from_msg(msg: JointReferences, joint_names: Sequence[str]
     index = {name: i for i, name in enumerate(joint_names)}
     unknown = [name for name in names if name not in index]
     if unknown:
-        raise JointReferenceError(f'joint_references names unknown joints {unknown}')
+        raise JointReferenceError(f'joint_references names unknown joints '
+                                  f'{names_text(unknown)}')
     out_position = np.full(len(joint_names), np.nan)
     out_stiffness = np.full(len(joint_names), np.nan)
     for name, position, stiffness in zip(names, positions, stiffnesses):
         if not (math.isfinite(position) and math.isfinite(stiffness)):
-            raise JointReferenceError(f'reference of {name} is ({position}, {stiffness}), '
-                                      'not finite')
+            raise JointReferenceError(f'reference of {names_text([name])} is ({position}, '
+                                      f'{stiffness}), not finite')
         out_position[index[name]] = position
         out_stiffness[index[name]] = stiffness
     return out_position, out_stiffness

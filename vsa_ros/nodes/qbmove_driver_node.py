@@ -450,8 +450,10 @@ class QbmoveDriverNode(LifecycleNode):
             logger.warning(f'motor command refused: {error}', throttle_duration_sec=1.0)
             return
         if unknown:
-            logger.warning(f'motor command names unknown joints {unknown}; known: '
-                           f'{sorted(self._command_index)}', throttle_duration_sec=5.0)
+            logger.warning(f'motor command names {len(unknown)} unknown joints '
+                           f'{conversions.names_text(unknown)}; known: '
+                           f'{conversions.names_text(sorted(self._command_index), limit=20)}',
+                           throttle_duration_sec=5.0)
         low, high = config.motor_limits
         given = np.isfinite(refs)
         clamped = np.clip(refs, low, high)
