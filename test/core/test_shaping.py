@@ -487,3 +487,21 @@ def test_a_budget_does_not_change_a_reachable_solve():
     budgeted = shape_stiffness(ARM, position, target, q0=[0.5] * 4, time_budget=60.0)
     assert plain.status == budgeted.status == 'ok'
     np.testing.assert_array_equal(plain.q, budgeted.q)
+
+
+# -- the multi-start keeps its best failed start (issue 15 test gap) ---------------------------
+
+def test_more_starts_never_give_a_worse_unreachable_stiffness():
+    # The starts of n_starts = k are the first k of n_starts = k + 1 (same seed): the best of
+    # more starts is at least as good, and equal to the best single start among them.
+    norms = [shape_stiffness(ARM, (0.15, 0.2), (0.01, 0.01), q0=[0.5] * 4, n_starts=k).norm
+             for k in range(1, 7)]
+    assert all(later <= earlier + 1e-12 for earlier, later in zip(norms, norms[1:]))
+    assert norms[-1] < norms[0]     # some later start did better than the first
+
+
+def test_more_starts_never_give_a_worse_unreachable_position():
+    arm = PlanarArm([0.1] * 4, joint_limits=[(-0.2, 0.2)] * 4)
+    errors = [shape_stiffness(arm, (0.0, 0.3), (100.0, 100.0), q0=[0.1] * 4,
+                              n_starts=k).position_error for k in range(1, 7)]
+    assert all(later <= earlier + 1e-12 for earlier, later in zip(errors, errors[1:]))
