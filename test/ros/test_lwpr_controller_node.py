@@ -2,7 +2,6 @@
 
 import math
 import threading
-import time
 
 import numpy as np
 import pytest
@@ -120,11 +119,16 @@ def test_bad_references_are_refused_and_change_nothing(harness_factory, names, p
     before = harness.send_references(['j1'], [0.25], [4.0])
     assert wait_for(lambda: len(harness.commands) > before)
     good = last_command(harness)
+    count = len(harness.commands)
     harness.send_references(names, positions, stiffnesses)
     assert wait_for(lambda: harness.controller.refused == 1)
-    time.sleep(0.05)
-    assert last_command(harness) == good
     assert harness.controller._position_ref[0] == 0.25
+    # The next good reference's command is the first one after the refused message: it
+    # published nothing (messages of one publisher arrive in order).
+    harness.send_references(['j1'], [-0.1], [3.0])
+    assert wait_for(lambda: len(harness.commands) > count)
+    assert len(harness.commands) == count + 1
+    assert last_command(harness) != good
 
 
 def publish_state(harness, t, motor1, motor2, shaft, currents=(0.0, 0.0), names=('j1',)):

@@ -407,7 +407,14 @@ def test_autostart_waits_for_a_port_that_appears_later(ros, sim):
     port.unplug()
     node = ros.driver(**base_params(sim, autostart=True))
     node.start_autostart()
-    time.sleep(0.5)
+
+    def not_configured_reports():
+        with ros._lock:
+            return sum(1 for m in ros.diagnostics
+                       for s in m.status if 'not configured' in s.message)
+
+    # Several diagnostics periods (each longer than reconnect_period) while it keeps trying.
+    assert wait_for(lambda: not_configured_reports() >= 3, timeout=10.0)
     assert node.config is None and ros.state_count() == 0
     port.replug()
     assert wait_for(lambda: ros.state_count() > 0, timeout=15.0), 'never became active'

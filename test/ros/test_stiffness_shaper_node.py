@@ -40,6 +40,23 @@ def shaper(ros_context, ros_executor):
     spinner.join(timeout=5.0)
 
 
+GOOD_TARGET = {'target_x': 0.1125, 'target_y': 0.3198, 'target_kx': 150.0, 'target_ky': 500.0}
+
+
+def assert_nothing_was_published_before_the_next(client, received):
+    """
+    Apply a good target and wait for it: the references before it must be none.
+
+    One publisher, one topic: messages arrive in order, so this waits on a condition instead
+    of sleeping and hoping a stray message would have arrived by then.
+    """
+    response = call(client, apply=True, **GOOD_TARGET)
+    assert response.success and response.applied, response.message
+    assert wait_for(lambda: received['references'])
+    assert len(received['references']) == 1
+    np.testing.assert_allclose(received['references'][0].position, response.joint_positions)
+
+
 def call(client, **fields):
     request = ShapeStiffness.Request(**fields)
     future = client.call_async(request)
@@ -104,8 +121,7 @@ def test_without_apply_nothing_is_published(shaper):
                     target_ky=500.0)
     assert response.success, response.message
     assert not response.applied
-    time.sleep(0.3)
-    assert received['references'] == []
+    assert_nothing_was_published_before_the_next(client, received)
 
 
 @pytest.mark.parametrize('fields, words', [
@@ -129,8 +145,7 @@ def test_malformed_requests_are_refused_with_a_message(shaper, fields, words):
     assert response.status == 'refused'
     assert words in response.message
     assert not response.applied
-    time.sleep(0.2)
-    assert received['references'] == []
+    assert_nothing_was_published_before_the_next(client, received)
 
 
 def test_position_outside_workspace_is_reported_unreachable(shaper):
@@ -141,8 +156,7 @@ def test_position_outside_workspace_is_reported_unreachable(shaper):
     assert response.status == 'outside_workspace'
     assert 'workspace' in response.message
     assert response.n_starts == 0
-    time.sleep(0.2)
-    assert received['references'] == []
+    assert_nothing_was_published_before_the_next(client, received)
 
 
 def test_unreachable_stiffness_returns_best_solution(shaper):
