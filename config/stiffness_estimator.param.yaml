@@ -11,7 +11,8 @@ stiffness_estimator:
     forgetting: 1.0               # exponential forgetting per sample in (0, 1]; 1 = none
     max_age: 0.0                  # [s] forget samples this much older than the newest; 0 = keep
     min_samples: 50               # samples before the first estimate
-    loss: linear                  # linear (eq. 18) | huber | soft_l1 | cauchy
+    loss: huber                   # huber | soft_l1 | cauchy (robust) | linear (eq. 18)
+    max_condition_number: 100.0   # estimates above it (one direction barely excited) not published
     fit_bias: true                # fit a constant force offset (F/T bias, unknown equilibrium)
     # equilibrium: [0.0241, 0.3564]  # known equilibrium (x, y) [m]; leave unset when unknown
     reaction_wrench: false        # true when the sensor reports the end effector's reaction

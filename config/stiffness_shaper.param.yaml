@@ -13,3 +13,4 @@ stiffness_shaper:
     objective_tolerance: 1.0e-6                # eq. 13 norm [N/m]
     frame_id: base_link
     marker_scale: 0.0005                       # ellipse size [m per N/m]
+    solve_time_budget: 5.0                     # [s] then the best found, status time_budget
