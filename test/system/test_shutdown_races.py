@@ -12,6 +12,8 @@ import subprocess
 import sys
 
 import pytest
+from ros_process_client import node_process, process_client
+from vsa_test_support import wait_for
 
 # A node whose on_start (autostart's place) or timer callback shuts the context down, as a
 # SIGINT arriving at that moment does, and then carries on as the real code does.
@@ -55,3 +57,27 @@ def test_a_shutdown_racing_with_the_node_exits_0_without_a_traceback(ros_env, mo
     output = done.stdout + done.stderr
     assert done.returncode == 0, output
     assert 'Traceback' not in output and 'exited cleanly' in output, output
+
+
+@pytest.mark.parametrize('name, arguments, service', [
+    ('qbmove_driver', ['-p', 'port:=/nonexistent/ttyUSB9', '-p', 'autostart:=true'],
+     '/qbmove_driver/get_info'),
+    ('lwpr_controller', ['-p', "joint_names:=['qbmove1']", '-p', 'torque_constant:=0.6667',
+                         '-p', 'command_period:=0.001'], '/lwpr_controller/save_model'),
+    ('stiffness_shaper', [], '/stiffness_shaper/shape_stiffness'),
+    ('stiffness_estimator', ['-p', 'publish_rate:=1000.0'], '/stiffness_estimator/reset'),
+    ('vsa_sim', ['-p', 'publish_rate:=1000.0'], '/vsa_sim/perturb'),
+])
+def test_every_node_exits_0_on_sigint_while_running(executable, ros_env, tmp_path, name,
+                                                    arguments, service):
+    if name == 'vsa_sim':
+        arguments = arguments + ['-p', f'link_dir:={tmp_path}']
+    with node_process([executable(name), '--ros-args', *arguments], ros_env) as node, \
+            process_client(ros_env['ROS_DOMAIN_ID']) as client:
+        # Running: its service is in the graph (it spins), and it keeps publishing meanwhile.
+        assert wait_for(lambda: not node.alive() or service in dict(
+            client.node.get_service_names_and_types()), timeout=30.0), node.output
+        assert node.alive(), node.output
+        returncode = node.interrupt()
+    assert returncode == 0, node.output
+    assert 'Traceback' not in node.output, node.output
