@@ -246,7 +246,7 @@ def test_parameter_files_start_both_nodes(ros_context):
         assert [p['board_ids'] for p in sim.ports_info] == [[1], [2], [3], [4]]
         np.testing.assert_allclose(sim.arm.true_joint_stiffness(), 5.0, rtol=1e-9)
         assert estimator.get_parameter('pairing_tolerance').value == 0.002
-        assert estimator.get_parameter('loss').value == 'linear'
+        assert estimator.get_parameter('loss').value == 'huber'
         assert estimator._estimator.equilibrium is None
     finally:
         sim.destroy_node()
