@@ -160,7 +160,10 @@ def test_true_stiffness_and_perturbation_topics(ros_context, ros_executor):
         assert truth.source == 'true'
         np.testing.assert_allclose([[truth.k11, truth.k12], [truth.k12, truth.k22]],
                                    eq10_stiffness(Q_T24, k), rtol=1e-6)
-        time.sleep(0.2)
+        # Two more true_stiffness messages (20 Hz, same node) while not perturbing: at
+        # publish_rate 100 Hz poses would have come in between.
+        seen = len(truths)
+        assert wait_for(lambda: len(truths) >= seen + 2)
         assert poses == [] and wrenches == []  # nothing while not perturbing
         assert client.wait_for_service(timeout_sec=5.0)
         future = client.call_async(SetBool.Request(data=True))
@@ -168,9 +171,10 @@ def test_true_stiffness_and_perturbation_topics(ros_context, ros_executor):
         assert wait_for(lambda: len(poses) >= 150, 10.0)
         future = client.call_async(SetBool.Request(data=False))
         assert wait_for(future.done) and future.result().success
-        time.sleep(0.1)
-        count = len(poses)
-        time.sleep(0.3)
+        seen = len(truths)
+        assert wait_for(lambda: len(truths) >= seen + 2)   # what was in flight has arrived
+        count, seen = len(poses), len(truths)
+        assert wait_for(lambda: len(truths) >= seen + 4)
         assert len(poses) == count  # stopped
     positions = np.array([[p.pose.position.x, p.pose.position.y] for p in poses])
     centre = np.array([0.2125, 0.2198])  # fk(Q_T24), the article's T2-4 target
@@ -210,8 +214,7 @@ def test_estimate_within_5_percent_of_true_stiffness(ros_context, ros_executor):
         future = client.call_async(SetBool.Request(data=True))
         assert wait_for(future.done) and future.result().success
         start = len(truths)
-        time.sleep(7.0)
-        assert wait_for(lambda: estimates and estimates[-1].n_samples >= 600, 10.0)
+        assert wait_for(lambda: estimates and estimates[-1].n_samples >= 600, 20.0)
         final = estimates[-1]
         during = truths[start:]
     estimate = np.array([[final.k11, final.k12], [final.k12, final.k22]])
