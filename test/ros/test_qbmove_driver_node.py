@@ -520,13 +520,15 @@ def test_a_command_naming_3000_unknown_joints_gives_one_short_warning(ros, sim, 
     # Issue 15: the warning listed every name, a 66 kB line.
     active_driver(ros, sim)
     names = [f'stranger_{i:05d}_motor1' for i in range(3000)]
-    ros.command(names, [0.0] * 3000)
 
     def warning():
+        # Sent until it arrives: motor_commands is best effort, and a 90 kB message may be
+        # lost on a loaded machine (the warning is throttled: one line whatever the count).
+        ros.command(names, [0.0] * 3000)
         text = capfd.readouterr().err
         lines[:] = [line for line in text.splitlines() if 'unknown joints' in line] or lines
         return lines
 
     lines = []
-    assert wait_for(warning, timeout=10.0)
+    assert wait_for(warning, timeout=20.0, period=0.2)
     assert '3000 unknown joints' in lines[0] and len(lines[0]) < 600, lines[0][:200]

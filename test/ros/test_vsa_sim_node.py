@@ -214,7 +214,8 @@ def test_estimate_within_5_percent_of_true_stiffness(ros_context, ros_executor):
         future = client.call_async(SetBool.Request(data=True))
         assert wait_for(future.done) and future.result().success
         start = len(truths)
-        assert wait_for(lambda: estimates and estimates[-1].n_samples >= 600, 20.0)
+        time.sleep(7.0)   # collecting: the estimate's accuracy is the point, not a wait
+        assert wait_for(lambda: estimates and estimates[-1].n_samples >= 600, 10.0)
         final = estimates[-1]
         during = truths[start:]
     estimate = np.array([[final.k11, final.k12], [final.k12, final.k22]])
