@@ -14,3 +14,4 @@
     frame_id: base_link
     marker_scale: 0.0005                       # ellipse size [m per N/m]
     joint_naming: vsa_ros                      # robot_description joints: <name>_shaft; or qbrobotics
+    solve_time_budget: 5.0                     # [s] then the best found, status time_budget

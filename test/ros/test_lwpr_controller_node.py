@@ -2,7 +2,6 @@
 
 import math
 import threading
-import time
 
 from builtin_interfaces.msg import Duration, Time
 import numpy as np
@@ -16,6 +15,7 @@ from vsa_interfaces.msg import JointReferences, VsaJointState
 
 from vsa_test_support import wait_for
 
+from vsa_ros.core.joint_learner import JointLearner
 from vsa_ros.core.lwpr import LWPR
 from vsa_ros.nodes.conversions import joint_state_from_measurements, seconds_to_stamp
 from vsa_ros.nodes.lwpr_controller_node import LwprControllerNode
@@ -121,11 +121,16 @@ def test_bad_references_are_refused_and_change_nothing(harness_factory, names, p
     before = harness.send_references(['j1'], [0.25], [4.0])
     assert wait_for(lambda: len(harness.commands) > before)
     good = last_command(harness)
+    count = len(harness.commands)
     harness.send_references(names, positions, stiffnesses)
     assert wait_for(lambda: harness.controller.refused == 1)
-    time.sleep(0.05)
-    assert last_command(harness) == good
     assert harness.controller._position_ref[0] == 0.25
+    # The next good reference's command is the first one after the refused message: it
+    # published nothing (messages of one publisher arrive in order).
+    harness.send_references(['j1'], [-0.1], [3.0])
+    assert wait_for(lambda: len(harness.commands) > count)
+    assert len(harness.commands) == count + 1
+    assert last_command(harness) != good
 
 
 def publish_state(harness, t, motor1, motor2, shaft, currents=(0.0, 0.0), names=('j1',)):
@@ -340,7 +345,64 @@ def test_model_is_saved_at_shutdown_after_learning(ros_context, tmp_path):
      'unique'),
     ([Parameter('joint_names', value=['a', 'b']), Parameter('torque_constant', value=1.0),
       Parameter('model_path', value='/tmp/some_file_not_a_dir.lwpr')], 'directory'),
+    # Issue 15: names become file names <model_path>/<name>.lwpr; '../../x' wrote outside.
+    ([Parameter('joint_names', value=['../../x']), Parameter('torque_constant', value=1.0),
+      Parameter('model_path', value='/tmp/models/')], 'identifiers'),
+    ([Parameter('joint_names', value=['a/b']), Parameter('torque_constant', value=1.0)],
+     'identifiers'),
+    ([Parameter('joint_names', value=['j1', 'j 2']), Parameter('torque_constant', value=1.0)],
+     'identifiers'),
 ])
 def test_missing_or_invalid_parameters_are_refused(ros_context, overrides, match):
     with pytest.raises(ValueError, match=match):
         LwprControllerNode(context=ros_context, parameter_overrides=overrides)
+
+
+def test_use_sim_time_is_refused_at_runtime_and_commands_are_still_re_sent(harness_factory):
+    # Issue 15: switched to /clock (none published) the re-send and save timers stopped.
+    harness = harness_factory(command_period=0.05)
+    harness.send_references(['j1'], [0.1], [5.0])
+    assert wait_for(lambda: len(harness.commands) > 2)
+    result = harness.controller.set_parameters([Parameter('use_sim_time', value=True)])[0]
+    assert not result.successful and 'use_sim_time cannot change' in result.reason
+    assert not harness.controller.get_clock().ros_time_is_active
+    count = len(harness.commands)
+    assert wait_for(lambda: len(harness.commands) > count + 5, timeout=10.0)
+
+
+def crafted_model(path):
+    """Write a model file claiming 1e15 receptive fields (MemoryError at start before issue 15)."""
+    JointLearner().model.save(path)
+    with np.load(path) as data:
+        arrays = {key: data[key] for key in data.files}
+    arrays['num_rfs'] = np.array([10 ** 15], dtype=np.int64)
+    with open(path, 'wb') as stream:
+        np.savez(stream, **arrays)
+
+
+def test_crafted_model_and_observer_files_are_moved_aside_and_the_node_starts_fresh(
+        ros_context, tmp_path):
+    model = tmp_path / 'j1.lwpr'
+    crafted_model(model)
+    crafted = model.read_bytes()
+    observer = tmp_path / 'j1.lwpr.observer.npz'
+    observer.write_bytes(b'PK\x05\x06' + bytes(18))   # an empty zip: no tables
+    # A save killed mid-write left its temporaries behind.
+    leftovers = [tmp_path / '.j1.lwpr-3kq9.tmp', tmp_path / '.j1.lwpr.observer.npz-x1.tmp']
+    for leftover in leftovers:
+        leftover.write_bytes(b'partial')
+    node = LwprControllerNode(
+        context=ros_context,
+        parameter_overrides=[Parameter('joint_names', value=['j1']),
+                             Parameter('torque_constant', value=1 / 1.5),
+                             Parameter('model_path', value=str(tmp_path))])
+    try:
+        assert node.joints['j1'].learner.num_rfs == 0
+        assert (tmp_path / 'j1.lwpr.corrupt').read_bytes() == crafted
+        assert not model.exists()
+        assert (tmp_path / 'j1.lwpr.observer.npz.corrupt').exists() and not observer.exists()
+        assert not any(leftover.exists() for leftover in leftovers)
+        assert node.save_models()[0]
+        assert sum(LWPR.load(model).num_rfs) == 0
+    finally:
+        node.destroy_node()

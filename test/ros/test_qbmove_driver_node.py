@@ -7,6 +7,7 @@ springs), not from the node.  The boards are FW-ADV: wire frame = negated intern
 """
 
 import math
+import os
 import threading
 import time
 
@@ -14,6 +15,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import numpy as np
 import pytest
 import rclpy
+import rclpy.context
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter
@@ -26,7 +28,7 @@ from vsa_test_support import wait_for
 
 from vsa_ros.nodes.qbmove_driver_node import QbmoveDriverNode
 from vsa_ros.sim.pty_bus import PtyBus
-from vsa_ros.sim.qbmove_board import BoardConfig
+from vsa_ros.sim.qbmove_board import BoardConfig, QbmoveBoard
 
 SUCCESS = TransitionCallbackReturn.SUCCESS
 FAILURE = TransitionCallbackReturn.FAILURE
@@ -428,7 +430,14 @@ def test_autostart_waits_for_a_port_that_appears_later(ros, sim):
     port.unplug()
     node = ros.driver(**base_params(sim, autostart=True))
     node.start_autostart()
-    time.sleep(0.5)
+
+    def not_configured_reports():
+        with ros._lock:
+            return sum(1 for m in ros.diagnostics
+                       for s in m.status if 'not configured' in s.message)
+
+    # Several diagnostics periods (each longer than reconnect_period) while it keeps trying.
+    assert wait_for(lambda: not_configured_reports() >= 3, timeout=10.0)
     assert node.config is None and ros.state_count() == 0
     port.replug()
     assert wait_for(lambda: ros.state_count() > 0, timeout=15.0), 'never became active'
@@ -448,3 +457,101 @@ def test_a_board_silent_at_configure_gets_the_watchdog_when_it_answers(ros, sim)
         port.boards.append(late)
     assert wait_for(lambda: node.bus.boards[2].responding, timeout=10.0)
     assert wait_for(lambda: late.watchdog_ticks == configured, timeout=5.0)
+
+
+# ------------------------------------------------------------------------- sim time (issue 15)
+
+
+def test_use_sim_time_is_refused_at_runtime_and_joint_states_go_on(ros, sim):
+    node = active_driver(ros, sim)
+    assert wait_for(lambda: ros.state_count() > 3)
+    result = node.set_parameters([Parameter('use_sim_time', value=True)])[0]
+    assert not result.successful
+    assert 'use_sim_time cannot change' in result.reason
+    assert node.get_parameter('use_sim_time').value is False
+    assert not node.get_clock().ros_time_is_active
+    count = ros.state_count()
+    assert wait_for(lambda: ros.state_count() > count + 10, timeout=10.0)
+    # Setting the value it already has is no change.
+    assert node.set_parameters([Parameter('use_sim_time', value=False)])[0].successful
+
+
+def test_driver_started_with_sim_time_and_no_clock_still_publishes(ros, sim):
+    # No /clock yet: ROS time is 0, earlier than a reading's age; stamps must not fail.
+    node = active_driver(ros, sim, use_sim_time=True)
+    assert node.get_clock().ros_time_is_active
+    assert wait_for(lambda: ros.state_count() > 10, timeout=10.0)
+    assert wait_for(lambda: ros.latest_diagnostics(), timeout=10.0)
+
+
+def test_a_different_board_after_a_replug_is_an_error_in_diagnostics(ros, sim):
+    port = sim.port()
+    node = active_driver(ros, sim)
+    port.unplug()
+    assert wait_for(lambda: node.bus is not None and not node.bus.is_open, timeout=10.0)
+    stranger = QbmoveBoard(BoardConfig(device_id=2, firmware_version='QBADV v6.9.9'))
+    with port.lock:
+        port.boards[port.boards.index(port.board(2))] = stranger
+    port.replug()
+
+    def stranger_reported():
+        return any(s.level == DiagnosticStatus.ERROR and 'not the board configured' in s.message
+                   and '(ID 2)' in s.name for s in ros.latest_diagnostics())
+
+    assert wait_for(stranger_reported, timeout=10.0)
+    # Board 1 is the one configure read: it is powered again; the stranger is not.
+    assert wait_for(lambda: port.board(1).motors_on, timeout=10.0)
+    assert not stranger.motors_on and stranger.counters['set_inputs'] == 0
+
+
+def test_a_context_shut_down_under_the_bus_thread_logs_no_error(sim, caplog):
+    # SIGINT shuts the context down while the bus thread publishes: "publisher's context is
+    # invalid" was logged with a traceback on every cycle until destroy_node.
+    context = rclpy.context.Context()
+    rclpy.init(context=context, domain_id=int(os.environ['VSA_TEST_DOMAIN_BASE']) + 7)
+    node = QbmoveDriverNode(context=context, parameter_overrides=[
+        Parameter(name, value=value) for name, value in base_params(sim).items()])
+    try:
+        assert node.trigger_configure() == SUCCESS
+        assert node.trigger_activate() == SUCCESS
+        assert wait_for(lambda: node.worker.cycles > 5)
+        caplog.clear()
+        context.try_shutdown()
+        cycles = node.worker.cycles
+        assert wait_for(lambda: node.worker.cycles > cycles + 20)
+        assert not [r for r in caplog.records if 'on_cycle failed' in r.getMessage()]
+    finally:
+        node.destroy_node()
+        context.try_shutdown()
+
+
+def test_diagnostics_and_get_info_answer_while_unconfigured(ros):
+    # Issue 15: /diagnostics was silent and ~/get_info did not exist before a configure.
+    node = ros.driver(port='/nonexistent/ttyUSB9', diagnostics_period=0.1)
+    assert wait_for(lambda: any('not configured' in s.message
+                                for s in ros.latest_diagnostics()), timeout=10.0)
+    status = ros.latest_diagnostics()[0]
+    assert status.level == DiagnosticStatus.WARN and 'unconfigured' in status.message
+    assert status.hardware_id == '/nonexistent/ttyUSB9'
+    reply = ros.call(node, GetInfo, 'get_info', GetInfo.Request(device_id=0))
+    assert not reply.success and 'not configured' in reply.message
+    reply = ros.call(node, SetBool, 'activate', SetBool.Request(data=True))
+    assert not reply.success and 'not active' in reply.message
+
+
+def test_a_command_naming_3000_unknown_joints_gives_one_short_warning(ros, sim, capfd):
+    # Issue 15: the warning listed every name, a 66 kB line.
+    active_driver(ros, sim)
+    names = [f'stranger_{i:05d}_motor1' for i in range(3000)]
+
+    def warning():
+        # Sent until it arrives: motor_commands is best effort, and a 90 kB message may be
+        # lost on a loaded machine (the warning is throttled: one line whatever the count).
+        ros.command(names, [0.0] * 3000)
+        text = capfd.readouterr().err
+        lines[:] = [line for line in text.splitlines() if 'unknown joints' in line] or lines
+        return lines
+
+    lines = []
+    assert wait_for(warning, timeout=20.0, period=0.2)
+    assert '3000 unknown joints' in lines[0] and len(lines[0]) < 600, lines[0][:200]

@@ -304,3 +304,97 @@ def test_reaction_wrench_is_negated_and_known_equilibrium_used(ros_context, ros_
     np.testing.assert_allclose(estimate, K_TRUE, atol=0.02 * 300.0)
     # With the equilibrium known only the bias is fitted: it is recovered too.
     np.testing.assert_allclose(harness.node.last_estimate.bias, BIAS, atol=0.02)
+
+
+# -- implausible estimates (issue 15, 7) -------------------------------------------------------
+
+def publish_spring(harness, stiffness, n=200, seed=7, spread=(0.015, 0.015), spikes=()):
+    """Publish n pairs of a spring ``stiffness`` around EQUILIBRIUM; spikes: index -> force."""
+    rng = np.random.default_rng(seed)
+    start = harness.now()
+    for i in range(n):
+        dx = rng.uniform(-1.0, 1.0, size=2) * spread
+        force = np.asarray(stiffness) @ dx + BIAS + rng.normal(0.0, 0.02, size=2)
+        harness.publish(start + 0.002 * i, EQUILIBRIUM + dx, dict(spikes).get(i, force))
+        if i % 10 == 9:
+            time.sleep(0.01)
+
+
+@pytest.mark.parametrize('stiffness, words', [
+    (-K_TRUE, 'not positive definite'),                     # the force sign flipped: R^2 = 1
+    ([[100.0, 0.0], [0.0, -50.0]], 'not positive definite'),  # no spring at all
+])
+def test_an_estimate_that_is_no_spring_is_not_published(ros_context, ros_executor, capfd,
+                                                        stiffness, words):
+    harness = Harness(ros_context, ros_executor)
+    with spinning(ros_executor):
+        publish_spring(harness, stiffness)
+        assert wait_for(lambda: harness.node.n_paired == 200)
+        count = harness.node.refused_estimates
+        # Two more timer ticks on the full data, each refused: nothing was published.
+        assert wait_for(lambda: harness.node.refused_estimates >= count + 2)
+    assert harness.estimates == []
+    assert words in capfd.readouterr().err
+
+
+def test_an_ill_conditioned_estimate_is_not_published(ros_context, ros_executor, capfd):
+    # y barely excited (a 12:1 spread): condition number ~12 > the limit of 5 set here.
+    harness = Harness(ros_context, ros_executor, max_condition_number=5.0)
+    with spinning(ros_executor):
+        publish_spring(harness, K_TRUE, spread=(0.015, 0.00125))
+        assert wait_for(lambda: harness.node.n_paired == 200)
+        count = harness.node.refused_estimates
+        assert wait_for(lambda: harness.node.refused_estimates >= count + 2)
+    assert harness.estimates == []
+    assert 'ill-conditioned' in capfd.readouterr().err
+
+
+def test_one_force_spike_does_not_move_the_default_estimate(ros_context, ros_executor):
+    # One 1e6 N sample among 200 good ones gave ~1e6 N/m with plain least squares.
+    harness = Harness(ros_context, ros_executor)
+    with spinning(ros_executor):
+        publish_spring(harness, K_TRUE, spikes={100: [1e6, 0.0]})
+        assert wait_for(lambda: any(m.n_samples == 200 for m in harness.estimates))
+    final = [m for m in harness.estimates if m.n_samples == 200][-1]
+    estimate = np.array([[final.k11, final.k12], [final.k12, final.k22]])
+    np.testing.assert_allclose(estimate, K_TRUE, atol=0.02 * 300.0)
+    assert final.positive_definite
+    assert harness.node.get_parameter('loss').value == 'huber'
+
+
+# -- one wrongly stamped pair (issue 15, 8) ----------------------------------------------------
+
+def test_one_pair_stamped_ahead_does_not_discard_the_data_after_it(ros_context, ros_executor):
+    # A pair stamped 0.95 s ahead (inside stale_timeout) made every later good pair "out of
+    # order": nothing was published again.
+    harness = Harness(ros_context, ros_executor, stale_timeout=1.0)
+    rng = np.random.default_rng(11)
+    with spinning(ros_executor):
+        start = harness.now()
+        for i in range(150):
+            dx = rng.uniform(-0.015, 0.015, size=2)
+            stamp = start + 0.002 * i + (0.95 if i == 50 else 0.0)
+            harness.publish_in_turn(stamp, EQUILIBRIUM + dx, K_TRUE @ dx + BIAS)
+        assert wait_for(lambda: harness.estimates and harness.estimates[-1].n_samples == 149)
+    assert harness.node.n_paired == 149
+    # The odd pair is discarded as stamped in the future; nothing else is lost.
+    assert harness.node.dropped == {'nan': 0, 'future': 1, 'stale': 0, 'out_of_order': 0,
+                                    'unpaired': 0}
+    final = harness.estimates[-1]
+    estimate = np.array([[final.k11, final.k12], [final.k12, final.k22]])
+    np.testing.assert_allclose(estimate, K_TRUE, atol=0.02 * 300.0)
+
+
+def test_a_single_late_message_is_dropped_and_the_stream_goes_on(ros_context, ros_executor):
+    harness = Harness(ros_context, ros_executor)
+    with spinning(ros_executor):
+        t0 = harness.now()
+        send = harness.publish_in_turn
+        for i in range(5):
+            send(t0 + 0.01 * i, EQUILIBRIUM, [1.0, 2.0])
+        send(t0 + 0.015, position=EQUILIBRIUM)                  # one late pose
+        for i in range(5, 10):
+            send(t0 + 0.01 * i, EQUILIBRIUM, [1.0, 2.0])
+    assert harness.node.n_paired == 10
+    assert harness.node.dropped['out_of_order'] == 1
+    assert harness.node.dropped['future'] == 0

@@ -66,6 +66,23 @@ def test_robot_description_is_latched_and_names_the_driver_shafts(ros_context, r
     assert root.find('link').get('name') == 'base_link'
 
 
+GOOD_TARGET = {'target_x': 0.1125, 'target_y': 0.3198, 'target_kx': 150.0, 'target_ky': 500.0}
+
+
+def assert_nothing_was_published_before_the_next(client, received):
+    """
+    Apply a good target and wait for it: the references before it must be none.
+
+    One publisher, one topic: messages arrive in order, so this waits on a condition instead
+    of sleeping and hoping a stray message would have arrived by then.
+    """
+    response = call(client, apply=True, **GOOD_TARGET)
+    assert response.success and response.applied, response.message
+    assert wait_for(lambda: received['references'])
+    assert len(received['references']) == 1
+    np.testing.assert_allclose(received['references'][0].position, response.joint_positions)
+
+
 def call(client, **fields):
     request = ShapeStiffness.Request(**fields)
     future = client.call_async(request)
@@ -130,8 +147,7 @@ def test_without_apply_nothing_is_published(shaper):
                     target_ky=500.0)
     assert response.success, response.message
     assert not response.applied
-    time.sleep(0.3)
-    assert received['references'] == []
+    assert_nothing_was_published_before_the_next(client, received)
 
 
 @pytest.mark.parametrize('fields, words', [
@@ -139,6 +155,14 @@ def test_without_apply_nothing_is_published(shaper):
     ({'target_x': 0.1, 'target_y': 0.2, 'target_kx': -5.0, 'target_ky': 100.0}, 'stiffness'),
     ({'target_x': 0.1, 'target_y': 0.2, 'target_kx': 100.0, 'target_ky': 100.0,
       'initial_positions': [0.1, 0.2]}, 'initial_positions'),
+    # Issue 15: the request's n_starts has the parameter's bound (1000); 2**31 - 1 with an
+    # unreachable target held the node for ever.
+    ({'target_x': 0.15, 'target_y': 0.2, 'target_kx': 0.01, 'target_ky': 0.01,
+      'n_starts': 2147483647}, 'n_starts must be in 0..1000'),
+    ({'target_x': 0.15, 'target_y': 0.2, 'target_kx': 100.0, 'target_ky': 100.0,
+      'n_starts': -1}, 'n_starts must be in 0..1000'),
+    ({'target_x': 0.15, 'target_y': 0.2, 'target_kx': 100.0, 'target_ky': 100.0,
+      'initial_positions': [1e308, 0.5, 0.5, 0.5]}, 'within the joint limits'),
 ])
 def test_malformed_requests_are_refused_with_a_message(shaper, fields, words):
     client, received = shaper
@@ -147,8 +171,7 @@ def test_malformed_requests_are_refused_with_a_message(shaper, fields, words):
     assert response.status == 'refused'
     assert words in response.message
     assert not response.applied
-    time.sleep(0.2)
-    assert received['references'] == []
+    assert_nothing_was_published_before_the_next(client, received)
 
 
 def test_position_outside_workspace_is_reported_unreachable(shaper):
@@ -159,8 +182,7 @@ def test_position_outside_workspace_is_reported_unreachable(shaper):
     assert response.status == 'outside_workspace'
     assert 'workspace' in response.message
     assert response.n_starts == 0
-    time.sleep(0.2)
-    assert received['references'] == []
+    assert_nothing_was_published_before_the_next(client, received)
 
 
 def test_unreachable_stiffness_returns_best_solution(shaper):
@@ -178,3 +200,31 @@ def test_bad_parameters_refuse_to_start(ros_context):
     with pytest.raises(ValueError, match='joint_names'):
         StiffnessShaperNode(context=ros_context, parameter_overrides=[
             Parameter('joint_names', value=['a', 'b'])])
+    with pytest.raises(ValueError, match='initial_positions'):
+        StiffnessShaperNode(context=ros_context, parameter_overrides=[
+            Parameter('initial_positions', value=[1e308, 0.5, 0.5, 0.5])])
+
+
+def test_a_long_search_answers_with_the_best_found_within_the_time_budget(ros_context,
+                                                                          ros_executor):
+    node = StiffnessShaperNode(context=ros_context, parameter_overrides=[
+        Parameter('solve_time_budget', value=0.3)])
+    client_node = Node('shaper_budget_client', context=ros_context)
+    ros_executor.add_node(node)
+    ros_executor.add_node(client_node)
+    client = client_node.create_client(ShapeStiffness, '/stiffness_shaper/shape_stiffness')
+    with spinning(ros_executor):
+        assert client.wait_for_service(timeout_sec=10.0)
+        # 0.01 N/m is softer than any configuration allows: without a budget all 1000 starts
+        # run (tens of seconds).
+        response = call(client, target_x=0.15, target_y=0.2, target_kx=0.01, target_ky=0.01,
+                        n_starts=1000, apply=True)
+        assert response.status == 'time_budget', response.message
+        assert not response.success and not response.applied
+        assert 'time budget of 0.3 s ran out' in response.message
+        assert 1 <= response.n_starts < 1000
+        assert response.solve_time < 0.3 + 0.5   # the running SLSQP stops at its next step
+        np.testing.assert_allclose(ARM.fk(response.joint_positions), [0.15, 0.2], atol=1e-6)
+        # The node answers the next request as usual.
+        assert call(client, target_x=0.1125, target_y=0.3198, target_kx=150.0,
+                    target_ky=500.0).success

@@ -40,6 +40,7 @@ __all__ = [
     'StiffnessEstimate',
     'ellipse',
     'estimate_stiffness',
+    'is_positive_definite',
     'orientation_error',
     'orientation_error_percent',
     'relative_error',
@@ -582,6 +583,13 @@ class OnlineStiffnessEstimator:
         """Return the number of stored samples."""
         return len(self._positions)
 
+    @property
+    def last_stamp(self) -> float:
+        """Return the newest sample's stamp [s] (-inf without samples or stamps)."""
+        if not self._stamps or not math.isfinite(self._stamps[-1]):
+            return -math.inf
+        return self._stamps[-1]
+
     def reset(self) -> None:
         """Forget all samples."""
         self._positions.clear()
@@ -630,6 +638,21 @@ class OnlineStiffnessEstimator:
         self._positions.append((float(p[0]), float(p[1])))
         self._forces.append((float(fv[0]), float(fv[1])))
         self._stamps.append(stamp_value)
+
+    def discard_newer_than(self, stamp: float) -> int:
+        """
+        Remove the newest samples whose stamp is later than ``stamp`` [s]; return how many.
+
+        For a sample whose stamp turned out to be wrong (ahead of its stream): later samples
+        with correct, earlier stamps could not be added after it.
+        """
+        removed = 0
+        while self._stamps and self._stamps[-1] > stamp:
+            self._stamps.pop()
+            self._positions.pop()
+            self._forces.pop()
+            removed += 1
+        return removed
 
     def _drop_older_than(self, limit: float) -> None:
         while self._stamps and self._stamps[0] < limit:
@@ -681,6 +704,23 @@ def _symmetric_2x2(k: npt.ArrayLike, name: str) -> FloatArray:
     if abs(m[0, 1] - m[1, 0]) > 1e-9 * max(np.abs(m).max(), 1e-300):
         raise ValueError(f'{name} must be symmetric, got {m.tolist()}')
     return 0.5 * (m + m.T)
+
+
+def is_positive_definite(k: npt.ArrayLike) -> bool:
+    """
+    Return whether a symmetric 2x2 stiffness [N/m] has both eigenvalues > 0 (is a spring).
+
+    Parameters
+    ----------
+    k : array_like, shape (2, 2)
+        Symmetric stiffness matrix [N/m]; the upper triangle is used. NaN gives False.
+
+    """
+    m = np.asarray(k, dtype=float)
+    if m.shape != (2, 2) or not np.all(np.isfinite(m)):
+        return False
+    # Sylvester's criterion on the upper triangle.
+    return bool(m[0, 0] > 0.0 and m[0, 0] * m[1, 1] - m[0, 1] * m[0, 1] > 0.0)
 
 
 def ellipse(k: npt.ArrayLike) -> tuple[FloatArray, float]:

@@ -31,9 +31,11 @@ Services
 
 Models are files ``<model_path>/<joint>.lwpr`` (``model_path`` a directory) or ``model_path``
 itself for a single joint; each has its observer's tables beside it (``.observer.npz``). They are
-loaded at start if present; a corrupt file is logged as an error, moved aside to
-``<file>.corrupt`` and the joint starts from the static prior. Saves are atomic, every
-``save_period`` seconds when something was learned, and at shutdown.
+loaded at start if present, after size and shape checks that run before anything is allocated;
+a corrupt or oversized file (model or observer tables) is logged as an error, moved aside to
+``<file>.corrupt`` and the joint starts from the static prior (or a fresh observer). Saves are
+atomic, every ``save_period`` seconds when something was learned, and at shutdown; temporary
+files that a save killed mid-write left behind are removed at start.
 """
 
 from __future__ import annotations
@@ -51,9 +53,12 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 from vsa_interfaces.msg import JointReferences, VsaJointState
 
+from vsa_ros.core.atomic_file import remove_stale_temporaries
 from vsa_ros.core.joint_learner import (
-    GateConfig, JointLearner, load_observer_state, ObservedJoint, save_joint)
+    GateConfig, JointLearner, load_observer_state, ObservedJoint, observer_state_path,
+    save_joint)
 from vsa_ros.core.lwpr import LWPR
+from vsa_ros.core.names import check_identifier
 from vsa_ros.core.qbmove_model import QbmoveModel, SpringParameters
 from vsa_ros.core.stiffness_observer import StiffnessObserver, StiffnessObserverConfig
 from vsa_ros.core.timebase import RelativeTime
@@ -68,6 +73,7 @@ from vsa_ros.nodes.conversions import (
     stamp_to_nanoseconds,
 )
 from vsa_ros.nodes.runner import spin_node
+from vsa_ros.nodes.sim_time import refuse_sim_time_changes
 
 #: File name suffix of a joint's model inside a model directory.
 MODEL_SUFFIX = '.lwpr'
@@ -178,6 +184,8 @@ class LwprControllerNode(Node):
             self.create_timer(p['command_period'], self._publish_commands)
         if p['save_period'] > 0.0 and self._files:
             self.create_timer(p['save_period'], self._on_save_timer)
+        # A clock switched to /clock at runtime would stop both timers (re-send and saves).
+        refuse_sim_time_changes(self)
         self.get_logger().info(
             f'controlling {self.joint_names}; models '
             f'{self._files if self._files else "not saved (model_path empty)"}; '
@@ -248,7 +256,9 @@ class LwprControllerNode(Node):
         if not names:
             raise ValueError('joint_names is required (the boards this controller drives)')
         if len(set(names)) != len(names) or not all(names):
-            raise ValueError(f'joint_names must be unique and non-empty, got {list(names)}')
+            raise ValueError(f'joint_names must be unique and non-empty, got {list(names)[:20]}')
+        for name in names:  # they become file names: <model_path>/<name>.lwpr
+            check_identifier(name, 'joint_names entries')
         if values['torque_constant'] is None:
             raise ValueError('torque_constant is required (spring-side N*m/A of motor 1)')
         if values['observer_bin_memory'] < 1:
@@ -260,22 +270,30 @@ class LwprControllerNode(Node):
 
     # -- model files ------------------------------------------------------------------------
 
+    def _move_aside(self, path: str, what: str, error: Exception) -> None:
+        aside = path + '.corrupt'
+        self.get_logger().error(f'{what} at {path} is unusable ({error}); moved to {aside}, '
+                                'starting fresh')
+        try:
+            os.replace(path, aside)
+        except OSError as move_error:
+            self.get_logger().error(f'could not move {path} aside: {move_error}')
+
     def _load_model(self, name: str) -> LWPR | None:
         path = self._files.get(name)
-        if path is None or not os.path.exists(path):
+        if path is None:
+            return None
+        # Saves killed mid-write (power cut, SIGKILL) leave their temporary files behind.
+        for leftover in (remove_stale_temporaries(path)
+                         + remove_stale_temporaries(observer_state_path(path))):
+            self.get_logger().info(f'removed {leftover}, left by an interrupted save')
+        if not os.path.exists(path):
             return None
         try:
             model = LWPR.load(path)
             JointLearner(model=model)  # checks 2 inputs, 2 outputs
         except (ValueError, OSError) as error:
-            aside = path + '.corrupt'
-            self.get_logger().error(
-                f'model of {name} at {path} is unusable ({error}); moved to {aside}, starting '
-                f'from the static model')
-            try:
-                os.replace(path, aside)
-            except OSError as move_error:
-                self.get_logger().error(f'could not move {path} aside: {move_error}')
+            self._move_aside(path, f'model of {name}', error)
             return None
         self.get_logger().info(f'loaded model of {name} from {path} '
                                f'({int(np.sum(model.num_rfs))} receptive fields)')
@@ -287,9 +305,8 @@ class LwprControllerNode(Node):
             return
         try:
             load_observer_state(path, observer)
-        except ValueError as error:
-            self.get_logger().error(f'observer state of {name} is unusable ({error}); the '
-                                    f'observer starts from scratch')
+        except (ValueError, TypeError) as error:  # TypeError: a table of the wrong kind
+            self._move_aside(observer_state_path(path), f'observer state of {name}', error)
 
     def save_models(self) -> tuple[bool, str]:
         """Save every joint's model and observer state atomically; return (success, message)."""

@@ -32,6 +32,10 @@ Decisions
 - Commands: NaN/inf or malformed messages are refused whole; values beyond ``motor_limits`` are
   clamped (warned, throttled, counted in /diagnostics).  Motors are only powered at their
   measured positions, also when a board comes back after an unplug.
+- After the port was lost and reopened, a board gets no motor references until it answered
+  the parameter list and info requests with what configure read (ID, parameters, firmware):
+  whatever now sits at the port path may be another device.  A different board is an error in
+  /diagnostics and its motors stay off until cleanup and configure.
 """
 
 from __future__ import annotations
@@ -40,9 +44,11 @@ import math
 import threading
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from lifecycle_msgs.srv import ChangeState
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
@@ -61,6 +67,7 @@ from vsa_ros.io.driver_config import DEFAULT_MOTOR_LIMIT, DriverConfig, MAX_WATC
 from vsa_ros.io.qbmove_bus import BusWorker, CycleResult, QbmoveBus, TransportError
 from vsa_ros.nodes import conversions
 from vsa_ros.nodes.runner import spin_node
+from vsa_ros.nodes.sim_time import refuse_sim_time_changes
 
 __all__ = ['QbmoveDriverNode', 'main']
 
@@ -171,6 +178,44 @@ class QbmoveDriverNode(LifecycleNode):
         self._entities: list = []
         self._joint_pub = None
         self._diag_pub = None
+        # rclpy 7.1 answers ~/change_state by *id* for a transition the current state does not
+        # have with an uncaught RCLError that kills the process (ros2/rclpy#1209; by label it
+        # refuses cleanly).  The executor calls the service's callback attribute, so a check
+        # in front of rclpy's own handler refuses such a request and keeps the state.
+        self._lifecycle_change_state = self._service_change_state.callback
+        self._service_change_state.callback = self._on_change_state
+        refuse_sim_time_changes(self)
+        self._steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
+        # In every lifecycle state: /diagnostics (a driver that cannot configure says so) and
+        # the services, which answer 'not configured' / 'not active' until they can act.
+        services = MutuallyExclusiveCallbackGroup()
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_service(SetBool, '~/activate', self._on_activate_service,
+                            callback_group=services)
+        self.create_service(GetInfo, '~/get_info', self._on_get_info_service,
+                            callback_group=services)
+        # Steady time: hardware diagnostics must not stop with a simulated clock.
+        self.create_timer(float(self.get_parameter('diagnostics_period').value),
+                          self._publish_diagnostics, clock=self._steady_clock)
+
+    def _on_change_state(self, request: ChangeState.Request,
+                         response: ChangeState.Response) -> ChangeState.Response:
+        transition = request.transition
+        available = self._state_machine.available_transitions
+        if transition.label:
+            allowed = any(label == transition.label for _, label, *_ in available)
+            asked = f'label {transition.label[:40]!r}'
+        else:
+            allowed = any(tid == transition.id for tid, *_ in available)
+            asked = f'id {transition.id}'
+        if not allowed:
+            state = self._state_machine.current_state[1]
+            self.get_logger().warning(
+                f'change_state refused: transition {asked} is not available in state {state!r} '
+                f'(available: {sorted(label for _, label, *_ in available)})')
+            response.success = False
+            return response
+        return self._lifecycle_change_state(request, response)
 
     # ------------------------------------------------------------------- parameters
 
@@ -264,17 +309,10 @@ class QbmoveDriverNode(LifecycleNode):
         return _SUCCESS
 
     def _create_entities(self, config: DriverConfig) -> None:
-        services = MutuallyExclusiveCallbackGroup()
         self._joint_pub = self.create_lifecycle_publisher(JointState, 'joint_states', 10)
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._entities = [
             self.create_subscription(JointState, 'motor_commands', self._on_motor_commands,
                                      qos_profile_sensor_data),
-            self.create_service(SetBool, '~/activate', self._on_activate_service,
-                                callback_group=services),
-            self.create_service(GetInfo, '~/get_info', self._on_get_info_service,
-                                callback_group=services),
-            self.create_timer(config.diagnostics_period, self._publish_diagnostics),
         ]
 
     def _destroy_entities(self) -> None:
@@ -290,9 +328,6 @@ class QbmoveDriverNode(LifecycleNode):
             joint_pub, self._joint_pub = self._joint_pub, None
         if joint_pub is not None:
             self.destroy_lifecycle_publisher(joint_pub)
-        if self._diag_pub is not None:
-            self.destroy_publisher(self._diag_pub)
-            self._diag_pub = None
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         config, worker = self.config, self.worker
@@ -373,10 +408,16 @@ class QbmoveDriverNode(LifecycleNode):
                 # Port lost or every board silent: no fresh measurement, so nothing to publish
                 # (consumers see the gap in the stamps; /diagnostics says why).
                 return
+            if not self.context.ok():
+                return   # shutting down (SIGINT): the publisher's context is gone
             self._msg = conversions.joint_state_from_measurements(
                 self.config.joint_names, result.positions, result.currents,
                 stamp=self._stamp(result), msg=self._msg, naming=self.config.joint_naming)
-            self._joint_pub.publish(self._msg)
+            try:
+                self._joint_pub.publish(self._msg)
+            except Exception:  # noqa: B902 - the context went between the check and here
+                if self.context.ok():
+                    raise
 
     def _on_worker_event(self, level: str, text: str) -> None:
         # One call site per severity: rclpy loggers refuse a severity change at one site.
@@ -389,9 +430,13 @@ class QbmoveDriverNode(LifecycleNode):
             logger.error(text)
 
     def _stamp(self, result: CycleResult):
-        # The measurement happened ``age`` seconds ago on the bus clock (monotonic).
+        # The measurement happened ``age`` seconds ago on the bus clock (monotonic).  Under
+        # use_sim_time before the first /clock message ROS time is 0, earlier than the age: the
+        # stamp is then 0 rather than an exception every cycle (which stopped joint_states).
         age = max(0.0, self.bus.clock() - result.stamp) if self.bus is not None else 0.0
-        return (self.get_clock().now() - Duration(nanoseconds=int(age * 1e9))).to_msg()
+        now = self.get_clock().now()
+        age_ns = min(int(age * 1e9), now.nanoseconds)
+        return (now - Duration(nanoseconds=age_ns)).to_msg()
 
     # ------------------------------------------------------------------ executor side
 
@@ -412,8 +457,10 @@ class QbmoveDriverNode(LifecycleNode):
             logger.warning(f'motor command refused: {error}', throttle_duration_sec=1.0)
             return
         if unknown:
-            logger.warning(f'motor command names unknown joints {unknown}; known: '
-                           f'{sorted(self._command_index)}', throttle_duration_sec=5.0)
+            logger.warning(f'motor command names {len(unknown)} unknown joints '
+                           f'{conversions.names_text(unknown)}; known: '
+                           f'{conversions.names_text(sorted(self._command_index), limit=20)}',
+                           throttle_duration_sec=5.0)
         low, high = config.motor_limits
         given = np.isfinite(refs)
         clamped = np.clip(refs, low, high)
@@ -471,9 +518,6 @@ class QbmoveDriverNode(LifecycleNode):
         return response
 
     def _publish_diagnostics(self) -> None:
-        bus, worker, config = self.bus, self.worker, self.config
-        if bus is None or worker is None or config is None or self._diag_pub is None:
-            return
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.status = self.diagnostics()
@@ -482,9 +526,16 @@ class QbmoveDriverNode(LifecycleNode):
     def diagnostics(self) -> list[DiagnosticStatus]:
         """Return the diagnostic statuses: the bus, then one per board."""
         bus, worker, config = self.bus, self.worker, self.config
-        if bus is None or worker is None or config is None:
-            return []
         name = self.get_name()
+        if bus is None or worker is None or config is None:
+            state = self._state_machine.current_state[1]
+            try:
+                port = str(self.get_parameter('port').value)
+            except ParameterUninitializedException:
+                port = ''
+            return [DiagnosticStatus(
+                name=f'{name}: bus', level=DiagnosticStatus.WARN, hardware_id=port,
+                message=f'not configured (lifecycle state {state}): no port open, motors off')]
         rate = worker.achieved_rate()
         port_open = bus.is_open
         bus_status = DiagnosticStatus(name=f'{name}: bus', hardware_id=config.port)
@@ -518,6 +569,12 @@ class QbmoveDriverNode(LifecycleNode):
             if not port_open or not board.responding:
                 status.level = DiagnosticStatus.ERROR
                 status.message = 'not answering' if port_open else 'port lost'
+            elif board.identity_error is not None:
+                status.level = DiagnosticStatus.ERROR
+                status.message = board.identity_error
+            elif not board.verified:
+                status.level = DiagnosticStatus.WARN
+                status.message = 'answers; identity not verified yet (no motor references)'
             elif counters.consecutive_failures:
                 status.level = DiagnosticStatus.WARN
                 status.message = f'{counters.consecutive_failures} failed requests in a row'
@@ -527,6 +584,7 @@ class QbmoveDriverNode(LifecycleNode):
             age = (bus.clock() - board.last_reply) if board.last_reply is not None else -1.0
             status.values = _key_values({
                 'connected': bool(port_open and board.responding),
+                'identity_verified': board.verified,
                 'motors_wanted_on': bool(wanted[k]), 'motors_on': board.motors_on,
                 'firmware': board.firmware_version, 'resolutions': list(board.resolutions),
                 'last_reply_age_s': round(age, 4), **counters.as_dict()})
@@ -560,7 +618,7 @@ class QbmoveDriverNode(LifecycleNode):
             else:
                 self.get_logger().info(f'autostart: active after {attempts[0]} attempt(s)')
 
-        timer = self.create_timer(period, attempt)
+        timer = self.create_timer(period, attempt, clock=self._steady_clock)
         attempt()
 
 

@@ -10,8 +10,13 @@ Subscribes (``wrench`` and ``pose`` best effort, so sensor-data and reliable pub
     ellipse.
 Publishes
     ``estimated_stiffness`` (vsa_interfaces/CartesianStiffness, source "estimated") with standard
-    errors, residual RMS, R^2, condition number, sample count and the orientation error to the
-    commanded matrix [deg] (NaN until one is received);
+    errors, residual RMS, R^2, condition number, sample count, positive definiteness and the
+    orientation error to the commanded matrix [deg] (NaN until one is received).  An estimate
+    that is not positive definite (not a spring: a flipped force sign, data of no spring) or
+    whose condition number exceeds ``max_condition_number`` (one direction barely excited) is
+    not published as the stiffness; a throttled warning says why.  The default loss is Huber
+    (IRLS): one force spike among good samples would otherwise dominate a plain least-squares
+    fit;
     ``estimated_stiffness_marker`` (visualization_msgs/Marker): flat CYLINDER markers, namespace
     "estimated" (id 0) and "commanded" (id 1), diameters 2 * principal stiffness *
     ``marker_scale`` [m per N/m], centred on the mean end-effector position.
@@ -29,7 +34,12 @@ Messages are dropped, counted in ``dropped`` and reported in a throttled warning
   (``stale``: old relative to the stream itself, e.g. a late burst from a reconnected publisher,
   or one topic lagging the other so far that it can never pair);
 - their stamp is older than the previous message's on the same topic or than the last paired
-  sample, by less than that (``out_of_order``);
+  sample, by less than that (``out_of_order``).  Such messages are held back first: when
+  ``_REANCHOR`` of them in a row are in order among themselves, the stamp they are behind was
+  the odd one (a single pair stamped ahead of its stream), so the samples stamped after the
+  first held message are discarded (counted as ``future``) and the held messages are used;
+  a message in order with the stream instead ends the hold and the held ones count as
+  ``out_of_order``;
 - no partner arrives in time (``unpaired``).
 
 Staleness is relative to the stream, not to the node clock, on purpose: a subscriber that lags its
@@ -80,6 +90,9 @@ LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 MARKER_QOS = QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 _BUFFER = 200  # unpaired messages kept per topic while waiting for a partner
+# Messages in a row, in order among themselves but older than the stream, that show the stream's
+# newest stamp was the wrong one (one pair stamped ahead).
+_REANCHOR = 3
 _ESTIMATED_COLOR = (0.1, 0.4, 1.0, 0.6)
 _COMMANDED_COLOR = (1.0, 0.5, 0.0, 0.4)
 
@@ -125,6 +138,8 @@ class StiffnessEstimatorNode(Node):
         self.n_paired = 0
         self.received = {'wrench': 0, 'pose': 0}
         self.last_estimate = None
+        #: Estimates not published (not positive definite or ill-conditioned).
+        self.refused_estimates = 0
         self._reset_streams()
 
         # Deep queues: a burst (a bag replay, a stalled executor) must not silently lose samples.
@@ -166,8 +181,11 @@ class StiffnessEstimatorNode(Node):
              {'floating_point_range': _float_range(0.0, 3600.0)}),
             ('min_samples', 50, 'samples needed before an estimate is published',
              {'integer_range': [IntegerRange(from_value=3, to_value=100000, step=1)]}),
-            ('loss', 'linear', "least-squares loss: 'linear' (eq. 18), 'huber', 'soft_l1', "
-             "'cauchy'", {}),
+            ('loss', 'huber', "least-squares loss: 'linear' (eq. 18), or robust 'huber', "
+             "'soft_l1', 'cauchy' (outlying force samples weigh less)", {}),
+            ('max_condition_number', 100.0,
+             'estimates with a larger condition number (one direction barely excited) are not '
+             'published', {'floating_point_range': _float_range(1.0, 1e12)}),
             ('fit_bias', True, 'fit a constant force offset (F/T bias and unknown equilibrium)',
              {}),
             ('equilibrium', Parameter.Type.DOUBLE_ARRAY,
@@ -216,6 +234,8 @@ class StiffnessEstimatorNode(Node):
         self._poses: deque[tuple[float, np.ndarray]] = deque()
         self._last_stamp = {'wrench': -math.inf, 'pose': -math.inf}
         self._last_paired = -math.inf
+        # Messages older than the stream's newest stamp, held back (see the module docstring).
+        self._held: dict[str, list[tuple[float, np.ndarray]]] = {'wrench': [], 'pose': []}
 
     def _drop(self, reason: str, topic: str, detail: str) -> None:
         self.dropped[reason] += 1
@@ -241,11 +261,44 @@ class StiffnessEstimatorNode(Node):
                        f'than the newest received ({newest:.3f} s)')
             return False
         if stamp < self._last_stamp[topic] or stamp < self._last_paired:
-            self._drop('out_of_order', topic,
-                       f'stamp {stamp:.6f} s older than {self._last_stamp[topic]:.6f} s')
+            held = self._held[topic]
+            if held and stamp < held[-1][0]:
+                self._drop('out_of_order', topic,
+                           f'stamp {stamp:.6f} s older than {self._last_stamp[topic]:.6f} s')
+                return False
+            held.append((stamp, value))
+            if len(held) >= _REANCHOR:
+                self._reanchor(topic)
             return False
+        for _ in self._held[topic]:   # the stream went on past them: they were late
+            self._drop('out_of_order', topic, 'older than the stream')
+        self._held[topic].clear()
         self._last_stamp[topic] = stamp
         return True
+
+    def _reanchor(self, topic: str) -> None:
+        # _REANCHOR messages in a row agree that the stream's newest stamp was wrong: discard
+        # what was stamped after the first of them and use them, and the other topic's held
+        # messages, in stamp order.
+        cut = self._held[topic][0][0]
+        removed = self._estimator.discard_newer_than(cut)
+        self.n_paired -= removed
+        for _ in range(removed):
+            self._drop('future', topic, f'stamped after {cut:.6f} s, the stream it is ahead '
+                       'of went on earlier')
+        for partners in (self._wrenches, self._poses):
+            while partners and partners[-1][0] > cut:
+                partners.pop()
+        held = sorted(((stamp, name, value) for name in self._held
+                       for stamp, value in self._held[name]), key=lambda item: item[0])
+        self._held = {'wrench': [], 'pose': []}
+        self._last_stamp = {'wrench': -math.inf, 'pose': -math.inf}
+        self._last_paired = self._estimator.last_stamp
+        for stamp, name, value in held:
+            if self._admit(name, stamp, value):
+                own, other = ((self._wrenches, self._poses) if name == 'wrench'
+                              else (self._poses, self._wrenches))
+                self._pair(name, stamp, value, own, other)
 
     def _on_wrench(self, msg: WrenchStamped) -> None:
         self.received['wrench'] += 1
@@ -318,6 +371,12 @@ class StiffnessEstimatorNode(Node):
             except ValueError as exc:
                 self.get_logger().warning(f'no estimate: {exc}', throttle_duration_sec=5.0)
                 estimate = None
+            problem = None if estimate is None else self._implausible(estimate)
+            if problem is not None:
+                self.refused_estimates += 1
+                self.get_logger().warning(f'estimate not published: {problem}',
+                                          throttle_duration_sec=5.0)
+                estimate = None
             if estimate is not None:
                 self.last_estimate = estimate
                 error = math.nan
@@ -327,7 +386,8 @@ class StiffnessEstimatorNode(Node):
                     stamp, frame, estimate.matrix, 'estimated',
                     std_errors=estimate.std_errors, residual_rms=estimate.residual_rms,
                     r_squared=estimate.r_squared, condition_number=estimate.condition_number,
-                    n_samples=estimate.n_samples, orientation_error_deg=error))
+                    n_samples=estimate.n_samples, orientation_error_deg=error,
+                    positive_definite=estimate.positive_definite))
                 self._publish_marker(stamp, 'estimated', 0, estimate.reference_position,
                                      estimate.matrix, _ESTIMATED_COLOR)
         if self._commanded is not None:
@@ -335,6 +395,21 @@ class StiffnessEstimatorNode(Node):
                       else np.zeros(2))
             self._publish_marker(stamp, 'commanded', 1, centre, self._commanded,
                                  _COMMANDED_COLOR)
+
+    def _implausible(self, estimate: Any) -> str | None:
+        # Why an estimate must not be published as the stiffness (None: it may).
+        k = estimate.matrix
+        if not estimate.positive_definite:
+            return (f'not positive definite (k11 {k[0, 0]:.4g}, k12 {k[0, 1]:.4g}, k22 '
+                    f'{k[1, 1]:.4g} N/m, R^2 {estimate.r_squared:.3f}): no spring gives this; '
+                    'check the wrench sign (reaction_wrench) and that the samples come from one '
+                    'equilibrium')
+        limit = self._params['max_condition_number']
+        if not estimate.condition_number <= limit:
+            return (f'ill-conditioned: condition number {estimate.condition_number:.3g} > '
+                    f'max_condition_number {limit:g}; perturb the end effector in both '
+                    'directions')
+        return None
 
     def _publish_marker(self, stamp: Any, namespace: str, marker_id: int, centre: np.ndarray,
                         matrix: np.ndarray, color: tuple[float, float, float, float]) -> None:

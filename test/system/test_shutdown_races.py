@@ -1,0 +1,83 @@
+"""
+A shutdown at any moment ends a node cleanly: exit 0, no traceback (issue 15, 10).
+
+The same race made test/system/test_node_startup.py flaky.
+
+rclpy's SIGINT handler shuts the context down from another thread; these tests make the context
+shut down at the two moments that raced with it, deterministically, in a node process run by
+``vsa_ros.nodes.runner.spin_node``.
+"""
+
+import subprocess
+import sys
+
+import pytest
+from ros_process_client import node_process, process_client
+from vsa_test_support import wait_for
+
+# A node whose on_start (autostart's place) or timer callback shuts the context down, as a
+# SIGINT arriving at that moment does, and then carries on as the real code does.
+SCRIPT = """
+import sys
+import rclpy
+from rclpy.node import Node
+from std_msgs.msg import String
+from vsa_ros.nodes.runner import spin_node
+
+moment = sys.argv[1]
+
+
+class Probe(Node):
+    def __init__(self):
+        super().__init__('shutdown_probe')
+        self.pub = self.create_publisher(String, 'probe', 10)
+        if moment == 'callback':
+            self.create_timer(0.01, self.tick)
+
+    def tick(self):
+        rclpy.shutdown()                    # SIGINT's handler, between two statements
+        self.pub.publish(String(data='x'))  # "publisher's context is invalid"
+
+
+def on_start(node):
+    if moment == 'before_spin':
+        node.get_logger().info('autostart: configure failed; retrying every 0.2 s')
+        rclpy.shutdown()                    # SIGINT right after that line, before spin
+
+
+spin_node(Probe, on_start=on_start)
+print('exited cleanly')
+"""
+
+
+@pytest.mark.parametrize('moment', ['before_spin', 'callback'])
+def test_a_shutdown_racing_with_the_node_exits_0_without_a_traceback(ros_env, moment):
+    done = subprocess.run([sys.executable, '-c', SCRIPT, moment], env=ros_env,
+                          capture_output=True, text=True, timeout=60)
+    output = done.stdout + done.stderr
+    assert done.returncode == 0, output
+    assert 'Traceback' not in output and 'exited cleanly' in output, output
+
+
+@pytest.mark.parametrize('name, arguments, service', [
+    ('qbmove_driver', ['-p', 'port:=/nonexistent/ttyUSB9', '-p', 'autostart:=true'],
+     '/qbmove_driver/get_info'),
+    ('lwpr_controller', ['-p', "joint_names:=['qbmove1']", '-p', 'torque_constant:=0.6667',
+                         '-p', 'command_period:=0.001'], '/lwpr_controller/save_model'),
+    ('stiffness_shaper', [], '/stiffness_shaper/shape_stiffness'),
+    ('stiffness_estimator', ['-p', 'publish_rate:=1000.0'], '/stiffness_estimator/reset'),
+    ('vsa_sim', ['-p', 'publish_rate:=1000.0'], '/vsa_sim/perturb'),
+])
+def test_every_node_exits_0_on_sigint_while_running(executable, ros_env, tmp_path, name,
+                                                    arguments, service):
+    if name == 'vsa_sim':
+        arguments = arguments + ['-p', f'link_dir:={tmp_path}']
+    with node_process([executable(name), '--ros-args', *arguments], ros_env) as node, \
+            process_client(ros_env['ROS_DOMAIN_ID']) as client:
+        # Running: its service is in the graph (it spins), and it keeps publishing meanwhile.
+        assert wait_for(lambda: not node.alive() or service in dict(
+            client.node.get_service_names_and_types()), timeout=30.0), node.output
+        assert node.alive(), node.output
+        returncode = node.interrupt()
+    assert returncode == 0, node.output
+    assert 'Traceback' not in node.output, node.output
