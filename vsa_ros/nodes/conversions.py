@@ -22,9 +22,9 @@ from visualization_msgs.msg import Marker
 from vsa_interfaces.msg import CartesianStiffness, JointReferences, VsaJointState
 
 from vsa_ros.core import joint_naming
+from vsa_ros.core.estimation import is_positive_definite
 from vsa_ros.core.joint_naming import board_joints, DEFAULT_SCHEME, find_board
 from vsa_ros.core.timebase import stamp_nanoseconds
-from vsa_ros.core.estimation import is_positive_definite
 
 FloatArray = npt.NDArray[np.float64]
 
