@@ -185,9 +185,10 @@ def test_relearn_reads_joint_states_named_as_qbrobotics_driver_names_them(
         tmp_path, training_rows, capsys):
     names = ['qbmove2_motor_1_joint', 'qbmove2_motor_2_joint', 'qbmove2_shaft_joint']
     bag = write_foreign_bag(tmp_path / 'qb', training_rows, topic='/joint_states', names=names)
-    model = tmp_path / 'model.lwpr'
+    # The model file names the board, so no --joint is needed (issue 16: "the bag has boards
+    # []"); a model of another board would be refused (issue 15).
+    model = tmp_path / 'qbmove2.lwpr'
     JointLearner().model.save(model)
-    # The only board is found without --joint (issue 16: "the bag has boards []").
     code = relearn.main([str(bag), '--model', str(model), '-q'])
     captured = capsys.readouterr()
     assert code == relearn.EXIT_OK, captured.err

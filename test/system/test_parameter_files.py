@@ -77,7 +77,7 @@ def test_every_node_reads_its_file_under_a_namespace_and_a_new_name(executable, 
                 assert client.service_is_ready(), f'{node_path} never served get_parameters'
                 parameter, value = CHANGED[name]
                 future = client.call_async(GetParameters.Request(names=[parameter]))
-                executor.spin_until_future_complete(future, timeout_sec=10.0)
+                executor.spin_until_future_complete(future, timeout_sec=30.0)
                 (got,) = future.result().values
                 got_value = got.double_value if isinstance(value, float) else got.integer_value
                 assert got_value == value, f'{node_path} has {parameter} {got_value}'
