@@ -1,11 +1,14 @@
 """Physics of the simulated qbmove against analytic spring formulas (method.md eq. 4-5)."""
 
 import math
+import time
 
 import numpy as np
 import pytest
-from scipy import optimize
+from scipy import integrate, optimize
 
+from vsa_ros.core import qbmove_protocol as qp
+from vsa_ros.sim.qbmove_board import BoardConfig, QbmoveBoard
 from vsa_ros.sim.qbmove_physics import (
     encoder_ticks, QbmovePhysics, QbmovePhysicsParams, SpringParams)
 
@@ -144,6 +147,79 @@ def test_stiff_preset_stays_stable():
     settle(physics, 1.0)
     assert abs(physics.shaft_position) < 1e-3
     assert math.isfinite(physics.shaft_velocity)
+
+
+def reference_shaft(x0, v0, q, torques, dt, damping, inertia=1.0e-3):
+    """Integrate J x'' = tau_ext - sum k sinh(a (x - q_i)) - b x' finely, torque held per dt."""
+    def rhs(_t, state, tau_ext):
+        x, v = state
+        elastic = K * math.sinh(A * (x - q[0])) + K * math.sinh(A * (x - q[1]))
+        return [v, (tau_ext - elastic - damping * v) / inertia]
+
+    # Steps of a fraction of the oscillation period (the default first step overflows sinh).
+    omega = math.sqrt(2 * A * K * math.cosh(A * max(abs(q[0] - x0), abs(q[1] - x0))) / inertia)
+    state, out = [x0, v0], []
+    for tau_ext in torques:
+        sol = integrate.solve_ivp(rhs, (0.0, dt), state, method='DOP853', rtol=1e-11,
+                                  atol=1e-14, args=(tau_ext,), first_step=0.01 / omega,
+                                  max_step=1.0 / omega)
+        state = list(sol.y[:, -1])
+        out.append(state[0])
+    return np.array(out)
+
+
+@pytest.mark.parametrize('preset', [1.75, 2.2, 2.876])
+def test_stiff_shaft_matches_a_fine_reference_integration(preset):
+    # Motors held at +-preset rad (S = 2.7e4 .. 5.4e7 N·m/rad: explicit sub-steps of 39 us
+    # down to 0.9 us, all beyond stiff_substep), a torque varying every 1 ms step that deflects
+    # the shaft by up to 2 mrad (above the encoder quantum), the shaft released off its
+    # equilibrium: every step's shaft angle agrees with a tight DOP853 solution, to 5 % of the
+    # deflection (0.07 encoder quanta; what remains at 2.876 rad is the phase of the 37 kHz
+    # free oscillation, whose amplitude-dependent frequency the linearisation leaves out).
+    params = QbmovePhysicsParams(shaft_coulomb=0.0)
+    physics = QbmovePhysics(params, motor_positions=(preset, -preset), shaft_position=0.0)
+    stiffness = physics.stiffness
+    assert 0.2 * math.sqrt(params.shaft_inertia / stiffness) < params.stiff_substep
+    amplitude = 2.0e-3
+    physics.set_shaft_state(0.5 * amplitude)
+    dt, steps = 1.0e-3, 20
+    torques = [amplitude * stiffness * math.sin(2 * math.pi * 50.0 * i * dt)
+               for i in range(steps)]
+    got = []
+    for tau in torques:
+        physics.external_torque = tau
+        physics.step(dt)
+        got.append(physics.shaft_position)
+    expected = reference_shaft(0.5 * amplitude, 0.0, (preset, -preset), torques, dt, 0.05)
+    error = np.max(np.abs(np.array(got) - expected))
+    print(f'preset {preset} rad: S {stiffness:.3g} N·m/rad, max |x - x_ref| {error:.3g} rad '
+          f'of a {amplitude:.3g} rad deflection')
+    assert error <= 0.05 * amplitude
+
+
+def test_max_co_contraction_with_a_varying_load_costs_bounded_cpu():
+    # qbadmin -s 20000,-20000 (clamped to +-15000 wire ticks = +-2.876 rad): the springs
+    # reach S ~ 5e7 N·m/rad, where the explicit sub-step is below 1 us.  One simulated second
+    # of the board (motors travelling out, then held, the load changing every cycle) must
+    # cost a bounded CPU time; the loop gives up at twice the bound so a regression fails fast.
+    board = QbmoveBoard(BoardConfig(device_id=1, watchdog_period=0))
+    board.receive(qp.encode_activate(1, True))
+    board.receive(qp.encode_set_inputs(1, 15000, -15000))
+    bound = 0.1
+    start = time.process_time()
+    cycles = 0
+    while cycles < 1000 and time.process_time() - start < 2 * bound:
+        board.physics.external_torque = 5.0 * math.sin(2 * math.pi * 3.0 * cycles * 1e-3)
+        board.cycle()
+        cycles += 1
+    cpu = (time.process_time() - start) / (cycles * 1e-3)
+    q1, q2, x = board.physics.angles()
+    print(f'{cycles} cycles, CPU {cpu:.3f} s per simulated second, q {q1:.3f} {q2:.3f} rad, '
+          f'S {board.physics.stiffness:.3g} N·m/rad')
+    assert cycles == 1000 and cpu <= bound
+    # (internal frame: FW-ADV stores the references negated)
+    assert abs(q1) == pytest.approx(2.876, abs=0.01) and q2 == pytest.approx(-q1, abs=0.01)
+    assert math.isfinite(x) and abs(x) < 0.01
 
 
 def test_encoder_quantisation():

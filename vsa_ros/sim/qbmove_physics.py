@@ -17,7 +17,11 @@ Model (qbmove-protocol.md §7, method.md eq. 4-5)
   symmetric springs at ``x = (q1 + q2) / 2`` (eq. 4).
 - Shaft: ``J x'' = -(tau_1 + tau_2) - b x' - f_c sign(x') + tau_ext`` with stiction: the shaft
   sticks while it is (nearly) at rest and the other torques are within ``f_c``.  Integrated
-  semi-implicitly with sub-steps sized to the current stiffness, so stiff presets stay stable.
+  semi-implicitly with sub-steps sized to the current stiffness (``omega h <= 0.2``) while that
+  needs sub-steps of at least ``stiff_substep``; stiffer than that (high co-contraction, where
+  cosh makes S grow by orders of magnitude and the explicit cost with it), each sub-step solves
+  the shaft exactly for the springs linearised about their equilibrium (an exponential
+  integrator: stable at any stiffness, cost bounded by ``max_substep``).
 - Motors: position servos with a first-order approach to their reference and a speed limit;
   when disabled they hold still (the gearbox is not back-drivable [I]).
 - Motor currents: ``i_m = c_t (-tau_i) + i_f sign(q_i') + noise``, low-pass filtered as the
@@ -109,6 +113,11 @@ class QbmovePhysicsParams:
         Time constant [s] of the current low-pass filter.
     max_substep : float
         Longest integration sub-step [s].
+    stiff_substep : float
+        Shortest explicit sub-step [s]: where the stiffness would need shorter ones, the shaft
+        is integrated exactly about its linearised equilibrium instead (see the module
+        docstring).  The default keeps every preset of §7 (S <= 10 N·m/rad: one sub-step per
+        ms) on the explicit scheme and takes over above S ~ 16 000 N·m/rad.
 
     """
 
@@ -124,13 +133,15 @@ class QbmovePhysicsParams:
     current_noise: float = 0.005
     current_filter_time: float = 0.005
     max_substep: float = 1.0e-3
+    stiff_substep: float = 5.0e-5
 
     def __post_init__(self) -> None:
         if len(self.springs) != 2:
             raise ValueError(f'springs must hold 2 SpringParams, got {len(self.springs)}')
         self.springs = (dataclasses.replace(self.springs[0]),
                         dataclasses.replace(self.springs[1]))
-        for name in ('shaft_inertia', 'motor_time_constant', 'motor_max_speed', 'max_substep'):
+        for name in ('shaft_inertia', 'motor_time_constant', 'motor_max_speed', 'max_substep',
+                     'stiff_substep'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f'{name} must be positive and finite, got {value}')
@@ -402,14 +413,19 @@ class QbmovePhysics:
             x, q1, q2 = self._x, self._q[0], self._q[1]
             stiff = (s1.a * s1.k * math.cosh(s1.a * (x - q1))
                      + s2.a * s2.k * math.cosh(s2.a * (x - q2)))
-            h = min(remaining, p.max_substep, 0.2 * math.sqrt(p.shaft_inertia / stiff))
-            h = max(h, min(remaining, 1e-6))
-            self._substep(h, s1, s2)
+            h_explicit = 0.2 * math.sqrt(p.shaft_inertia / stiff)
+            if h_explicit >= min(remaining, p.stiff_substep):
+                h = min(remaining, p.max_substep, h_explicit)
+                self._substep(h, s1, s2)
+            else:
+                h = min(remaining, p.max_substep)
+                self._substep(h, s1, s2, stiff=True)
             remaining -= h
         self.time += dt
         self._update_currents(dt)
 
-    def _substep(self, h: float, s1: SpringParams, s2: SpringParams) -> None:
+    def _substep(self, h: float, s1: SpringParams, s2: SpringParams,
+                 stiff: bool = False) -> None:
         p = self.params
         q1, q2 = float(self._q[0]), float(self._q[1])
         # Motors: first-order servo with a speed limit, never overshooting the reference.
@@ -427,6 +443,9 @@ class QbmovePhysics:
             self._q = new
         else:
             self._qd = [0.0, 0.0]
+        if stiff:
+            self._stiff_shaft(h, q1, q2, s1, s2)
+            return
         # Shaft: semi-implicit Euler with viscous damping, Coulomb friction and stiction.
         x = self._x
         drive = (self.external_torque - s1.k * math.sinh(s1.a * (x - q1))
@@ -446,6 +465,56 @@ class QbmovePhysics:
                 v_new = 0.0
         self._xd = v_new
         self._x = x + v_new * h
+
+    def _stiff_shaft(self, h: float, q1: float, q2: float, s1: SpringParams,
+                     s2: SpringParams) -> None:
+        # Exponential integration of the stiff shaft mode: find the equilibrium x_e of all the
+        # torques at the new motor angles (Coulomb friction as the constant torque of the
+        # present direction of motion), linearise the springs there (stiffness S), and advance
+        # J y'' + b y' + S y = 0, y = x - x_e, exactly over h.  The linear solution never gains
+        # energy whatever S h^2 / J is, so the cost no longer grows with cosh.
+        p = self.params
+        x, v = self._x, self._xd
+        tau_ext = self.external_torque
+        drive = (tau_ext - s1.k * math.sinh(s1.a * (x - q1)) - s2.k * math.sinh(s2.a * (x - q2)))
+        if v == 0.0:
+            if abs(drive) <= p.shaft_coulomb:
+                return       # stuck: static friction holds the shaft
+            friction = math.copysign(p.shaft_coulomb, drive)
+        else:
+            friction = math.copysign(p.shaft_coulomb, v)
+        # Newton on the strictly decreasing net torque, steps capped at 1/a so sinh cannot
+        # overflow from the flat side; from the steep side it converges monotonically.
+        cap = 1.0 / max(s1.a, s2.a)
+        x_e = x
+        for _ in range(100):
+            net = (tau_ext - friction - s1.k * math.sinh(s1.a * (x_e - q1))
+                   - s2.k * math.sinh(s2.a * (x_e - q2)))
+            slope = (s1.a * s1.k * math.cosh(s1.a * (x_e - q1))
+                     + s2.a * s2.k * math.cosh(s2.a * (x_e - q2)))
+            dx = max(-cap, min(cap, net / slope))
+            x_e += dx
+            if abs(dx) <= 1e-15 + 1e-13 * abs(x_e):
+                break
+        stiff = (s1.a * s1.k * math.cosh(s1.a * (x_e - q1))
+                 + s2.a * s2.k * math.cosh(s2.a * (x_e - q2)))
+        j = p.shaft_inertia
+        alpha = 0.5 * p.shaft_damping / j
+        w0_sq = stiff / j
+        wd_sq = w0_sq - alpha * alpha
+        # c = cos(wd h), sn = sin(wd h) / wd, continued to the over- and critically damped cases.
+        if wd_sq > 0.0:
+            wd = math.sqrt(wd_sq)
+            c, sn = math.cos(wd * h), math.sin(wd * h) / wd
+        elif wd_sq < 0.0:
+            wd = math.sqrt(-wd_sq)
+            c, sn = math.cosh(wd * h), math.sinh(wd * h) / wd
+        else:
+            c, sn = 1.0, h
+        decay = math.exp(-alpha * h)
+        y = x - x_e
+        self._x = x_e + decay * (y * c + (v + alpha * y) * sn)
+        self._xd = decay * (v * c - (w0_sq * y + alpha * v) * sn)
 
     def _update_currents(self, dt: float) -> None:
         p = self.params
