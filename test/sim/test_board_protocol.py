@@ -8,6 +8,7 @@ import pytest
 
 from vsa_ros.core import qbmove_protocol as qp
 from vsa_ros.sim.qbmove_board import BoardConfig, QbmoveBoard, WATCHDOG_TICK_SECONDS
+from vsa_ros.sim.qbmove_physics import QbmovePhysicsParams
 
 
 def h(text: str) -> bytes:
@@ -186,6 +187,42 @@ def test_currents_sign_follows_the_wire_frame(board):
     expected = 1.5 * 0.0223 * math.sinh(6.8465 * preset) * 1000
     assert c1 == pytest.approx(expected, rel=0.15)
     assert -c2 == pytest.approx(expected, rel=0.15)
+
+
+def firmware_current(milliamps: float) -> int:
+    # FW-ADV analog_read_end: 12-bit ADC counts, zero at 1638, (ADC - 1638) * 25771 >> 13 mA.
+    adc = min(4095, 1638 + round(abs(milliamps) * 8192 / 25771))
+    return int(math.copysign(((adc - 1638) * 25771) // 8192, milliamps))
+
+
+def test_currents_pass_the_firmware_adc_and_saturate_at_7729_ma():
+    # qbadmin -s 6000,-6000: the springs hold ~44 A of motor current, which wrapped at 16 bits
+    # (-21464 / 21451 mA); the firmware's 12-bit ADC saturates at (4095 - 1638) * 25771 >> 13.
+    assert firmware_current(1e6) == 7729
+    board = QbmoveBoard(BoardConfig(device_id=1, watchdog_period=0))
+    board.receive(qp.encode_activate(1, True))
+    board.receive(qp.encode_set_inputs(1, 6000, -6000))
+    board.step(1.5)
+    true = board.physics.motor_currents
+    assert abs(true[0]) > 30 and abs(true[1]) > 30          # the physics' own amperes
+    assert qp.decode_currents(ask(board, qp.encode_get_currents(1))) == (7729, -7729)
+    assert qp.decode_curr_and_meas(ask(board, qp.encode_get_curr_and_meas(1)))[:2] == \
+        (7729, -7729)
+    assert 'Current 1 (mA): 7729' in board.info_text()
+
+
+def test_currents_are_quantised_as_the_adc_counts():
+    params = QbmovePhysicsParams(current_noise=0.0, friction_current=0.0)
+    board = QbmoveBoard(BoardConfig(device_id=1, watchdog_period=0, physics=params))
+    board.receive(qp.encode_activate(1, True))
+    board.receive(qp.encode_set_inputs(1, 2000, -2000))
+    board.step(1.0)
+    true = board.physics.motor_currents * 1000.0    # what the next cycle's ADC samples
+    board.cycle()
+    c1, c2 = qp.decode_currents(ask(board, qp.encode_get_currents(1)))
+    # ADV: wire currents are signed opposite to the internal-frame torque (sign quirk).
+    assert (c1, c2) == (firmware_current(-true[0]), firmware_current(-true[1]))
+    assert 100 < c1 < 7729 and -7729 < c2 < -100
 
 
 def test_resolution_shift():

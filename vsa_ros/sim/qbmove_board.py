@@ -63,6 +63,12 @@ WATCHDOG_TICK_SECONDS = 1024.0 / 25000.0
 ACTIVATION_GUARD = 26000
 MAX_WATCHDOG_TIMER = 250
 CALIB_CURRENT = 1000
+#: Current sensing of FW-ADV ``analog_read_end``: 12-bit ADC, zero at count 1638, then
+#: ``(ADC - 1638) * 25771 >> 13`` mA, so the readings saturate at 7729 mA (§3.3).
+ADC_MAX = 4095
+ADC_ZERO = 1638
+ADC_GAIN = 25771
+ADC_SHIFT = 13
 CALIBRATION_DIV = 100
 
 _WAIT_START, _WAIT_ID, _WAIT_LENGTH, _RECEIVE, _UNLOAD = range(5)
@@ -1046,10 +1052,13 @@ class QbmoveBoard:
     def _read_currents(self) -> None:
         # Current sign follows the PWM direction; on ADV (negative gains) that is the opposite
         # of the internal-frame torque, so wire currents share the sign of wire positions [I].
-        c1, c2 = self.physics.currents()
-        scale = self._sign * 1000.0
-        self._meas_curr[0] = _int16(round(c1 * scale))
-        self._meas_curr[1] = _int16(round(c2 * scale))
+        # The magnitude goes through the firmware's ADC conversion (quantised, saturating at
+        # 7729 mA instead of wrapping at 16 bits); the sign is the PWM direction's (§3.3).
+        for i, current in enumerate(self.physics.currents()):
+            adc = min(ADC_MAX, ADC_ZERO + round(abs(current) * 1000.0 * (1 << ADC_SHIFT)
+                                                / ADC_GAIN))
+            magnitude = ((adc - ADC_ZERO) * ADC_GAIN) >> ADC_SHIFT
+            self._meas_curr[i] = -magnitude if current * self._sign < 0 else magnitude
 
     def _motor_control(self) -> None:
         mem = self._c_mem
