@@ -150,12 +150,17 @@ def test_mmp_has_no_sign_quirk():
     assert qp.parse_info(board.info_text()).firmware_version == 'QBMMP v6.1.0'
 
 
-def test_get_activate_lags_one_cycle_and_reports_mask(board):
-    assert board.receive(qp.encode_activate(1, True)) == b''
+def test_get_activate_sees_activate_at_once_and_reports_mask(board):
+    # qbadmin sends GET_ACTIVATE 1 ms after ACTIVATE, when the firmware has run a cycle and
+    # loaded g_ref.onoff: bytes handed over together must get the same answer (issue 13).
+    assert board.receive(qp.encode_activate(1, True) + qp.encode_get_activate(1)) == \
+        h('3A 3A 01 03 81 03 82')
     assert board.motors_on                     # MOTOR_ON_OFF is written at once
-    assert not qp.decode_get_activate(ask(board, qp.encode_get_activate(1)))
     board.cycle()
     assert board.receive(qp.encode_get_activate(1)) == h('3A 3A 01 03 81 03 82')
+    assert board.receive(qp.encode_activate(1, False) + qp.encode_get_activate(1)) == \
+        h('3A 3A 01 03 81 00 81')
+    assert not board.motors_on
 
 
 @pytest.mark.parametrize('flavor, settled', [('ADV', (1000, -1000)), ('MMP', (1000, -1000))])

@@ -17,7 +17,8 @@ What it reproduces (qbmove-protocol.md; FW-ADV 6.1.2 ``interruptions.c``/``comma
   ``:: ID 02 v v``; GET_ACCEL, GET_CYCLE_TIME and SET_INPUTS_ACK unanswered unless
   ``BoardConfig.firmware_62`` (then SET_INPUTS_ACK sets the inputs and answers
   ``:: ID 03 93 01 92``); GET replies built from the previous cycle's data (``g_measOld``,
-  ``g_refOld``); new references take effect at the next cycle; GET_ACTIVATE reports ``g_ref``.
+  ``g_refOld``); new references take effect at the next cycle; GET_ACTIVATE reports ``g_ref``,
+  whose on/off mask ACTIVATE sets at once (qbAPI asks 1 ms later, after a cycle).
 - Parameter list §4.1 (1151 bytes on QBADV, 1201 on QBMMP, LEN byte ``total & 0xFF``, checksum
   over ``(total - 1) & 0xFF`` bytes, §1.5) and info text §4.3 in the firmware's formats; set-param
   writes RAM (``g_mem``) only; STORE_PARAMS makes it active (``c_mem``) and answers from the old
@@ -617,6 +618,10 @@ class QbmoveBoard:
         if any(abs(p) > ACTIVATION_GUARD for p in self._meas_pos):
             self._ref_new_onoff = 0
         self.physics.motors_enabled = bool(self._ref_new_onoff)
+        # The firmware loads g_ref.onoff at its next 1 ms cycle, which always runs before a
+        # GET_ACTIVATE that follows on the wire (qbAPI sends it 1 ms later); bytes handed over
+        # together would otherwise see the old mask (§12).
+        self._ref_onoff = self._ref_new_onoff
 
     def _set_inputs(self) -> None:
         buf = self._rx_buffer
