@@ -213,6 +213,36 @@ def test_exclusive_flag_is_cleared_when_the_client_closes(bus4):
     assert flag == 0
 
 
+def raw_client(path: str) -> int:
+    # As qbAPI opens the port: no pyserial, so no input flush at open.
+    fd = os.open(path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    fcntl.ioctl(fd, termios.TIOCEXCL)
+    return fd
+
+
+def read_all(fd: int, wait: float = 0.1) -> bytes:
+    time.sleep(wait)
+    try:
+        return os.read(fd, 4096)
+    except BlockingIOError:
+        return b''
+
+
+def test_replies_nobody_read_are_discarded_when_the_client_closes(bus4):
+    # A client that leaves a reply unread (late, or never read): the next one must not get it
+    # as the answer to its own first request, as on a USB tty (issue 13).
+    path = bus4.ports[0].path
+    first = raw_client(path)
+    os.write(first, qp.encode_ping(3))
+    time.sleep(0.1)                             # the reply is in the pty now
+    os.close(first)
+    second = raw_client(path)                   # at once: the next qbadmin run
+    os.write(second, qp.encode_get_activate(1))
+    assert read_all(second) == bytes.fromhex('3A 3A 01 03 81 00 81')
+    os.close(second)
+    assert wait_for(lambda: bus4.ports[0].stats.output_discards >= 2, timeout=5.0)
+
+
 def test_two_ports_and_clean_shutdown():
     threads_before = threading.active_count()
     fds_before = len(os.listdir('/proc/self/fd'))

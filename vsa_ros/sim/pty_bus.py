@@ -11,7 +11,9 @@ bus behind one FTDI).  A host opens ``port.path`` exactly like a USB serial port
   new pty, the same symlink path) happen "at the same port path".
 - The simulator keeps its own slave fd open, sets the line raw, and clears TIOCEXCL (TIOCNXCL)
   whenever the last client closes (watched with inotify), because the official client opens
-  with TIOCEXCL and the flag outlives it on a pty (qbmove-protocol.md §12).
+  with TIOCEXCL and the flag outlives it on a pty (qbmove-protocol.md §12).  Like a USB tty it
+  also discards the replies nobody read when the last client closes and when a client opens
+  after none was open (counted in ``PortStats.output_discards``).
 - One reader thread per port feeds received bytes to every board on the port (each board runs
   the firmware's receive state machine; boards answer in order) and writes their replies.  A
   broadcast query therefore gets every board's reply back to back, where a real RS-485 chain
@@ -111,6 +113,7 @@ class PortStats:
     bytes_corrupted_out: int = 0
     bytes_overflowed: int = 0
     clients_closed: int = 0
+    output_discards: int = 0
     errors: int = 0
 
 
@@ -331,6 +334,10 @@ class PtyPort:
             if self._inotify is not None and self._inotify.fd in readable:
                 self._client_events()
             if self._master in readable and not self._unplug_requested.is_set():
+                if self._inotify is not None:
+                    # A client's open precedes its first request: see it first, so its
+                    # discard of stale output cannot come after the reply to that request.
+                    self._client_events()
                 try:
                     data = os.read(self._master, 4096)
                 except (BlockingIOError, InterruptedError):
@@ -357,6 +364,10 @@ class PtyPort:
     def _client_events(self) -> None:
         for mask in self._inotify.read_events():  # type: ignore[union-attr]
             if mask & _IN_OPEN:
+                if self._open_clients == 0:
+                    # A reply written after the last close (or just before it) would otherwise
+                    # wait in the pty for the next client, which reads it as its own answer.
+                    self._discard_output()
                 self._open_clients += 1
             if mask & (_IN_CLOSE_WRITE | _IN_CLOSE_NOWRITE):
                 self._open_clients = max(0, self._open_clients - 1)
@@ -367,6 +378,17 @@ class PtyPort:
                         fcntl.ioctl(self._slave, termios.TIOCNXCL)
                     except OSError:
                         pass
+                    # A USB tty discards its buffers when the last user closes it.
+                    self._discard_output()
+
+    def _discard_output(self) -> None:
+        # Bytes the boards wrote that no client read: the slave's input queue.
+        if self._slave >= 0:
+            try:
+                termios.tcflush(self._slave, termios.TCIFLUSH)
+            except termios.error:
+                return
+            self.stats.output_discards += 1
 
     def _corrupt(self, data: bytes, inbound: bool) -> bytes:
         rate = self.faults.corruption_rate
