@@ -243,6 +243,34 @@ def test_replies_nobody_read_are_discarded_when_the_client_closes(bus4):
     assert wait_for(lambda: bus4.ports[0].stats.output_discards >= 2, timeout=5.0)
 
 
+def test_boards_are_silent_to_a_client_at_another_line_speed():
+    # qbadmin -P at 460800 must find no 2 Mbaud board (issue 13); the reader takes the speed
+    # the client set on the pty.  A 460800 board answers there only; SET_BAUDRATE switches.
+    two_m, slow = BoardConfig(device_id=1, watchdog_period=0), \
+        BoardConfig(device_id=2, watchdog_period=0, baudrate=460_800)
+    with PtyBus([[two_m, slow]]) as bus:
+        port = bus.ports[0]
+        with open_port(port.path) as ser:
+            assert port.line_speed() == 2_000_000
+            assert request(ser, qp.encode_ping(1), 6) == qp.encode_ping(1)
+            assert request(ser, qp.encode_ping(2), 6) == b''
+            ser.baudrate = 460_800
+            assert port.line_speed() == 460_800
+            assert request(ser, qp.encode_ping(1), 6) == b''
+            assert request(ser, qp.encode_ping(2), 6) == qp.encode_ping(2)
+            ser.baudrate = 1_000_000                # neither board's speed
+            assert request(ser, qp.encode_ping(2), 6) == b''
+            assert port.stats.bytes_wrong_speed == 6      # the ping nobody could hear
+            ser.baudrate = 2_000_000
+            ser.write(qp.encode_set_baudrate(1, 460_800))
+            assert wait_for(lambda: port.board(1).baudrate == 460_800, timeout=5.0)
+            assert request(ser, qp.encode_ping(1), 6) == b''
+            ser.baudrate = 460_800
+            assert request(ser, qp.encode_ping(1), 6) == qp.encode_ping(1)
+    with pytest.raises(ValueError, match='baudrate'):
+        BoardConfig(baudrate=115_200)
+
+
 def test_two_ports_and_clean_shutdown():
     threads_before = threading.active_count()
     fds_before = len(os.listdir('/proc/self/fd'))

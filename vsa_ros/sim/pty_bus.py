@@ -14,6 +14,9 @@ bus behind one FTDI).  A host opens ``port.path`` exactly like a USB serial port
   with TIOCEXCL and the flag outlives it on a pty (qbmove-protocol.md §12).  Like a USB tty it
   also discards the replies nobody read when the last client closes and when a client opens
   after none was open (counted in ``PortStats.output_discards``).
+- The reader reads the line speed the client set on the pty (termios) with every request; a
+  board whose ``baudrate`` (2 Mbaud by default) differs does not hear it and stays silent
+  (``PortStats.bytes_wrong_speed``), as a UART at another speed would.
 - One reader thread per port feeds received bytes to every board on the port (each board runs
   the firmware's receive state machine; boards answer in order) and writes their replies.  A
   broadcast query therefore gets every board's reply back to back, where a real RS-485 chain
@@ -22,15 +25,15 @@ bus behind one FTDI).  A host opens ``port.path`` exactly like a USB serial port
   behind (loaded machine) it catches up in whole 1 ms cycles, at most ``max_catchup`` per
   wake-up, and counts the cycles it had to skip beyond that in ``PtyBus.skipped_cycles``.
 - ``FaultConfig`` (per port, changeable at run time): byte corruption rate in both directions
-  (seeded), dropped replies, added reply latency; ``pace=True`` delays bytes as a 2 Mbaud wire
-  would (5 us per byte, §3.10), which a pty does not do by itself.
+  (seeded), dropped replies, added reply latency; ``pace=True`` delays bytes as the wire would
+  at the line speed (5 us per byte at 2 Mbaud, §3.10), which a pty does not do by itself.
 
 Use as a context manager (``with PtyBus(...) as bus:``) or ``start()``/``stop()``; ``stop`` joins
 all threads and closes every fd it opened.
 
 Public API: ``FaultConfig``, ``PortStats``, ``PtyPort`` (``path``, ``device_path``, ``boards``,
 ``board(id)``, ``faults``, ``stats``, ``last_error``, ``unplug``, ``replug``, ``plugged``,
-``lock``), ``PtyBus``
+``line_speed``, ``lock``), ``PtyBus``
 (``add_port``, ``ports``, ``port``, ``boards``, ``start``, ``stop``, ``skipped_cycles``,
 ``cycles``), ``BYTE_TIME_2MBAUD``.
 """
@@ -62,6 +65,12 @@ __all__ = ['BYTE_TIME_2MBAUD', 'FaultConfig', 'PortStats', 'PtyBus', 'PtyPort']
 BYTE_TIME_2MBAUD = 10 / 2_000_000
 
 _IN_OPEN = 0x20
+# Linux TCGETS2 (struct termios2): the line's speed in baud even when set with BOTHER, which
+# tcgetattr only reports as the BOTHER flag.
+_TCGETS2 = 0x802C542A
+_TERMIOS2 = struct.Struct('4I B 19B 2I')
+_SPEED_OF_CONSTANT = {getattr(termios, name): int(name[1:]) for name in dir(termios)
+                      if name.startswith('B') and name[1:].isdigit()}
 _IN_CLOSE_WRITE = 0x08
 _IN_CLOSE_NOWRITE = 0x10
 
@@ -114,6 +123,7 @@ class PortStats:
     bytes_overflowed: int = 0
     clients_closed: int = 0
     output_discards: int = 0
+    bytes_wrong_speed: int = 0
     errors: int = 0
 
 
@@ -407,17 +417,37 @@ class PtyPort:
             self.stats.bytes_corrupted_out += hits
         return bytes(out)
 
+    def line_speed(self) -> int:
+        """Return the line speed [baud] the client set on the pty (0 if unknown)."""
+        try:
+            fields = _TERMIOS2.unpack(fcntl.ioctl(self._slave, _TCGETS2, bytes(_TERMIOS2.size)))
+            return int(fields[-2])
+        except OSError:
+            pass
+        try:
+            return _SPEED_OF_CONSTANT.get(termios.tcgetattr(self._slave)[4], 0)
+        except termios.error:
+            return 0
+
     def _serve(self, data: bytes, t_arrival: float) -> None:
         self.stats.bytes_in += len(data)
+        # A UART at another speed than the client's sees framing errors, not frames: the
+        # boards that do not match stay silent (qbadmin -P at 460800 finds no 2 Mbaud board).
+        speed = self.line_speed()
+        listeners = [board for board in self.boards if board.baudrate == speed]
+        if not listeners:
+            self.stats.bytes_wrong_speed += len(data)
+            return
         data = self._corrupt(data, inbound=True)
         if self.pace:
             # The request occupies the wire for len * 5 us; the board answers when its last
             # byte is in.  Requests without a reply need no wait at all.
-            rx_done = max(t_arrival, self._rx_free) + len(data) * BYTE_TIME_2MBAUD
+            byte_time = 10.0 / speed       # 8N1
+            rx_done = max(t_arrival, self._rx_free) + len(data) * byte_time
             self._rx_free = rx_done
         replies: list[bytes] = []
         with self.lock:
-            for board in self.boards:
+            for board in listeners:
                 replies += board.receive_replies(data)
         for reply in replies:
             self.stats.replies += 1
@@ -431,7 +461,7 @@ class PtyPort:
                 # board starts sending as soon as the request is in (§3.10: a GET_MEASUREMENTS
                 # round trip is 90 us of wire), so this process's own time spent parsing and
                 # answering falls inside the reply's wire time instead of adding to it.
-                tx_done = self._rx_free + len(reply) * BYTE_TIME_2MBAUD
+                tx_done = self._rx_free + len(reply) * byte_time
                 self._rx_free = tx_done     # half duplex: RS-485 carries one direction at once
                 _sleep_until(tx_done)
             self._send(self._corrupt(reply, inbound=False))

@@ -31,8 +31,9 @@ What it reproduces (qbmove-protocol.md; FW-ADV 6.1.2 ``interruptions.c``/``comma
   ``v = cs / 2`` gives about ``cs`` centiseconds); CALIBRATE (deaf while it runs, §8.7).
 
 Not reproduced: the limit of 6 packets per service call (bytes are processed at once), the
-momentary PWM stop of STORE, the bootloader itself (the board goes deaf), baud-rate switching
-(recorded in ``baudrate`` only), v7 behaviour.
+momentary PWM stop of STORE, the bootloader itself (the board goes deaf), v7 behaviour.
+Baud rate: ``baudrate`` (2 Mbaud, or 460800 by ``BoardConfig.baudrate`` or SET_BAUDRATE); the
+pty bus keeps a board silent to a client whose line speed differs, as a UART would be.
 
 Public API: ``BoardConfig``, ``QbmoveBoard`` (``receive``, ``receive_replies``, ``step``,
 ``cycle``, ``power_cycle``, ``info_text``, ``param_list_body``, ``physics``,
@@ -64,6 +65,8 @@ WATCHDOG_TICK_SECONDS = 1024.0 / 25000.0
 ACTIVATION_GUARD = 26000
 MAX_WATCHDOG_TIMER = 250
 CALIB_CURRENT = 1000
+#: UART clock dividers of the two line speeds [baud] (CMD_SET_BAUDRATE, §2).
+_BAUD_DIVIDERS = {2_000_000: 3, 460_800: 13}
 #: Current sensing of FW-ADV ``analog_read_end``: 12-bit ADC, zero at count 1638, then
 #: ``(ADC - 1638) * 25771 >> 13`` mA, so the readings saturate at 7729 mA (§3.3).
 ADC_MAX = 4095
@@ -143,6 +146,9 @@ class BoardConfig:
         position modes; default False follows the code, True is the behaviour §3.7 describes.
     physics : QbmovePhysicsParams or None
         Physical parameters; None: defaults.
+    baudrate : int
+        Line speed of the board's UART at power-up [baud]: 2 000 000 (divider 3, the
+        firmware's default) or 460 800 (divider 13), §3.8.
     seed : int
         Seed for current noise and the uninitialised bytes of the legacy layouts.
 
@@ -163,6 +169,7 @@ class BoardConfig:
     startup_activation: bool = False
     watchdog_cuts_motors: bool = False
     physics: QbmovePhysicsParams | None = None
+    baudrate: int = 2_000_000
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -181,6 +188,8 @@ class BoardConfig:
         if not 0 <= self.watchdog_period <= 255:
             raise ValueError(f'watchdog_period must be in 0..255 ticks, '
                              f'got {self.watchdog_period}')
+        if self.baudrate not in _BAUD_DIVIDERS:
+            raise ValueError(f'baudrate must be 2000000 or 460800, got {self.baudrate}')
 
 
 @dataclasses.dataclass
@@ -229,6 +238,7 @@ def _factory_memory(config: BoardConfig) -> _Memory:
     mem.k_p_dl, mem.k_i_dl, mem.k_d_dl = _fixed(-0.3), 0, _fixed(-0.02)
     mem.k_p_c_dl, mem.k_i_c_dl, mem.k_d_c_dl = _fixed(0.8), 0, _fixed(0.05)
     mem.watchdog_period = config.watchdog_period
+    mem.baud_rate = _BAUD_DIVIDERS[config.baudrate]
     mem.activ = 0x03 if config.startup_activation else 0
     mem.res = list(config.resolutions)
     mem.max_stiffness = 3000 << mem.res[0]
@@ -310,6 +320,7 @@ class QbmoveBoard:
         self._calib_phase = 'start'
         self._calib_pause = 0
         self._deaf = False
+        #: The UART's line speed [baud]; set from the memory's divider at power-up.
         self.baudrate = 2_000_000
         self.counters = dict.fromkeys(
             ('activ', 'set_inputs', 'set_pos_stiff', 'get_meas', 'get_curr', 'get_curr_meas',
@@ -328,6 +339,7 @@ class QbmoveBoard:
         self._ref_old_pos = [0, 0]
         self._ref_onoff = self._ref_new_onoff = self._c_mem.activ
         self.physics.motors_enabled = bool(self._c_mem.activ)
+        self.baudrate = 460_800 if self._c_mem.baud_rate == 13 else 2_000_000
         self._watchdog_enabled = self._g_mem.watchdog_period > 0
         self._watchdog_fired = False
         self._cycles_since_rx = 0
