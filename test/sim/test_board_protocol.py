@@ -8,6 +8,7 @@ import pytest
 
 from vsa_ros.core import qbmove_protocol as qp
 from vsa_ros.sim.qbmove_board import BoardConfig, QbmoveBoard, WATCHDOG_TICK_SECONDS
+from vsa_ros.sim.qbmove_physics import QbmovePhysicsParams
 
 
 def h(text: str) -> bytes:
@@ -149,12 +150,17 @@ def test_mmp_has_no_sign_quirk():
     assert qp.parse_info(board.info_text()).firmware_version == 'QBMMP v6.1.0'
 
 
-def test_get_activate_lags_one_cycle_and_reports_mask(board):
-    assert board.receive(qp.encode_activate(1, True)) == b''
+def test_get_activate_sees_activate_at_once_and_reports_mask(board):
+    # qbadmin sends GET_ACTIVATE 1 ms after ACTIVATE, when the firmware has run a cycle and
+    # loaded g_ref.onoff: bytes handed over together must get the same answer (issue 13).
+    assert board.receive(qp.encode_activate(1, True) + qp.encode_get_activate(1)) == \
+        h('3A 3A 01 03 81 03 82')
     assert board.motors_on                     # MOTOR_ON_OFF is written at once
-    assert not qp.decode_get_activate(ask(board, qp.encode_get_activate(1)))
     board.cycle()
     assert board.receive(qp.encode_get_activate(1)) == h('3A 3A 01 03 81 03 82')
+    assert board.receive(qp.encode_activate(1, False) + qp.encode_get_activate(1)) == \
+        h('3A 3A 01 03 81 00 81')
+    assert not board.motors_on
 
 
 @pytest.mark.parametrize('flavor, settled', [('ADV', (1000, -1000)), ('MMP', (1000, -1000))])
@@ -186,6 +192,42 @@ def test_currents_sign_follows_the_wire_frame(board):
     expected = 1.5 * 0.0223 * math.sinh(6.8465 * preset) * 1000
     assert c1 == pytest.approx(expected, rel=0.15)
     assert -c2 == pytest.approx(expected, rel=0.15)
+
+
+def firmware_current(milliamps: float) -> int:
+    # FW-ADV analog_read_end: 12-bit ADC counts, zero at 1638, (ADC - 1638) * 25771 >> 13 mA.
+    adc = min(4095, 1638 + round(abs(milliamps) * 8192 / 25771))
+    return int(math.copysign(((adc - 1638) * 25771) // 8192, milliamps))
+
+
+def test_currents_pass_the_firmware_adc_and_saturate_at_7729_ma():
+    # qbadmin -s 6000,-6000: the springs hold ~44 A of motor current, which wrapped at 16 bits
+    # (-21464 / 21451 mA); the firmware's 12-bit ADC saturates at (4095 - 1638) * 25771 >> 13.
+    assert firmware_current(1e6) == 7729
+    board = QbmoveBoard(BoardConfig(device_id=1, watchdog_period=0))
+    board.receive(qp.encode_activate(1, True))
+    board.receive(qp.encode_set_inputs(1, 6000, -6000))
+    board.step(1.5)
+    true = board.physics.motor_currents
+    assert abs(true[0]) > 30 and abs(true[1]) > 30          # the physics' own amperes
+    assert qp.decode_currents(ask(board, qp.encode_get_currents(1))) == (7729, -7729)
+    assert qp.decode_curr_and_meas(ask(board, qp.encode_get_curr_and_meas(1)))[:2] == \
+        (7729, -7729)
+    assert 'Current 1 (mA): 7729' in board.info_text()
+
+
+def test_currents_are_quantised_as_the_adc_counts():
+    params = QbmovePhysicsParams(current_noise=0.0, friction_current=0.0)
+    board = QbmoveBoard(BoardConfig(device_id=1, watchdog_period=0, physics=params))
+    board.receive(qp.encode_activate(1, True))
+    board.receive(qp.encode_set_inputs(1, 2000, -2000))
+    board.step(1.0)
+    true = board.physics.motor_currents * 1000.0    # what the next cycle's ADC samples
+    board.cycle()
+    c1, c2 = qp.decode_currents(ask(board, qp.encode_get_currents(1)))
+    # ADV: wire currents are signed opposite to the internal-frame torque (sign quirk).
+    assert (c1, c2) == (firmware_current(-true[0]), firmware_current(-true[1]))
+    assert 100 < c1 < 7729 and -7729 < c2 < -100
 
 
 def test_resolution_shift():

@@ -213,6 +213,64 @@ def test_exclusive_flag_is_cleared_when_the_client_closes(bus4):
     assert flag == 0
 
 
+def raw_client(path: str) -> int:
+    # As qbAPI opens the port: no pyserial, so no input flush at open.
+    fd = os.open(path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    fcntl.ioctl(fd, termios.TIOCEXCL)
+    return fd
+
+
+def read_all(fd: int, wait: float = 0.1) -> bytes:
+    time.sleep(wait)
+    try:
+        return os.read(fd, 4096)
+    except BlockingIOError:
+        return b''
+
+
+def test_replies_nobody_read_are_discarded_when_the_client_closes(bus4):
+    # A client that leaves a reply unread (late, or never read): the next one must not get it
+    # as the answer to its own first request, as on a USB tty (issue 13).
+    path = bus4.ports[0].path
+    first = raw_client(path)
+    os.write(first, qp.encode_ping(3))
+    time.sleep(0.1)                             # the reply is in the pty now
+    os.close(first)
+    second = raw_client(path)                   # at once: the next qbadmin run
+    os.write(second, qp.encode_get_activate(1))
+    assert read_all(second) == bytes.fromhex('3A 3A 01 03 81 00 81')
+    os.close(second)
+    assert wait_for(lambda: bus4.ports[0].stats.output_discards >= 2, timeout=5.0)
+
+
+def test_boards_are_silent_to_a_client_at_another_line_speed():
+    # qbadmin -P at 460800 must find no 2 Mbaud board (issue 13); the reader takes the speed
+    # the client set on the pty.  A 460800 board answers there only; SET_BAUDRATE switches.
+    two_m, slow = BoardConfig(device_id=1, watchdog_period=0), \
+        BoardConfig(device_id=2, watchdog_period=0, baudrate=460_800)
+    with PtyBus([[two_m, slow]]) as bus:
+        port = bus.ports[0]
+        with open_port(port.path) as ser:
+            assert port.line_speed() == 2_000_000
+            assert request(ser, qp.encode_ping(1), 6) == qp.encode_ping(1)
+            assert request(ser, qp.encode_ping(2), 6) == b''
+            ser.baudrate = 460_800
+            assert port.line_speed() == 460_800
+            assert request(ser, qp.encode_ping(1), 6) == b''
+            assert request(ser, qp.encode_ping(2), 6) == qp.encode_ping(2)
+            ser.baudrate = 1_000_000                # neither board's speed
+            assert request(ser, qp.encode_ping(2), 6) == b''
+            assert port.stats.bytes_wrong_speed == 6      # the ping nobody could hear
+            ser.baudrate = 2_000_000
+            ser.write(qp.encode_set_baudrate(1, 460_800))
+            assert wait_for(lambda: port.board(1).baudrate == 460_800, timeout=5.0)
+            assert request(ser, qp.encode_ping(1), 6) == b''
+            ser.baudrate = 460_800
+            assert request(ser, qp.encode_ping(1), 6) == qp.encode_ping(1)
+    with pytest.raises(ValueError, match='baudrate'):
+        BoardConfig(baudrate=115_200)
+
+
 def test_two_ports_and_clean_shutdown():
     threads_before = threading.active_count()
     fds_before = len(os.listdir('/proc/self/fd'))

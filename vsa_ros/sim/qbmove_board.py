@@ -17,7 +17,8 @@ What it reproduces (qbmove-protocol.md; FW-ADV 6.1.2 ``interruptions.c``/``comma
   ``:: ID 02 v v``; GET_ACCEL, GET_CYCLE_TIME and SET_INPUTS_ACK unanswered unless
   ``BoardConfig.firmware_62`` (then SET_INPUTS_ACK sets the inputs and answers
   ``:: ID 03 93 01 92``); GET replies built from the previous cycle's data (``g_measOld``,
-  ``g_refOld``); new references take effect at the next cycle; GET_ACTIVATE reports ``g_ref``.
+  ``g_refOld``); new references take effect at the next cycle; GET_ACTIVATE reports ``g_ref``,
+  whose on/off mask ACTIVATE sets at once (qbAPI asks 1 ms later, after a cycle).
 - Parameter list §4.1 (1151 bytes on QBADV, 1201 on QBMMP, LEN byte ``total & 0xFF``, checksum
   over ``(total - 1) & 0xFF`` bytes, §1.5) and info text §4.3 in the firmware's formats; set-param
   writes RAM (``g_mem``) only; STORE_PARAMS makes it active (``c_mem``) and answers from the old
@@ -30,8 +31,9 @@ What it reproduces (qbmove-protocol.md; FW-ADV 6.1.2 ``interruptions.c``/``comma
   ``v = cs / 2`` gives about ``cs`` centiseconds); CALIBRATE (deaf while it runs, §8.7).
 
 Not reproduced: the limit of 6 packets per service call (bytes are processed at once), the
-momentary PWM stop of STORE, the bootloader itself (the board goes deaf), baud-rate switching
-(recorded in ``baudrate`` only), v7 behaviour.
+momentary PWM stop of STORE, the bootloader itself (the board goes deaf), v7 behaviour.
+Baud rate: ``baudrate`` (2 Mbaud, or 460800 by ``BoardConfig.baudrate`` or SET_BAUDRATE); the
+pty bus keeps a board silent to a client whose line speed differs, as a UART would be.
 
 Public API: ``BoardConfig``, ``QbmoveBoard`` (``receive``, ``receive_replies``, ``step``,
 ``cycle``, ``power_cycle``, ``info_text``, ``param_list_body``, ``physics``,
@@ -63,6 +65,14 @@ WATCHDOG_TICK_SECONDS = 1024.0 / 25000.0
 ACTIVATION_GUARD = 26000
 MAX_WATCHDOG_TIMER = 250
 CALIB_CURRENT = 1000
+#: UART clock dividers of the two line speeds [baud] (CMD_SET_BAUDRATE, §2).
+_BAUD_DIVIDERS = {2_000_000: 3, 460_800: 13}
+#: Current sensing of FW-ADV ``analog_read_end``: 12-bit ADC, zero at count 1638, then
+#: ``(ADC - 1638) * 25771 >> 13`` mA, so the readings saturate at 7729 mA (§3.3).
+ADC_MAX = 4095
+ADC_ZERO = 1638
+ADC_GAIN = 25771
+ADC_SHIFT = 13
 CALIBRATION_DIV = 100
 
 _WAIT_START, _WAIT_ID, _WAIT_LENGTH, _RECEIVE, _UNLOAD = range(5)
@@ -136,6 +146,9 @@ class BoardConfig:
         position modes; default False follows the code, True is the behaviour §3.7 describes.
     physics : QbmovePhysicsParams or None
         Physical parameters; None: defaults.
+    baudrate : int
+        Line speed of the board's UART at power-up [baud]: 2 000 000 (divider 3, the
+        firmware's default) or 460 800 (divider 13), §3.8.
     seed : int
         Seed for current noise and the uninitialised bytes of the legacy layouts.
 
@@ -156,6 +169,7 @@ class BoardConfig:
     startup_activation: bool = False
     watchdog_cuts_motors: bool = False
     physics: QbmovePhysicsParams | None = None
+    baudrate: int = 2_000_000
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -174,6 +188,8 @@ class BoardConfig:
         if not 0 <= self.watchdog_period <= 255:
             raise ValueError(f'watchdog_period must be in 0..255 ticks, '
                              f'got {self.watchdog_period}')
+        if self.baudrate not in _BAUD_DIVIDERS:
+            raise ValueError(f'baudrate must be 2000000 or 460800, got {self.baudrate}')
 
 
 @dataclasses.dataclass
@@ -222,6 +238,7 @@ def _factory_memory(config: BoardConfig) -> _Memory:
     mem.k_p_dl, mem.k_i_dl, mem.k_d_dl = _fixed(-0.3), 0, _fixed(-0.02)
     mem.k_p_c_dl, mem.k_i_c_dl, mem.k_d_c_dl = _fixed(0.8), 0, _fixed(0.05)
     mem.watchdog_period = config.watchdog_period
+    mem.baud_rate = _BAUD_DIVIDERS[config.baudrate]
     mem.activ = 0x03 if config.startup_activation else 0
     mem.res = list(config.resolutions)
     mem.max_stiffness = 3000 << mem.res[0]
@@ -303,6 +320,7 @@ class QbmoveBoard:
         self._calib_phase = 'start'
         self._calib_pause = 0
         self._deaf = False
+        #: The UART's line speed [baud]; set from the memory's divider at power-up.
         self.baudrate = 2_000_000
         self.counters = dict.fromkeys(
             ('activ', 'set_inputs', 'set_pos_stiff', 'get_meas', 'get_curr', 'get_curr_meas',
@@ -321,6 +339,7 @@ class QbmoveBoard:
         self._ref_old_pos = [0, 0]
         self._ref_onoff = self._ref_new_onoff = self._c_mem.activ
         self.physics.motors_enabled = bool(self._c_mem.activ)
+        self.baudrate = 460_800 if self._c_mem.baud_rate == 13 else 2_000_000
         self._watchdog_enabled = self._g_mem.watchdog_period > 0
         self._watchdog_fired = False
         self._cycles_since_rx = 0
@@ -611,6 +630,10 @@ class QbmoveBoard:
         if any(abs(p) > ACTIVATION_GUARD for p in self._meas_pos):
             self._ref_new_onoff = 0
         self.physics.motors_enabled = bool(self._ref_new_onoff)
+        # The firmware loads g_ref.onoff at its next 1 ms cycle, which always runs before a
+        # GET_ACTIVATE that follows on the wire (qbAPI sends it 1 ms later); bytes handed over
+        # together would otherwise see the old mask (§12).
+        self._ref_onoff = self._ref_new_onoff
 
     def _set_inputs(self) -> None:
         buf = self._rx_buffer
@@ -1046,10 +1069,13 @@ class QbmoveBoard:
     def _read_currents(self) -> None:
         # Current sign follows the PWM direction; on ADV (negative gains) that is the opposite
         # of the internal-frame torque, so wire currents share the sign of wire positions [I].
-        c1, c2 = self.physics.currents()
-        scale = self._sign * 1000.0
-        self._meas_curr[0] = _int16(round(c1 * scale))
-        self._meas_curr[1] = _int16(round(c2 * scale))
+        # The magnitude goes through the firmware's ADC conversion (quantised, saturating at
+        # 7729 mA instead of wrapping at 16 bits); the sign is the PWM direction's (§3.3).
+        for i, current in enumerate(self.physics.currents()):
+            adc = min(ADC_MAX, ADC_ZERO + round(abs(current) * 1000.0 * (1 << ADC_SHIFT)
+                                                / ADC_GAIN))
+            magnitude = ((adc - ADC_ZERO) * ADC_GAIN) >> ADC_SHIFT
+            self._meas_curr[i] = -magnitude if current * self._sign < 0 else magnitude
 
     def _motor_control(self) -> None:
         mem = self._c_mem
