@@ -39,6 +39,7 @@ from vsa_ros.sim.actuator_rig import ActuatorRig, write_samples_bag
 from vsa_ros.tools import relearn
 
 STEP_DURATION = 0.4
+DRIFT_TEST = 0.05
 CHANGED_SPRING = 1
 WEAR = 0.7
 
@@ -63,6 +64,8 @@ def run_case(step_deg: float, friction: bool, seed: int) -> dict[str, Any]:
     """Run one rig, friction setting and seed; return its figures."""
     physics = {} if friction else {'shaft_coulomb': 0.0}
     rig = ActuatorRig(asymmetry=0.15, seed=seed, **physics)
+    # The residual's drift test (off by default, joint_learner.ObservedJoint.spring_change).
+    rig.joint.spring_change = DRIFT_TEST
     patterns = {'step_deg': step_deg, 'step_duration': STEP_DURATION}
     rig.train(**patterns)
     rig.train(**patterns)

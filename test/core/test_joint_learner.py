@@ -290,7 +290,7 @@ def test_identified_springs_become_the_prior_and_a_spring_change_restarts_the_re
     joint = ObservedJoint(JointLearner(prior=nominal,
                                        gate=GateConfig(min_duration=0.05, velocity_window=0.05)),
                           StiffnessObserver(StiffnessObserverConfig(torque_constant=1 / 1.5)),
-                          model_refresh_period=0.0)
+                          model_refresh_period=0.0, spring_change=0.05)
     t = _observed_actuator_run(joint, actuator, references)
     prior = joint.learner.prior
     assert prior is not nominal

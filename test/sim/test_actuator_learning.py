@@ -27,6 +27,8 @@ PATTERNS = {'step_duration': 0.4, 'step_deg': 10.0}
 def trained():
     """Return a rig after two passes of the training patterns with online learning."""
     rig = ActuatorRig(asymmetry=0.15, seed=1)
+    # The residual's drift test on, as bench/learning_study.py measures it (off by default).
+    rig.joint.spring_change = 0.05
     rig.train(**PATTERNS)
     rig.train(**PATTERNS)
     return rig

@@ -643,18 +643,22 @@ class ObservedJoint:
         the feed-forward as soon as the observer has re-identified it; the configured prior
         is used until then.
     spring_change : float
-        Drift test: when either identified spring's stiffness (at deflections 0.2, 0.4, 0.6
-        rad) has moved by more than this fraction from the springs the residual was learnt
-        against, the residual restarts empty (0 switches it off). A residual holds the old
+        Drift test, off (0) by default: when either identified spring's stiffness (at
+        deflections 0.2, 0.4, 0.6 rad) has moved by more than this fraction from the springs
+        the residual was learnt against, the residual restarts empty. A residual holds the old
         springs' errors and, with its long memory, kept a worn joint's position error at 1.7
-        times its level before the change for three passes (rig, 30 % softer spring); the
-        observer's own scatter between refits is about 1 %.
+        times its level before the change for three passes (rig, 30 % softer spring); at 0.05
+        it came back within 1.2 x in two passes (bench/learning_study.py). It is off because
+        the observer's identification still moves by 20-60 % between refits while it
+        converges (the arm's joints, a first training pass): each move restarted the residual,
+        a trained arm kept 13-259 samples per joint, and one bare-actuator run ended worse
+        than the static model.
 
     """
 
     def __init__(self, learner: JointLearner, observer: StiffnessObserver,
                  require_identified: bool = True, model_refresh_period: float = 0.5,
-                 follow_observer: bool = True, spring_change: float = 0.05) -> None:
+                 follow_observer: bool = True, spring_change: float = 0.0) -> None:
         if not isinstance(learner, JointLearner):
             raise TypeError(f'learner must be JointLearner, got {type(learner).__name__}')
         if not isinstance(observer, StiffnessObserver):

@@ -1322,7 +1322,7 @@ def actuator_experiment(output: Path, quick: bool, seed: int) -> dict[str, Any]:
     The experiment is `vsa_ros.sim.actuator_rig.ActuatorRig`'s, the one the issue's acceptance
     test (test/sim/test_actuator_learning.py) checks: spring 2 15 % stiffer than nominal, the
     learner fed 12-bit encoder angles and measured currents, scored against the true shaft
-    position and true stiffness. Fig. 5: after one pass of the training patterns, feed-forward
+    position and true stiffness. Fig. 5: after two passes of the training patterns, feed-forward
     tracking with the learned model against the symmetric static model (eq. 4-5). Fig. 6:
     spring 2 30 % softer, then four incremental passes of the patterns.
 
@@ -1334,7 +1334,9 @@ def actuator_experiment(output: Path, quick: bool, seed: int) -> dict[str, Any]:
     step_deg, step_duration = (10.0, 0.45) if quick else (5.0, 0.45)
     rig = ActuatorRig(asymmetry=0.15, seed=seed)
     started = time.monotonic()
-    learned = rig.train(step_deg, step_duration)
+    # Two passes, as the study and the tests: during the first the observer still converges,
+    # and a residual learnt against springs that then change restarts (joint_learner.py).
+    learned = rig.train(step_deg, step_duration) + rig.train(step_deg, step_duration)
     static = rig.track(JointLearner())  # eq. 4-5 with nominal symmetric springs
     lwpr = rig.track(rig.joint.learner)
     fig5 = demo_figures.plot_actuator_tracking(
