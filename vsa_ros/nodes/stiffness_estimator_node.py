@@ -72,11 +72,12 @@ from visualization_msgs.msg import Marker
 from vsa_interfaces.msg import CartesianStiffness
 
 from vsa_ros.core.estimation import ellipse, OnlineStiffnessEstimator, orientation_error
+from vsa_ros.core.timebase import RelativeTime
 from vsa_ros.nodes.conversions import (
     ellipse_marker,
     make_cartesian_stiffness,
     pose_position_xy,
-    stamp_to_seconds,
+    stamp_to_nanoseconds,
     stiffness_matrix,
     wrench_force_xy,
 )
@@ -137,6 +138,9 @@ class StiffnessEstimatorNode(Node):
         self.dropped = dict.fromkeys(DROP_REASONS, 0)
         self.n_paired = 0
         self.received = {'wrench': 0, 'pose': 0}
+        # Stamps become seconds since the first one, exactly from integer nanoseconds (epoch-
+        # scale float seconds are quantised to 0.24 us; core/timebase.py). Kept across resets.
+        self._time = RelativeTime()
         self.last_estimate = None
         #: Estimates not published (not positive definite or ill-conditioned).
         self.refused_estimates = 0
@@ -250,21 +254,22 @@ class StiffnessEstimatorNode(Node):
         timeout = self._params['stale_timeout']
         now_ns = self.get_clock().now().nanoseconds
         # A node clock of 0 is sim time before the first /clock message: nothing to compare.
-        if now_ns > 0 and stamp > now_ns * 1e-9 + timeout:
-            self._drop('future', topic,
-                       f'stamp {stamp:.3f} s is {stamp - now_ns * 1e-9:.3f} s ahead of the clock')
+        if now_ns > 0 and stamp > self._time.seconds(now_ns) + timeout:
+            ahead = stamp - self._time.seconds(now_ns)
+            self._drop('future', topic, f'stamp is {ahead:.3f} s ahead of the clock')
             return False
         # Old relative to the stream, not to the clock: a lagging subscriber keeps its data.
         newest = max(self._last_stamp['wrench'], self._last_stamp['pose'])
         if stamp < newest - timeout:
-            self._drop('stale', topic, f'stamp {stamp:.3f} s is {newest - stamp:.3f} s older '
-                       f'than the newest received ({newest:.3f} s)')
+            self._drop('stale', topic, f'stamp is {newest - stamp:.3f} s older than the newest '
+                       f'received')
             return False
         if stamp < self._last_stamp[topic] or stamp < self._last_paired:
             held = self._held[topic]
             if held and stamp < held[-1][0]:
                 self._drop('out_of_order', topic,
-                           f'stamp {stamp:.6f} s older than {self._last_stamp[topic]:.6f} s')
+                           f'stamp {self._last_stamp[topic] - stamp:.6f} s older than the '
+                           f'last one')
                 return False
             held.append((stamp, value))
             if len(held) >= _REANCHOR:
@@ -302,14 +307,14 @@ class StiffnessEstimatorNode(Node):
 
     def _on_wrench(self, msg: WrenchStamped) -> None:
         self.received['wrench'] += 1
-        stamp = stamp_to_seconds(msg.header.stamp)
+        stamp = self._time.seconds(stamp_to_nanoseconds(msg.header.stamp))
         force = self._force_sign * wrench_force_xy(msg)
         if self._admit('wrench', stamp, force):
             self._pair('wrench', stamp, force, self._wrenches, self._poses)
 
     def _on_pose(self, msg: PoseStamped) -> None:
         self.received['pose'] += 1
-        stamp = stamp_to_seconds(msg.header.stamp)
+        stamp = self._time.seconds(stamp_to_nanoseconds(msg.header.stamp))
         position = pose_position_xy(msg)
         if self._admit('pose', stamp, position):
             self._pair('pose', stamp, position, self._poses, self._wrenches)
