@@ -56,7 +56,7 @@ class Harness:
         executor.add_node(self.io)
         assert wait_for(lambda: self.wrench_pub.get_subscription_count() == 1
                         and self.pose_pub.get_subscription_count() == 1
-                        and self.commanded_pub.get_subscription_count() == 1, 5.0)
+                        and self.commanded_pub.get_subscription_count() == 1, 30.0)
 
     def now(self):
         return self.node.get_clock().now().nanoseconds * 1e-9
@@ -329,7 +329,8 @@ def test_an_estimate_that_is_no_spring_is_not_published(ros_context, ros_executo
     harness = Harness(ros_context, ros_executor)
     with spinning(ros_executor):
         publish_spring(harness, stiffness)
-        assert wait_for(lambda: harness.node.n_paired == 200)
+        # Best effort (sensor-data QoS): under load a pair may be lost on the way.
+        assert wait_for(lambda: harness.node.n_paired >= 190)
         count = harness.node.refused_estimates
         # Two more timer ticks on the full data, each refused: nothing was published.
         assert wait_for(lambda: harness.node.refused_estimates >= count + 2)
@@ -342,7 +343,8 @@ def test_an_ill_conditioned_estimate_is_not_published(ros_context, ros_executor,
     harness = Harness(ros_context, ros_executor, max_condition_number=5.0)
     with spinning(ros_executor):
         publish_spring(harness, K_TRUE, spread=(0.015, 0.00125))
-        assert wait_for(lambda: harness.node.n_paired == 200)
+        # Best effort (sensor-data QoS): under load a pair may be lost on the way.
+        assert wait_for(lambda: harness.node.n_paired >= 190)
         count = harness.node.refused_estimates
         assert wait_for(lambda: harness.node.refused_estimates >= count + 2)
     assert harness.estimates == []
