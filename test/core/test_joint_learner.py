@@ -343,3 +343,16 @@ def test_no_residual_is_extrapolated_where_no_receptive_field_supports_the_query
     assert abs(extrapolated.motor1 - extrapolated.prior1) > 0.02
     with pytest.raises(ValueError, match='support_cutoff'):
         JointLearner(support_cutoff=1.0)
+
+
+def test_a_residual_beyond_max_residual_is_cut():
+    learner = JointLearner(max_residual=0.05)
+    # Teach a residual of 0.2 rad on both motors around one point.
+    for x in np.linspace(0.0, 0.2, 40):
+        prior = learner.prior.inverse(x, 3.0)
+        learner.learn(x, 3.0, float(prior.q1) + 0.2, float(prior.q2) + 0.2)
+    command = learner.predict(0.1, 3.0)
+    assert command.motor1 - command.prior1 == pytest.approx(0.05)
+    assert command.motor2 - command.prior2 == pytest.approx(0.05)
+    with pytest.raises(ValueError, match='max_residual'):
+        JointLearner(max_residual=0.0)

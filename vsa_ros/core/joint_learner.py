@@ -337,6 +337,11 @@ class JointLearner:
         the reference's 0.001 a query two field widths beyond the data got residuals of
         0.1-0.5 rad. At 0.1 (about two widths from a centre) the prior alone is commanded
         where nothing was learned.
+    max_residual : float
+        Largest residual commanded per motor [rad], > 0. With the identified springs as the
+        prior the residual is friction and model error, a few hundredths of a radian; a field
+        fitted to one corner of the data once commanded 0.1-0.5 rad elsewhere (the quick demo's
+        arm missed its commanded Cartesian stiffness by 45 %), so larger values are cut.
 
     """
 
@@ -345,7 +350,7 @@ class JointLearner:
                  lwpr_params: Mapping[str, Any] | None = None,
                  stiffness_bounds: tuple[float, float] = (0.05, 50.0),
                  branch_tolerance: float = 0.02, max_samples_per_rest: int = 20,
-                 support_cutoff: float = 0.1) -> None:
+                 support_cutoff: float = 0.1, max_residual: float = 0.05) -> None:
         self.prior = QbmoveModel() if prior is None else prior
         if not isinstance(self.prior, QbmoveModel):
             raise TypeError(f'prior must be QbmoveModel, got {type(prior).__name__}')
@@ -370,6 +375,7 @@ class JointLearner:
             raise ValueError(f'max_samples_per_rest must be an int >= 0, got '
                              f'{max_samples_per_rest!r}')
         self.max_samples_per_rest = int(max_samples_per_rest)
+        self.max_residual = _positive(max_residual, 'max_residual')
         self.support_cutoff = _positive(support_cutoff, 'support_cutoff', allow_zero=True)
         if self.support_cutoff >= 1.0:
             raise ValueError(f'support_cutoff must be in [0, 1), got {support_cutoff!r}')
@@ -451,6 +457,7 @@ class JointLearner:
         residual = np.asarray(self.model.predict(np.array([x, s]), cutoff=self.support_cutoff),
                               dtype=np.float64)
         residual_valid = bool(np.all(np.isfinite(residual)))
+        residual = np.clip(residual, -self.max_residual, self.max_residual)
         if not residual_valid:
             # A degenerate receptive field must never send a NaN to the motors: the static
             # prior alone is a safe command, and the flag lets the caller report it.

@@ -821,8 +821,11 @@ class Settings:
     @classmethod
     def make(cls, quick: bool, seed: int) -> Settings:
         if quick:
-            # Less training (30 deg steps, patterns 1 and 2: 42 steps, about a minute), enough
-            # for the observer to identify the springs and the models to learn.
+            # Less training (30 deg steps, patterns 1 and 2: 42 steps, about 1.5 minutes): the
+            # observers identify the springs and most models learn; a board's observer can
+            # still see too few deflections for its springs (its model then stays empty).
+            # With 20 deg steps of patterns 1-3 every model learned, but the learned commands
+            # missed the shaping cases' stiffness by up to 45 % (issue 17).
             return cls(quick=True, seed=seed, perturb_duration=8.0, training_step_deg=30.0,
                        training_patterns=(1, 2))
         return cls(quick=False, seed=seed)
