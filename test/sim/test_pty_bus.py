@@ -303,8 +303,11 @@ def test_reader_and_physics_threads_are_pinned_where_asked():
                 physics_cpus=[physics_cpu]) as bus:
         def placement():
             threads = {t.name: t.native_id for t in threading.enumerate()}
+            # This bus's readers only: a bus of an earlier test in the same worker process may
+            # still be winding down its own (unpinned) reader.
+            ours = {f'pty-{port.path}' for port in bus.ports}
             readers = [os.sched_getaffinity(tid) for name, tid in threads.items()
-                       if name.startswith('pty-')]
+                       if name in ours]
             return readers, os.sched_getaffinity(threads['qbmove-physics'])
         # Each thread pins itself as it starts.
         assert wait_for(lambda: placement() == ([{reader_cpu}] * 2, {physics_cpu}))
