@@ -8,7 +8,9 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 
-_domain_offsets = itertools.cycle(range(10))
+# Offsets 7-9 of the worker's block belong to tests that start processes or a context of their
+# own (a process can outlive its test by a moment and would join the next test's graph).
+_domain_offsets = itertools.cycle(range(7))
 
 
 @pytest.fixture

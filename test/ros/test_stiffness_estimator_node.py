@@ -54,9 +54,12 @@ class Harness:
         self.reset_client = self.io.create_client(Trigger, 'stiffness_estimator/reset')
         executor.add_node(self.node)
         executor.add_node(self.io)
-        assert wait_for(lambda: self.wrench_pub.get_subscription_count() == 1
-                        and self.pose_pub.get_subscription_count() == 1
-                        and self.commanded_pub.get_subscription_count() == 1, 30.0)
+        assert wait_for(lambda: self.wrench_pub.get_subscription_count() >= 1
+                        and self.pose_pub.get_subscription_count() >= 1
+                        and self.commanded_pub.get_subscription_count() >= 1, 30.0), (
+            'estimator not discovered: subscriptions on wrench/pose/commanded_stiffness = '
+            f'{self.wrench_pub.get_subscription_count()}/{self.pose_pub.get_subscription_count()}/'
+            f'{self.commanded_pub.get_subscription_count()}')
 
     def now(self):
         return self.node.get_clock().now().nanoseconds * 1e-9
