@@ -51,11 +51,13 @@ def _friction_direction(q, threshold=1e-4):
 
 
 def simulate_board(springs, seed, passes=1, step_duration=0.3, kt=(KT, KT), friction=0.03,
-                   noise=0.004, start_time=0.0):
+                   noise=0.004, start_time=0.0, sequence=None):
     """Return measured samples (t, q1, q2, x, i1, i2) and the true (x, q1, q2) of a board."""
     rng = np.random.default_rng(seed)
-    sequence = training_sequence(step_duration=step_duration, repeats=passes,
-                                 start_time=start_time)
+    if sequence is None:
+        sequence = training_sequence(step_duration=step_duration, repeats=passes,
+                                     start_time=start_time)
+    start_time = sequence.times[0]
     t = np.arange(start_time, sequence.end_time, 1.0 / RATE)
     reference = np.column_stack(sequence.reference_at(t))
     # First-order servo (time constant 40 ms) from the first reference.
@@ -163,6 +165,28 @@ def test_adapts_after_a_30_percent_spring_change():
     errors_after, _, _ = _relative_errors(observer, worn)
     assert np.max(errors_after) < 0.07, f'max relative error {np.max(errors_after):.3f}'
     assert np.mean(errors_after) < 0.03
+
+
+def test_a_short_recording_replaces_the_stale_curve_where_it_disagrees():
+    # vsa_relearn's rule: a bag of one pattern after wear holds fewer samples than stale_after,
+    # so the periodic rule keeps the old curve in the bins the pattern does not reach.
+    observer = StiffnessObserver(StiffnessObserverConfig(torque_constant=KT))
+    before, _ = simulate_board(ASYMMETRIC, seed=3, passes=2)
+    feed(observer, before)
+    worn = (ASYMMETRIC[0], (0.7 * K, A))
+    sequence = training_sequence(step_duration=0.3, patterns=(2,),
+                                 start_time=before[-1, 0] + 1.0)
+    after, _ = simulate_board(worn, seed=4, sequence=sequence)
+    errors = {}
+    for rule in ('periodic', 'since the recording'):
+        replay = StiffnessObserver(observer.config)
+        replay.set_state(observer.get_state())
+        start = replay.n_samples_
+        assert 0 < feed(replay, after) < observer.config.stale_after
+        replay.fit(stale_before=start if rule == 'since the recording' else None)
+        errors[rule] = _relative_errors(replay, worn)[0]
+    assert np.max(errors['periodic']) > 0.1
+    assert np.max(errors['since the recording']) < 0.03, errors
 
 
 def test_torque_constant_ratio_from_the_balance():

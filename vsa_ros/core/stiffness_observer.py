@@ -392,13 +392,16 @@ class StiffnessObserver:
 
     # -- identification --------------------------------------------------------------------------
 
-    def _fit_spring(self, spring: int) -> SpringFit | None:
+    def _fit_spring(self, spring: int, stale_before: int | None = None) -> SpringFit | None:
         cfg = self.config
         mask = self._weight[spring] > _EMPTY
         if np.count_nonzero(mask) < 3:
             return None
-        stale = mask & (self.n_samples_ - self._updated[spring] > cfg.stale_after)
-        if cfg.stale_after and np.any(stale):
+        if stale_before is None:
+            stale = mask & (self.n_samples_ - self._updated[spring] > cfg.stale_after)
+        else:
+            stale = mask & (self._updated[spring] < stale_before)
+        if (cfg.stale_after or stale_before is not None) and np.any(stale):
             self._drop_disagreeing(spring, mask & ~stale, stale)
             mask = self._weight[spring] > _EMPTY
         fitted = self._fit_bins(spring, mask)
@@ -505,12 +508,24 @@ class StiffnessObserver:
         if ratio > 0.0 and math.isfinite(ratio):
             self._ratio = ratio
 
-    def fit(self) -> tuple[SpringFit, SpringFit] | None:
-        """Refit both springs to the tables now; return the fits (None until both have data)."""
+    def fit(self, stale_before: int | None = None) -> tuple[SpringFit, SpringFit] | None:
+        """
+        Refit both springs to the tables now; return the fits (None until both have data).
+
+        Parameters
+        ----------
+        stale_before : int, optional
+            Bins last updated before this sample count (``n_samples_``) are the stale ones
+            tested against the fresh bins, instead of those older than ``stale_after``
+            samples: e.g. the count when a recording started, so that what the recording
+            says about a worn spring replaces the tables wherever they disagree with it, even
+            when it holds fewer than ``stale_after`` samples.
+
+        """
         self._since_fit = 0
         self._dirty = False
         self._model = None
-        fit1, fit2 = self._fit_spring(0), self._fit_spring(1)
+        fit1, fit2 = self._fit_spring(0, stale_before), self._fit_spring(1, stale_before)
         if fit1 is None or fit2 is None:
             self._fits = None
             return None

@@ -252,6 +252,7 @@ def relearn(bag: str, model_path: str, output: str | None = None, joint: str | N
     finite = np.all(np.isfinite(samples), axis=1)
 
     # Pass 1: gate every sample and let the observer identify the springs from all of them.
+    samples_before = observer.n_samples_
     path = ObservedJoint(learner, observer, require_identified=require_identified)
     quasi = np.zeros(len(samples), dtype=bool)
     last_t = -math.inf
@@ -266,7 +267,9 @@ def relearn(bag: str, model_path: str, output: str | None = None, joint: str | N
             observer.update(t, motor1, motor2, shaft, current1, current2,
                             quasi_static=bool(quasi[i]))
             last_t = t
-    observer.fit()  # with every sample of the bag, not the last periodic refit
+    # With every sample of the bag, not the last periodic refit; what the springs were before
+    # the bag stays only where the bag agrees with it.
+    observer.fit(stale_before=samples_before)
     springs, identified = observer.model()
     if require_identified and not identified:
         raise RelearnError(f'the observer could not identify the springs of {joint} from this '
