@@ -19,6 +19,7 @@
     save_period: 60.0            # [s] periodic atomic save when something was learned; 0 = off
     learning: true               # online learning at start (~/set_learning switches it)
     require_identified: true     # learn only after the observer identified both springs
+    follow_observer: true        # identified springs become the prior (false: prior_k, prior_a)
     # Quasi-static gate: speeds over >= velocity_window below the thresholds for min_duration.
     # One 12-bit encoder quantum (1.5 mrad) over 0.1 s is 0.015 rad/s, well below 0.05.
     max_shaft_speed: 0.05        # [rad/s]

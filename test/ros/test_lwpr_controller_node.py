@@ -108,6 +108,48 @@ def test_references_in_give_static_inverse_motor_commands_out(harness_factory):
     assert command['j2_motor1'] == pytest.approx(0.2 + nominal_preset(3.0), abs=1e-9)
 
 
+def _identified_joint_file(folder):
+    # An observer that identified asymmetric springs (spring 2 30 % stiffer) from exact rests,
+    # saved as the controller saves a joint: <folder>/j1.lwpr and its observer tables.
+    from vsa_ros.core.joint_learner import ObservedJoint, save_joint
+    from vsa_ros.core.stiffness_observer import StiffnessObserver, StiffnessObserverConfig
+    springs = ((K, A), (1.3 * K, A))
+    observer = StiffnessObserver(StiffnessObserverConfig(torque_constant=1 / 1.5))
+    t = 0.0
+    for mean in np.linspace(-0.6, 0.6, 7):
+        for preset in np.linspace(0.0, 0.6, 13):
+            q1, q2 = mean + preset, mean - preset
+            low, high = q2, q1
+            for _ in range(60):  # the shaft's spring balance by bisection
+                x = 0.5 * (low + high)
+                net = sum(k * math.sinh(a * (x - q)) for (k, a), q in zip(springs, (q1, q2)))
+                low, high = (x, high) if net < 0.0 else (low, x)
+            currents = [-1.5 * k * math.sinh(a * (x - q)) for (k, a), q in zip(springs, (q1, q2))]
+            for _ in range(5):
+                observer.update(t, q1, q2, x, *currents, quasi_static=True)
+                t += 0.01
+    observer.fit()
+    assert observer.model()[1]
+    save_joint(folder / 'j1.lwpr', ObservedJoint(JointLearner(), observer))
+
+
+@pytest.mark.parametrize('follow_observer', [True, False])
+def test_follow_observer_chooses_between_identified_and_configured_springs(
+        harness_factory, tmp_path, follow_observer):
+    _identified_joint_file(tmp_path)
+    harness = harness_factory(model_path=str(tmp_path) + '/', learning=False,
+                              follow_observer=follow_observer)
+    before = harness.send_references(['j1'], [0.2], [4.0])
+    assert wait_for(lambda: len(harness.commands) > before)
+    command = last_command(harness)
+    nominal = (0.2 + nominal_preset(4.0), 0.2 - nominal_preset(4.0))
+    off = max(abs(command['j1_motor1'] - nominal[0]), abs(command['j1_motor2'] - nominal[1]))
+    if follow_observer:
+        assert off > 0.01  # the inverse of the identified, asymmetric springs
+    else:
+        assert off < 1e-9  # prior_k, prior_a: the nominal springs
+
+
 @pytest.mark.parametrize('names, positions, stiffnesses', [
     (['j1'], [math.nan], [5.0]),
     (['j1'], [0.1], [math.inf]),

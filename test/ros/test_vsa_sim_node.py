@@ -21,7 +21,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 import serial
 from std_srvs.srv import SetBool
-from vsa_interfaces.msg import CartesianStiffness
+from vsa_interfaces.msg import CartesianStiffness, VsaJointState
 
 from vsa_test_support import prepend_to_pythonpath, spinning, wait_for
 
@@ -145,17 +145,24 @@ def test_true_stiffness_and_perturbation_topics(ros_context, ros_executor):
     k = [6.0, 8.0, 10.0, 12.0]
     sim = VsaSimNode(context=ros_context, parameter_overrides=[
         Parameter('initial_stiffness', value=k), Parameter('publish_rate', value=100.0),
-        Parameter('true_stiffness_rate', value=20.0)])
+        Parameter('true_stiffness_rate', value=20.0),
+        Parameter('board_ids', value=[3, 4, 5, 6])])
     io = Node('sim_test_io', context=ros_context)
-    truths, poses, wrenches = [], [], []
+    truths, poses, wrenches, joints = [], [], [], []
     io.create_subscription(CartesianStiffness, 'true_stiffness', truths.append, 10)
+    io.create_subscription(VsaJointState, 'true_joint_state', joints.append, 10)
     io.create_subscription(PoseStamped, 'pose', poses.append, 1000)
     io.create_subscription(WrenchStamped, 'wrench', wrenches.append, 1000)
     client = io.create_client(SetBool, 'vsa_sim/perturb')
     ros_executor.add_node(sim)
     ros_executor.add_node(io)
     with spinning(ros_executor):
-        assert wait_for(lambda: len(truths) >= 2)
+        assert wait_for(lambda: len(truths) >= 2 and len(joints) >= 1)
+        # Per joint, named as the driver names boards 3-6 by default: the true angles and
+        # stiffnesses the boards were started at.
+        assert list(joints[-1].name) == ['qbmove3', 'qbmove4', 'qbmove5', 'qbmove6']
+        np.testing.assert_allclose(joints[-1].position, Q_T24, atol=2e-3)
+        np.testing.assert_allclose(joints[-1].stiffness, k, rtol=0.01)
         truth = truths[-1]
         assert truth.source == 'true'
         np.testing.assert_allclose([[truth.k11, truth.k12], [truth.k12, truth.k22]],

@@ -154,7 +154,8 @@ class LwprControllerNode(Node):
             learner = JointLearner(prior=prior, model=self._load_model(name), gate=gate)
             self._load_observer(name, observer)
             self.joints[name] = ObservedJoint(learner, observer,
-                                              require_identified=p['require_identified'])
+                                              require_identified=p['require_identified'],
+                                              follow_observer=p['follow_observer'])
         self.learning = bool(p['learning'])
         for joint in self.joints.values():
             joint.learner.learning_enabled = self.learning
@@ -214,6 +215,9 @@ class LwprControllerNode(Node):
             ('learning', True, 'learn online from joint_states at start', {}),
             ('require_identified', True,
              'learn only once the observer has identified both springs', {}),
+            ('follow_observer', True,
+             "the observer's identified springs become the static prior (false: prior_k, "
+             'prior_a throughout)', {}),
             ('max_shaft_speed', 0.05, 'quasi-static gate: largest shaft speed [rad/s]',
              {'floating_point_range': _float_range(1e-6, 100.0)}),
             ('max_motor_speed', 0.05, 'quasi-static gate: largest motor speed [rad/s]',

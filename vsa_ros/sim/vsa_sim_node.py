@@ -16,6 +16,10 @@ Publishes
     the same stamp as the wrench it goes with;
     ``true_stiffness`` (vsa_interfaces/CartesianStiffness, source "true"): eq. 10 at the
     boards' true shaft angles and spring stiffnesses, for verification.
+    ``true_joint_state`` (vsa_interfaces/VsaJointState): each joint's true angle (host frame)
+    and true joint stiffness (eq. 5 with the board's real springs), named as qbmove_driver
+    names the boards by default (``qbmove<ID>``), for scoring a controller's tracking; the
+    controller's own ``vsa_state`` only has what the sensors measure.
 Services
     ``~/perturb`` (std_srvs/SetBool): start (true) or stop (false) the perturbation. Starting
     centres the random motion on the end effector's present position.
@@ -50,11 +54,13 @@ from rcl_interfaces.msg import (
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_srvs.srv import SetBool
-from vsa_interfaces.msg import CartesianStiffness
+from vsa_interfaces.msg import CartesianStiffness, VsaJointState
 
 from vsa_ros.core.atomic_file import write_text_atomically
 from vsa_ros.core.kinematics import SingularConfigurationError
-from vsa_ros.nodes.conversions import make_cartesian_stiffness, make_pose, make_wrench
+from vsa_ros.io.driver_config import default_joint_names
+from vsa_ros.nodes.conversions import (
+    make_cartesian_stiffness, make_pose, make_vsa_joint_state, make_wrench)
 from vsa_ros.nodes.runner import spin_node
 from vsa_ros.sim.arm import (
     asymmetric_springs,
@@ -159,9 +165,12 @@ class VsaSimNode(Node):
         self._wrench_pub = self.create_publisher(WrenchStamped, 'wrench', 100)
         self._pose_pub = self.create_publisher(PoseStamped, 'pose', 100)
         self._true_pub = self.create_publisher(CartesianStiffness, 'true_stiffness', 10)
+        self._true_joint_pub = self.create_publisher(VsaJointState, 'true_joint_state', 10)
+        self._joint_names = default_joint_names(p['board_ids'])
         self.create_service(SetBool, '~/perturb', self._on_perturb)
         self.create_timer(1.0 / p['publish_rate'], self._on_sample)
         self.create_timer(1.0 / p['true_stiffness_rate'], self._on_true_stiffness)
+        self.create_timer(1.0 / p['true_joint_state_rate'], self._on_true_joint_state)
         if p['perturb_on_start']:
             self.start_perturbation()
 
@@ -199,6 +208,8 @@ class VsaSimNode(Node):
             ('publish_rate', 200.0, t.PARAMETER_DOUBLE,
              'wrench and pose rate while perturbing [Hz]', _range(1.0, 1000.0)),
             ('true_stiffness_rate', 10.0, t.PARAMETER_DOUBLE, 'true_stiffness rate [Hz]',
+             _range(0.1, 1000.0)),
+            ('true_joint_state_rate', 10.0, t.PARAMETER_DOUBLE, 'true_joint_state rate [Hz]',
              _range(0.1, 1000.0)),
             ('perturb_on_start', False, t.PARAMETER_BOOL, 'start perturbing at once', {}),
             ('perturbation_amplitude', 0.01, t.PARAMETER_DOUBLE,
@@ -334,6 +345,17 @@ class VsaSimNode(Node):
             return
         self._true_pub.publish(make_cartesian_stiffness(
             self.get_clock().now().to_msg(), self._params['frame_id'], matrix, 'true'))
+
+    def _on_true_joint_state(self) -> None:
+        with self.arm.locked():
+            positions = self.arm.joint_positions
+            stiffness = np.array([physics.stiffness for physics in self.arm.physics])
+        state = np.full((len(positions), 6), np.nan)
+        state[:, 0], state[:, 1] = positions, stiffness
+        n = len(positions)
+        self._true_joint_pub.publish(make_vsa_joint_state(
+            self.get_clock().now().to_msg(), self._joint_names, state, [False] * n,
+            [False] * n, [0] * n))
 
     # -- shutdown ---------------------------------------------------------------------------
 

@@ -260,6 +260,20 @@ class ProcessSupervisor:
         self.children.append(child)
         return child
 
+    def stop(self, child: Child, timeout: float = 10.0) -> int | None:
+        """SIGINT one child's group, wait, SIGKILL if it is still there; return its status."""
+        child.essential = False  # its exit is expected from now on
+        if child.alive():
+            _signal_group(child.pgid, signal.SIGINT)
+            try:
+                child.process.wait(timeout)
+            except subprocess.TimeoutExpired:
+                say(f'{child.name} did not exit within {timeout:.0f} s of SIGINT: SIGKILL')
+        if child.alive() or _group_exists(child.pgid):
+            _signal_group(child.pgid, signal.SIGKILL)
+            child.process.wait(5.0)
+        return child.process.poll()
+
     def check_alive(self, step: str) -> None:
         """Raise DemoError for the first child that exited, with the end of its log."""
         for child in self.children:
@@ -817,6 +831,10 @@ class Settings:
     perturb_duration: float = 12.0
     min_estimate_samples: int = 200
     actuator_timeout: float = 300.0
+    # Fig. 5 over ROS: the slow reference of actuator_rig.tracking_reference on every joint.
+    tracking_duration: float = 20.0
+    tracking_settle: float = 2.0
+    tracking_period: float = 0.02
 
     @classmethod
     def make(cls, quick: bool, seed: int) -> Settings:
@@ -827,7 +845,7 @@ class Settings:
             # With 20 deg steps of patterns 1-3 every model learned, but the learned commands
             # missed the shaping cases' stiffness by up to 45 % (issue 17).
             return cls(quick=True, seed=seed, perturb_duration=8.0, training_step_deg=30.0,
-                       training_patterns=(1, 2))
+                       training_patterns=(1, 2), tracking_duration=8.0)
         return cls(quick=False, seed=seed)
 
 
@@ -865,6 +883,8 @@ class Pipeline:
         self.training_steps: dict[str, int] = {}
         self.learned: dict[str, dict[str, Any]] = {}
         self.sim_info: dict[str, Any] = {}
+        self.controller: Child | None = None
+        self.arm_runs: dict[str, dict[str, Any]] = {}
 
     # -- helpers ---------------------------------------------------------------------------
 
@@ -902,6 +922,7 @@ class Pipeline:
             'one_bus': True,  # one RS-485 chain behind one port: one driver for all four
             'ports_file': str(ports_file),
             'seed': self.settings.seed,
+            'true_joint_state_rate': 50.0,  # Fig. 5 over ROS scores the true joints
         }), stop_last=True)
         deadline = time.monotonic() + self.settings.startup_timeout
         while not ports_file.is_file():
@@ -925,13 +946,13 @@ class Pipeline:
             'device_ids': list(DEVICE_IDS),
             'joint_names': list(JOINT_NAMES),
         }))
-        self.supervisor.start('lwpr_controller', 'lwpr_controller', self._params(
-            'lwpr_controller', {
-                'joint_names': list(JOINT_NAMES),
-                'model_path': str(self.model_dir) + os.sep,
-                'learning': False,
-                'save_period': 0.0,
-            }))
+        self.controller = self.supervisor.start('lwpr_controller', 'lwpr_controller',
+                                                self._params('lwpr_controller', {
+                                                    'joint_names': list(JOINT_NAMES),
+                                                    'model_path': str(self.model_dir) + os.sep,
+                                                    'learning': False,
+                                                    'save_period': 0.0,
+                                                }))
         self.supervisor.start('stiffness_shaper', 'stiffness_shaper', self._params(
             'stiffness_shaper', {
                 'link_lengths': list(LINK_LENGTHS),
@@ -971,6 +992,11 @@ class Pipeline:
         c.subscribe(JointState, 'joint_states', self.joint_states.put, depth=10)
         c.subscribe(VsaJointState, 'vsa_state', self.vsa_state.put, depth=10)
         c.subscribe(CartesianStiffness, 'true_stiffness', self.true_stiffness.put, depth=10)
+        n = len(JOINT_NAMES)
+        self.true_joint_recorder = Recorder(lambda m: (
+            (stamp_seconds(m.header), *m.position, *m.stiffness)
+            if list(m.name) == list(JOINT_NAMES) else (math.nan,) * (1 + 2 * n)))
+        c.subscribe(VsaJointState, 'true_joint_state', self.true_joint_recorder.put, depth=100)
         c.subscribe(CartesianStiffness, 'estimated_stiffness', self.estimated_stiffness.put,
                     depth=10)
         c.subscribe(CartesianStiffness, 'commanded_stiffness', self.commanded_stiffness.put,
@@ -1256,6 +1282,93 @@ class Pipeline:
             f'after {s.training_max_hold:g} s')
         return len(sequence)
 
+    def track(self, label: str) -> dict[str, Any]:
+        """
+        Send `tracking_reference` to every joint through the controller; score the true joints.
+
+        The references go to the running controller as joint references at
+        ``tracking_period``; vsa_sim's ``true_joint_state`` (true shaft angles, eq. 5 with the
+        boards' real springs) is compared with the reference that was in force at each of its
+        stamps. Returns times [s], the reference, the true positions and stiffnesses, shape
+        (n, joints), and their RMS errors per joint.
+
+        """
+        from vsa_interfaces.msg import JointReferences
+
+        from vsa_ros.sim.actuator_rig import tracking_reference
+
+        s = self.settings
+        step = f'Fig. 5 over ROS: {label}'
+        t_ref, x_ref, k_ref = tracking_reference(s.tracking_duration, s.tracking_period)
+        publisher = self.client.publisher(JointReferences, 'joint_references')
+        n = len(JOINT_NAMES)
+
+        def send(position: float, stiffness: float) -> float:
+            message = JointReferences()
+            stamp = self.client.node.get_clock().now()
+            message.header.stamp = stamp.to_msg()
+            message.name = list(JOINT_NAMES)
+            message.position = [float(position)] * n
+            message.stiffness = [float(stiffness)] * n
+            publisher.publish(message)
+            return stamp.nanoseconds * 1e-9
+
+        sent_at = time.monotonic()
+        while time.monotonic() - sent_at < s.tracking_settle:  # from rest at the first point
+            send(x_ref[0], k_ref[0])
+            time.sleep(0.1)
+        self.true_joint_recorder.start()
+        start = time.monotonic()
+        stamps = np.empty_like(t_ref)
+        for index in range(len(t_ref)):
+            self.supervisor.check_alive(step)
+            delay = start + t_ref[index] - time.monotonic()
+            if delay > 0.0:
+                time.sleep(delay)
+            stamps[index] = send(x_ref[index], k_ref[index])
+        time.sleep(s.tracking_period)
+        rows = self.true_joint_recorder.stop()
+        rows = rows[np.isfinite(rows[:, 0]) & (rows[:, 0] >= stamps[0])] if rows.size else rows
+        if len(rows) < 10:
+            raise DemoError(step, f'only {len(rows)} true_joint_state messages while tracking')
+        # The reference in force at each true sample: the last one sent before its stamp.
+        index = np.clip(np.searchsorted(stamps, rows[:, 0], side='right') - 1, 0, len(t_ref) - 1)
+        position, stiffness = rows[:, 1:1 + n], rows[:, 1 + n:1 + 2 * n]
+        return {
+            'time': rows[:, 0] - stamps[0],
+            'position_reference': x_ref[index], 'stiffness_reference': k_ref[index],
+            'position': position, 'stiffness': stiffness,
+            'position_rms': np.sqrt(np.mean((position - x_ref[index, None]) ** 2, axis=0)),
+            'stiffness_rms': np.sqrt(np.mean((stiffness - k_ref[index, None]) ** 2, axis=0)),
+        }
+
+    def arm_tracking(self) -> dict[str, dict[str, Any]]:
+        """
+        Fig. 5 over ROS: track with the trained controller, then with the static model.
+
+        The static model is a second controller started in the first one's place with no model
+        files, learning off and its prior fixed to the nominal springs (``follow_observer``
+        false): eq. 4-5 alone, as the learned controller started.
+
+        """
+        runs = {'learned': self._timed('Fig. 5 over ROS: learned controller',
+                                       lambda: self.track('learned controller'))}
+        self.supervisor.stop(self.controller)
+        self.controller = self.supervisor.start('lwpr_controller_static', 'lwpr_controller',
+                                                self._params('lwpr_controller', {
+                                                    'joint_names': list(JOINT_NAMES),
+                                                    'model_path': '',
+                                                    'learning': False,
+                                                    'follow_observer': False,
+                                                    'save_period': 0.0,
+                                                }))
+        started = time.monotonic()
+        self.client.wait_for_message(self.vsa_state, 'vsa_state', self.settings.startup_timeout,
+                                     'static controller start', self.supervisor, after=started)
+        runs['static'] = self._timed('Fig. 5 over ROS: static model',
+                                     lambda: self.track('static model'))
+        return runs
+
     def report_models(self) -> dict[str, dict[str, Any]]:
         """Print and return what each joint's saved model learned (samples, RFs per output)."""
         from vsa_ros.core.lwpr import LWPR
@@ -1310,6 +1423,8 @@ class Pipeline:
         done = []
         for case in cases:
             done.append(self._timed(f'case {case.name}', lambda case=case: self.run_case(case)))
+        # Last, as it replaces the trained controller by a static one.
+        self.arm_runs = self.arm_tracking()
         return done
 
 
@@ -1352,20 +1467,21 @@ def actuator_experiment(output: Path, quick: bool, seed: int) -> dict[str, Any]:
         title='Feed-forward tracking, one board with a 15 % stiffer spring (cf. article Fig. 5)')
     # Fig. 6: wear of spring 2, the issue's 30 % softer (back below nominal).
     rig.change_spring(1, 0.7)
-    after = rig.track(rig.joint.learner)
     labels = ['before change', 'after change']
-    stiffness_rms = [lwpr.stiffness_rms, after.stiffness_rms]
-    position_rms = [lwpr.position_rms, after.position_rms]
+    runs = [lwpr, rig.track(rig.joint.learner)]
     for number in range(1, 5):
         learned += rig.train(step_deg, step_duration)
-        run = rig.track(rig.joint.learner)
+        runs.append(rig.track(rig.joint.learner))
         labels.append(f'after pass {number}')
-        stiffness_rms.append(run.stiffness_rms)
-        position_rms.append(run.position_rms)
+    stiffness_rms = [run.stiffness_rms for run in runs]
+    position_rms = [run.position_rms for run in runs]
     fig6 = demo_figures.plot_relearning(
         output / 'fig6_relearning.png', labels, stiffness_rms, position_rms,
         baseline=1.2 * lwpr.stiffness_rms,
-        title='Spring 2 made 30 % softer, then incremental learning passes (cf. article Fig. 6)')
+        title='Spring 2 made 30 % softer, then incremental learning passes (cf. article Fig. 6)',
+        series=[{'time': run.time, 'stiffness_reference': run.stiffness_reference,
+                 'stiffness': run.stiffness,
+                 'position_error': run.position - run.position_reference} for run in runs])
     return {
         'source': 'a separate run on one simulated qbmove (its physics model, '
                   'vsa_ros.sim.qbmove_physics; no firmware, serial link or ROS) with the '
@@ -1382,7 +1498,7 @@ def actuator_experiment(output: Path, quick: bool, seed: int) -> dict[str, Any]:
         'relearning_stiffness_rms': stiffness_rms,
         'relearning_position_rms': position_rms,
         'compute_time': time.monotonic() - started,
-        'figures': {'fig5': str(fig5), 'fig6': str(fig6)},
+        'figures': {'fig5_actuator': str(fig5), 'fig6': str(fig6)},
     }
 
 
@@ -1433,13 +1549,17 @@ def child_environment(log_dir: Path, domain_id: int) -> dict[str, str]:
     return env
 
 
-def pipeline_figures(output: Path, cases: Sequence[CaseResult]) -> dict[str, str]:
-    """Draw Fig. 10 (forces of the full-matrix case) and Fig. 11 (both cases); return paths."""
+def pipeline_figures(output: Path, cases: Sequence[CaseResult],
+                     arm_runs: dict[str, dict[str, Any]]) -> dict[str, str]:
+    """Draw Fig. 5 over ROS, Fig. 10 (forces, full-matrix case), Fig. 11; return the paths."""
     from vsa_ros.core.estimation import estimate_stiffness
     from vsa_ros.core.kinematics import PlanarArm
     from vsa_ros.tools import demo_figures
 
-    figures: dict[str, str] = {}
+    figures = {'fig5': str(demo_figures.plot_arm_tracking(
+        output / 'fig5_arm_tracking.png', arm_runs, JOINT_NAMES,
+        title='Feed-forward tracking of the four joints over ROS: trained controller and '
+              'static model (cf. article Fig. 5)'))}
     case = next((c for c in cases if c.full_matrix), cases[-1])
     times, positions, forces = pair_by_stamp(case.perturbation.get('poses', np.zeros((0, 3))),
                                              case.perturbation.get('wrenches', np.zeros((0, 3))))
@@ -1567,7 +1687,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 f'{settings.actuator_timeout:.0f} s; see {actuator.log_path}')
 
         pipeline.execute(cases, before_cases=wait_for_actuator)
-        figures = pipeline_figures(output, cases)
+        figures = pipeline_figures(output, cases, pipeline.arm_runs)
+        summary['arm_tracking'] = {
+            label: {'position_rms': run['position_rms'], 'stiffness_rms': run['stiffness_rms'],
+                    'samples': len(run['time'])}
+            for label, run in pipeline.arm_runs.items()}
+        summary['arm_tracking']['source'] = (
+            "the four-board arm over ROS: vsa_sim's boards behind the driver, the trained "
+            'lwpr_controller and then a static one (no model, nominal springs), each fed the '
+            "slow reference on every joint; scored with vsa_sim's true_joint_state")
         if actuator.process.returncode != 0 or not actuator_json.is_file():
             raise DemoError('actuator experiment (Fig. 5, 6)', f'exited with status '
                             f'{actuator.process.returncode}; end of {actuator.log_path}:\n'
@@ -1611,11 +1739,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         checks = acceptance(cases)
         summary['checks'] = checks
         summary['cases'] = {case.name: case.to_json() for case in cases}
-        print('Fig. 5 and 6 come from a separate run on one simulated qbmove (its physics model, '
-              "no firmware, serial link or ROS) with the controller's learning code "
-              '(ObservedJoint: observer, gate, LWPR), faster than real time, not from the '
-              "pipeline's four boards; Fig. 10 and 11 and the table come from the nodes over "
-              'DDS.')
+        for label, run in pipeline.arm_runs.items():
+            print(f'Fig. 5 over ROS, {label:>8}: position RMS '
+                  f'{", ".join(f"{1e3 * v:.1f}" for v in run["position_rms"])} mrad, stiffness '
+                  f'RMS {", ".join(f"{v:.2f}" for v in run["stiffness_rms"])} N*m/rad '
+                  f'({", ".join(JOINT_NAMES)})')
+        print('Fig. 5 (fig5), Fig. 10, Fig. 11 and the table come from the nodes over DDS; '
+              'fig5_actuator and Fig. 6 from a separate run on one simulated qbmove (its physics '
+              "model, no firmware, serial link or ROS) with the controller's learning code "
+              '(ObservedJoint: observer, gate, LWPR), faster than real time.')
         for name, path in summary.get('figures', {}).items():
             print(f'  {name}: {path}')
         for note in pipeline.notes if pipeline is not None else []:

@@ -6,6 +6,8 @@ or talks to ROS, so they can be called on data from any source.
 
 - `plot_actuator_tracking` (Fig. 5): feed-forward tracking of a position and stiffness reference
   with the static model (eq. 4-5) and with the learned LWPR model.
+- `plot_arm_tracking` (Fig. 5 over ROS): the same for every joint of the arm, true position and
+  stiffness against the reference, one column per joint.
 - `plot_relearning` (Fig. 6): stiffness tracking error before a spring change, right after it, and
   after each incremental learning pass.
 - `plot_forces` (Fig. 10): measured forces against the forces re-estimated from the fitted K_c
@@ -92,9 +94,64 @@ def plot_actuator_tracking(path: str | Path, time: ArrayLike, position_reference
     return _save(figure, path)
 
 
+def plot_arm_tracking(path: str | Path, runs: Mapping[str, Mapping[str, ArrayLike]],
+                      joint_names: Sequence[str], title: str = '') -> Path:
+    """
+    Draw every joint's tracking over ROS, one column per joint (article Fig. 5 over ROS).
+
+    Top: the true shaft position's error from the reference (the reference itself, tens of
+    degrees, would hide it); bottom: true and reference joint stiffness.
+
+    Parameters
+    ----------
+    path : str or Path
+        PNG file to write.
+    runs : mapping
+        Label (e.g. ``'static'``, ``'learned'``) -> run with ``time`` [s], shape (n,),
+        ``position_reference`` [rad] and ``stiffness_reference`` [N*m/rad], shape (n,),
+        ``position`` [rad] and ``stiffness`` [N*m/rad], shape (n, joints), and
+        ``position_rms`` [rad], ``stiffness_rms`` [N*m/rad], shape (joints,). Runs may have
+        different sample times.
+    joint_names : sequence of str
+        Column titles.
+    title : str
+        Figure title.
+
+    """
+    n = len(joint_names)
+    figure, axes = plt.subplots(2, n, figsize=(3.4 * n + 1, 6.2), sharex=True, squeeze=False)
+    palette = {'static': COLORS['static'], 'learned': COLORS['lwpr']}
+    first = next(iter(runs.values()))
+    for j, name in enumerate(joint_names):
+        ax_position, ax_stiffness = axes[0, j], axes[1, j]
+        ax_position.axhline(0.0, color=COLORS['reference'], lw=1.0, ls='--')
+        ax_stiffness.plot(first['time'], first['stiffness_reference'],
+                          color=COLORS['reference'], lw=2.0, ls='--', label='reference')
+        for label, run in runs.items():
+            color = palette.get(label, '#9467bd')
+            position_rms = np.degrees(np.asarray(run['position_rms'])[j])
+            stiffness_rms = np.asarray(run['stiffness_rms'])[j]
+            error = np.asarray(run['position'])[:, j] - np.asarray(run['position_reference'])
+            ax_position.plot(run['time'], np.degrees(error), color=color, lw=1.1,
+                             label=f'{label}: {position_rms:.2f} deg RMS')
+            ax_stiffness.plot(run['time'], np.asarray(run['stiffness'])[:, j], color=color,
+                              lw=1.1, label=f'{label}: {stiffness_rms:.2f} N m/rad RMS')
+        ax_position.set_title(name, fontsize=10)
+        ax_stiffness.set_xlabel('time [s]')
+        for axis in (ax_position, ax_stiffness):
+            axis.grid(True, alpha=0.3)
+            axis.legend(loc='lower left', fontsize=7, frameon=False)
+    axes[0, 0].set_ylabel('position error, true - reference [deg]')
+    axes[1, 0].set_ylabel('joint stiffness [N m/rad]')
+    figure.suptitle(title or 'Feed-forward tracking of every joint over ROS (cf. article Fig. 5)')
+    figure.tight_layout()
+    return _save(figure, path)
+
+
 def plot_relearning(path: str | Path, labels: Sequence[str], stiffness_rms: ArrayLike,
                     position_rms: ArrayLike | None = None, baseline: float | None = None,
-                    title: str = '') -> Path:
+                    title: str = '',
+                    series: Sequence[Mapping[str, ArrayLike]] | None = None) -> Path:
     """
     Draw the tracking error around a spring change and the relearning passes (article Fig. 6).
 
@@ -112,12 +169,43 @@ def plot_relearning(path: str | Path, labels: Sequence[str], stiffness_rms: Arra
         Level to return to (e.g. 1.2 x the error before the change) [N*m/rad], drawn dashed.
     title : str
         Figure title.
+    series : sequence of mapping, optional
+        One tracking run per evaluation, each with ``time`` [s], ``stiffness_reference`` and
+        ``stiffness`` [N*m/rad] and ``position_error`` [rad], shape (m,): drawn one after the
+        other on a common time axis above the bars.
 
     """
     x = np.arange(len(labels))
     n_axes = 2 if position_rms is not None else 1
-    figure, axes = plt.subplots(1, n_axes, figsize=(5 * n_axes + 1, 4.2), squeeze=False)
-    ax = axes[0, 0]
+    if series is None:
+        figure, axes = plt.subplots(1, n_axes, figsize=(5 * n_axes + 1, 4.2), squeeze=False)
+        bar_axes = axes[0]
+    else:
+        figure = plt.figure(figsize=(12, 9))
+        grid = figure.add_gridspec(3, n_axes, height_ratios=(1.0, 0.8, 1.1))
+        ax_stiffness = figure.add_subplot(grid[0, :])
+        ax_error = figure.add_subplot(grid[1, :], sharex=ax_stiffness)
+        bar_axes = [figure.add_subplot(grid[2, i]) for i in range(n_axes)]
+        offset = 0.0
+        for i, (label, run) in enumerate(zip(labels, series)):
+            t = np.asarray(run['time'], dtype=float) + offset
+            color = (COLORS['lwpr'], COLORS['estimated'])[i] if i < 2 else COLORS['true']
+            ax_stiffness.plot(t, run['stiffness_reference'], color=COLORS['reference'], lw=1.5,
+                              ls='--', label='reference' if i == 0 else None)
+            ax_stiffness.plot(t, run['stiffness'], color=color, lw=1.0)
+            ax_error.plot(t, np.degrees(run['position_error']), color=color, lw=1.0)
+            for axis in (ax_stiffness, ax_error):
+                axis.axvline(offset, color='#999999', lw=0.8, ls=':')
+            ax_stiffness.text(offset + 0.5, 1.0, label, fontsize=8, va='bottom',
+                              transform=ax_stiffness.get_xaxis_transform())
+            offset = float(t[-1]) + float(np.median(np.diff(t)))
+        ax_stiffness.set_ylabel('joint stiffness [N m/rad]')
+        ax_stiffness.legend(loc='upper right', fontsize=8)
+        ax_error.set_ylabel('position error [deg]')
+        ax_error.set_xlabel('time, one tracking run per evaluation [s]')
+        for axis in (ax_stiffness, ax_error):
+            axis.grid(True, alpha=0.3)
+    ax = bar_axes[0]
     bars = ax.bar(x, stiffness_rms, color=[COLORS['lwpr'] if i == 0 else
                                            (COLORS['estimated'] if i == 1 else COLORS['true'])
                                            for i in range(len(labels))])
@@ -130,7 +218,7 @@ def plot_relearning(path: str | Path, labels: Sequence[str], stiffness_rms: Arra
     ax.set_ylabel('stiffness RMS error [N m/rad]')
     ax.grid(True, axis='y', alpha=0.3)
     if position_rms is not None:
-        ax = axes[0, 1]
+        ax = bar_axes[1]
         bars = ax.bar(x, np.degrees(position_rms), color='#7f7f7f')
         ax.bar_label(bars, fmt='%.2f', fontsize=8)
         ax.set_xticks(x, labels, rotation=20, ha='right', fontsize=8)
