@@ -356,3 +356,27 @@ def test_a_residual_beyond_max_residual_is_cut():
     assert command.motor2 - command.prior2 == pytest.approx(0.05)
     with pytest.raises(ValueError, match='max_residual'):
         JointLearner(max_residual=0.0)
+
+
+@pytest.mark.parametrize('position_only', [False, True])
+def test_position_residual_only_leaves_the_preset_to_the_prior(position_only):
+    learner = JointLearner(position_residual_only=position_only)
+    # Samples whose motors are off the prior by +0.02 rad in common and +-0.01 in preset.
+    for x in np.linspace(0.0, 0.3, 60):
+        prior = learner.prior.inverse(x, 4.0)
+        learner.learn(x, 4.0, float(prior.q1) + 0.03, float(prior.q2) + 0.01)
+    command = learner.predict(0.15, 4.0)
+    common = 0.5 * ((command.motor1 - command.prior1) + (command.motor2 - command.prior2))
+    preset = 0.5 * ((command.motor1 - command.prior1) - (command.motor2 - command.prior2))
+    assert common == pytest.approx(0.02, abs=0.003)
+    if position_only:
+        assert preset == 0.0
+    else:
+        assert preset == pytest.approx(0.01, abs=0.003)
+
+
+def test_observed_joint_with_the_observer_as_prior_learns_positions_only():
+    observer = StiffnessObserver(StiffnessObserverConfig(torque_constant=1 / 1.5))
+    assert ObservedJoint(JointLearner(), observer).learner.position_residual_only
+    assert not ObservedJoint(JointLearner(), observer,
+                             follow_observer=False).learner.position_residual_only

@@ -342,6 +342,15 @@ class JointLearner:
         prior the residual is friction and model error, a few hundredths of a radian; a field
         fitted to one corner of the data once commanded 0.1-0.5 rad elsewhere (the quick demo's
         arm missed its commanded Cartesian stiffness by 45 %), so larger values are cut.
+    position_residual_only : bool
+        Learn and command only the residual's common part (r1 + r2) / 2, the shaft position's
+        correction, leaving the preset (the stiffness) to the prior. Right when the prior is
+        the springs the observer identified (`ObservedJoint` with ``follow_observer``): a
+        sample's stiffness target is then eq. 5 with those same springs at the measured
+        motors, so the preset part of its residual is zero but for encoder quantisation and
+        noise, and learning it only added that noise to the commanded stiffness (1 mrad of
+        preset is 0.03 N*m/rad at 4 N*m/rad; rig, after a spring change: stiffness RMS 0.022
+        after one pass, 0.09 after the next).
 
     """
 
@@ -350,7 +359,8 @@ class JointLearner:
                  lwpr_params: Mapping[str, Any] | None = None,
                  stiffness_bounds: tuple[float, float] = (0.05, 50.0),
                  branch_tolerance: float = 0.02, max_samples_per_rest: int = 20,
-                 support_cutoff: float = 0.1, max_residual: float = 0.05) -> None:
+                 support_cutoff: float = 0.1, max_residual: float = 0.05,
+                 position_residual_only: bool = False) -> None:
         self.prior = QbmoveModel() if prior is None else prior
         if not isinstance(self.prior, QbmoveModel):
             raise TypeError(f'prior must be QbmoveModel, got {type(prior).__name__}')
@@ -381,6 +391,7 @@ class JointLearner:
             raise ValueError(f'support_cutoff must be in [0, 1), got {support_cutoff!r}')
         self._rest_learned = 0
         self.learning_enabled = True
+        self.position_residual_only = bool(position_residual_only)
         self.stats = LearnerStats()
 
     @staticmethod
@@ -462,6 +473,8 @@ class JointLearner:
             # A degenerate receptive field must never send a NaN to the motors: the static
             # prior alone is a safe command, and the flag lets the caller report it.
             residual = np.zeros(2)
+        if self.position_residual_only:
+            residual = np.full(2, 0.5 * (residual[0] + residual[1]))
         q1 = float(prior.q1) + float(residual[0])
         q2 = float(prior.q2) + float(residual[1])
         c1, c2 = self._clip_motors(q1, q2)
@@ -491,6 +504,8 @@ class JointLearner:
         # The input is the (x, S) the prior saw after its clamp, as in predict(), so the residual
         # is learned and used as the same function of the same input.
         target = np.array([motor1 - float(prior.q1), motor2 - float(prior.q2)])
+        if self.position_residual_only:
+            target[:] = 0.5 * (target[0] + target[1])
         return x_in, target
 
     def sample_error(self, shaft: float, stiffness: float, motor1: float,
@@ -676,8 +691,11 @@ class ObservedJoint:
         self.follow_observer = bool(follow_observer)
         self.spring_change = _positive(spring_change, 'spring_change', allow_zero=True)
         self._learnt_against: QbmoveModel | None = None
+        self._learnt_since = 0  # observer samples when _learnt_against was identified
         self._learnt_model: LWPR | None = None
         self._base_prior = learner.prior
+        # With the identified springs as the prior, the stiffness is theirs to give.
+        learner.position_residual_only = self.follow_observer
         self.model_refresh_period = _positive(model_refresh_period, 'model_refresh_period',
                                               allow_zero=True)
         self._springs: QbmoveModel | None = None
@@ -699,11 +717,16 @@ class ObservedJoint:
             # A new or replaced model (e.g. reloaded after vsa_relearn) was learnt against the
             # springs identified now.
             self._learnt_against = springs
+            self._learnt_since = self.observer.n_samples_
             self._learnt_model = self.learner.model
         elif self.spring_change and _spring_change(self._learnt_against, springs) > \
                 self.spring_change:
             self.learner.restart_model()
+            # The springs changed since they were identified: the observer's bins older than
+            # that are stale wherever the fresh data contradict them.
+            self.observer.mark_change(self._learnt_since)
             self._learnt_against = springs
+            self._learnt_since = self.observer.n_samples_
             self._learnt_model = self.learner.model
 
     def observed_stiffness(self, t: float, shaft: float, motor1: float,

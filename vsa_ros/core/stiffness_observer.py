@@ -310,6 +310,7 @@ class StiffnessObserver:
         self._model: tuple[QbmoveModel, bool] | None = None
         self._ratio = self.config.torque_constant_ratio
         self._last_deflection = (0.0, 0.0)
+        self._change_mark: int | None = None
         self.n_samples_ = 0
 
     # -- samples ---------------------------------------------------------------------------------
@@ -399,9 +400,13 @@ class StiffnessObserver:
             return None
         if stale_before is None:
             stale = mask & (self.n_samples_ - self._updated[spring] > cfg.stale_after)
+            if not cfg.stale_after:
+                stale[:] = False
+            if self._change_mark is not None:
+                stale |= mask & (self._updated[spring] < self._change_mark)
         else:
             stale = mask & (self._updated[spring] < stale_before)
-        if (cfg.stale_after or stale_before is not None) and np.any(stale):
+        if np.any(stale):
             self._drop_disagreeing(spring, mask & ~stale, stale)
             mask = self._weight[spring] > _EMPTY
         fitted = self._fit_bins(spring, mask)
@@ -507,6 +512,18 @@ class StiffnessObserver:
         ratio = -float(np.dot(part1, part2)) / denominator
         if ratio > 0.0 and math.isfinite(ratio):
             self._ratio = ratio
+
+    def mark_change(self, since: int) -> None:
+        """
+        Say the springs changed after sample ``since`` (a count of ``n_samples_``).
+
+        From the next fit on, bins last updated before it are tested against the fresh bins as
+        stale ones are, however recently: what a worn spring left where the data have not
+        returned yet is dropped as soon as the fresh data contradict it, not ``stale_after``
+        samples later. (`ObservedJoint`'s drift test calls this.)
+
+        """
+        self._change_mark = int(since)
 
     def fit(self, stale_before: int | None = None) -> tuple[SpringFit, SpringFit] | None:
         """

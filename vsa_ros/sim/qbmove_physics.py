@@ -22,8 +22,9 @@ Model (qbmove-protocol.md §7, method.md eq. 4-5)
   cosh makes S grow by orders of magnitude and the explicit cost with it), each sub-step solves
   the shaft exactly for the springs linearised about their equilibrium (an exponential
   integrator: stable at any stiffness, cost bounded by ``max_substep``).
-- Motors: position servos with a first-order approach to their reference and a speed limit;
-  when disabled they hold still (the gearbox is not back-drivable [I]).
+- Motors: position servos with a first-order approach to their reference and a speed limit,
+  arriving (and stopping) once within one internal encoder tick of it; when disabled they hold
+  still (the gearbox is not back-drivable [I]).
 - Motor currents: ``i_m = c_t (-tau_i) + i_f sign(q_i') + noise``, low-pass filtered as the
   firmware filters them (§3.3); signed by the torque the motor produces in the internal frame.
 - Encoders: 65536 internal ticks per turn quantised to 16 ticks (12-bit sensor, §3.1),
@@ -435,6 +436,13 @@ class QbmovePhysics:
             new = []
             for q, ref in ((q1, self._q_ref[0]), (q2, self._q_ref[1])):
                 err = ref - q
+                if abs(err) <= RAD_PER_INTERNAL_TICK:
+                    # Within one tick of the firmware's position the PID sees no error: the
+                    # motor has arrived and stops (an exponential approach would creep on at
+                    # nano-radians per second, drawing full Coulomb friction current for
+                    # ~0.3 s after every step, which a stalled real servo does not).
+                    new.append(ref)
+                    continue
                 move = max(-vmax_step, min(vmax_step, err * min(gain, 1.0)))
                 new.append(q + move)
             self._qd[0] = (new[0] - q1) / h

@@ -990,7 +990,14 @@ class Pipeline:
                                                  m.pose.position.y))
         self.wrench_latest = Latest()
         c.subscribe(JointState, 'joint_states', self.joint_states.put, depth=10)
-        c.subscribe(VsaJointState, 'vsa_state', self.vsa_state.put, depth=10)
+        # The controller's lag: arrival of vsa_state here against the driver's stamp it carries.
+        self.vsa_state_recorder = Recorder(lambda m: (time.time(), stamp_seconds(m.header)))
+
+        def on_vsa_state(message: Any) -> None:
+            self.vsa_state.put(message)
+            self.vsa_state_recorder.put(message)
+
+        c.subscribe(VsaJointState, 'vsa_state', on_vsa_state, depth=10)
         c.subscribe(CartesianStiffness, 'true_stiffness', self.true_stiffness.put, depth=10)
         n = len(JOINT_NAMES)
         self.true_joint_recorder = Recorder(lambda m: (
@@ -1318,6 +1325,7 @@ class Pipeline:
             send(x_ref[0], k_ref[0])
             time.sleep(0.1)
         self.true_joint_recorder.start()
+        self.vsa_state_recorder.start()
         start = time.monotonic()
         stamps = np.empty_like(t_ref)
         for index in range(len(t_ref)):
@@ -1328,6 +1336,8 @@ class Pipeline:
             stamps[index] = send(x_ref[index], k_ref[index])
         time.sleep(s.tracking_period)
         rows = self.true_joint_recorder.stop()
+        states = self.vsa_state_recorder.stop()
+        lag = states[:, 0] - states[:, 1] if states.size else np.full(1, math.nan)
         rows = rows[np.isfinite(rows[:, 0]) & (rows[:, 0] >= stamps[0])] if rows.size else rows
         if len(rows) < 10:
             raise DemoError(step, f'only {len(rows)} true_joint_state messages while tracking')
@@ -1340,6 +1350,8 @@ class Pipeline:
             'position': position, 'stiffness': stiffness,
             'position_rms': np.sqrt(np.mean((position - x_ref[index, None]) ** 2, axis=0)),
             'stiffness_rms': np.sqrt(np.mean((stiffness - k_ref[index, None]) ** 2, axis=0)),
+            # joint_states sample -> the controller's vsa_state for it arriving here [s]
+            'controller_lag': (float(np.median(lag)), float(np.percentile(lag, 95))),
         }
 
     def arm_tracking(self) -> dict[str, dict[str, Any]]:
@@ -1690,7 +1702,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         figures = pipeline_figures(output, cases, pipeline.arm_runs)
         summary['arm_tracking'] = {
             label: {'position_rms': run['position_rms'], 'stiffness_rms': run['stiffness_rms'],
-                    'samples': len(run['time'])}
+                    'samples': len(run['time']), 'controller_lag': run['controller_lag']}
             for label, run in pipeline.arm_runs.items()}
         summary['arm_tracking']['source'] = (
             "the four-board arm over ROS: vsa_sim's boards behind the driver, the trained "
@@ -1740,10 +1752,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         summary['checks'] = checks
         summary['cases'] = {case.name: case.to_json() for case in cases}
         for label, run in pipeline.arm_runs.items():
+            lag = run['controller_lag']
             print(f'Fig. 5 over ROS, {label:>8}: position RMS '
                   f'{", ".join(f"{1e3 * v:.1f}" for v in run["position_rms"])} mrad, stiffness '
                   f'RMS {", ".join(f"{v:.2f}" for v in run["stiffness_rms"])} N*m/rad '
-                  f'({", ".join(JOINT_NAMES)})')
+                  f'({", ".join(JOINT_NAMES)}); controller lag median '
+                  f'{1e3 * lag[0]:.0f} ms, 95 % {1e3 * lag[1]:.0f} ms')
         print('Fig. 5 (fig5), Fig. 10, Fig. 11 and the table come from the nodes over DDS; '
               'fig5_actuator and Fig. 6 from a separate run on one simulated qbmove (its physics '
               "model, no firmware, serial link or ROS) with the controller's learning code "
