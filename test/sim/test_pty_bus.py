@@ -315,3 +315,36 @@ def test_reader_and_physics_threads_are_pinned_where_asked():
     assert os.sched_getaffinity(0) == set(allowed)
     with pytest.raises(ValueError, match='may not run on'):
         PtyBus([boards(3)], reader_cpus=[4096])
+
+
+def test_several_boards_answering_one_request_collide_on_the_bus():
+    # RS-485 (issue 13): a broadcast query or ?\r\n reaches every board of the chain and they
+    # all answer at once; the overlapping bytes arrive garbled, as qbadmin sees on hardware.
+    with PtyBus([boards(1, 2, 3, 4)]) as bus, open_port(bus.ports[0].path) as ser:
+        port = bus.ports[0]
+        raw = request(ser, qp.encode_ping(0), 24)
+        assert len(raw) == 6                    # one transmission, as long as the longest
+        assert raw not in {qp.encode_ping(i) for i in (1, 2, 3, 4)}
+        assert port.stats.collisions == 1 and port.stats.bytes_collided == 6
+        ser.write(b'?\r\n')
+        text = read_until_silence(ser)
+        # Every board's info text is garbled where they overlap; the lines ID: n are lost.
+        assert not any(f'ID: {i}\r\n'.encode() in text for i in (1, 2, 3, 4))
+        assert port.stats.collisions == 2
+        # One board at a time, as the driver addresses them: no collision.
+        assert request(ser, qp.encode_ping(3), 6) == qp.encode_ping(3)
+        assert port.stats.collisions == 2
+        port.collisions = False                 # switched off: back to back, clean
+        assert request(ser, qp.encode_ping(0), 24) == b''.join(
+            qp.encode_ping(i) for i in (1, 2, 3, 4))
+    with PtyBus([boards(1, 2)], collisions=False) as bus, open_port(bus.ports[0].path) as ser:
+        assert request(ser, qp.encode_ping(0), 12) == qp.encode_ping(1) + qp.encode_ping(2)
+
+
+def test_replies_leave_in_the_order_of_the_requests():
+    # Two requests in one write, the later board first on the bus: each board answers when
+    # its own request is in, so board 3's reply comes first.
+    with PtyBus([boards(1, 2, 3)]) as bus, open_port(bus.ports[0].path) as ser:
+        raw = request(ser, qp.encode_ping(3) + qp.encode_ping(1), 12)
+        assert raw == qp.encode_ping(3) + qp.encode_ping(1)
+        assert bus.ports[0].stats.collisions == 0

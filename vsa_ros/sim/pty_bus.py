@@ -18,12 +18,23 @@ bus behind one FTDI).  A host opens ``port.path`` exactly like a USB serial port
   board whose ``baudrate`` (2 Mbaud by default) differs does not hear it and stays silent
   (``PortStats.bytes_wrong_speed``), as a UART at another speed would.
 - One reader thread per port feeds received bytes to every board on the port (each board runs
-  the firmware's receive state machine; boards answer in order) and writes their replies.  A
-  broadcast query therefore gets every board's reply back to back, where a real RS-485 chain
-  would garble the overlapping replies (§2: avoid broadcast queries).
+  the firmware's receive state machine) and writes their replies, in the order of the requests.
+  It never waits for the physics: it takes no lock (a board serves its UART between the phases
+  of its control cycle, as the firmware does, and answers from the snapshot the previous cycle
+  published), and ``start`` lowers Python's GIL switch interval (``switch_interval``) so no
+  other thread holds the interpreter for long while a request waits.  qbAPI gives a reply 4 ms
+  (§12); ``bench/sim_latency.py`` measures the reply latency against a minimal responder.
+- Bus collisions: boards that answer the same request (broadcast ID 0, ``? CR LF`` with several
+  boards on the port) transmit at once on RS-485, and every overlapping byte arrives garbled
+  (``PortStats.collisions``); on by default, ``collisions=False`` (or ``port.collisions``)
+  sends the replies back to back instead.  A driver that addresses one ID at a time (as
+  ``vsa_ros.io.qbmove_bus``) never causes one.
 - One physics thread steps every board at the firmware's 1 kHz in real time; when it falls
   behind (loaded machine) it catches up in whole 1 ms cycles, at most ``max_catchup`` per
-  wake-up, and counts the cycles it had to skip beyond that in ``PtyBus.skipped_cycles``.
+  wake-up, and counts the cycles it had to skip beyond that in ``PtyBus.skipped_cycles`` and
+  each port's ``PortStats.cycles_skipped``; ``PtyBus.lag`` / ``max_lag`` (and
+  ``PortStats.max_lag``) say how far simulated time was behind wall time [s].  Simulated time
+  never falls behind silently: ``vsa_sim`` reports both on ``/diagnostics``.
 - ``FaultConfig`` (per port, changeable at run time): byte corruption rate in both directions
   (seeded), dropped replies, added reply latency; ``pace=True`` delays bytes as the wire would
   at the line speed (5 us per byte at 2 Mbaud, §3.10), which a pty does not do by itself.
@@ -35,7 +46,7 @@ Public API: ``FaultConfig``, ``PortStats``, ``PtyPort`` (``path``, ``device_path
 ``board(id)``, ``faults``, ``stats``, ``last_error``, ``unplug``, ``replug``, ``plugged``,
 ``line_speed``, ``lock``), ``PtyBus``
 (``add_port``, ``ports``, ``port``, ``boards``, ``start``, ``stop``, ``skipped_cycles``,
-``cycles``), ``BYTE_TIME_2MBAUD``.
+``cycles``, ``lag``, ``max_lag``), ``BYTE_TIME_2MBAUD``.
 """
 
 from __future__ import annotations
@@ -44,11 +55,13 @@ import ctypes
 import dataclasses
 import errno
 import fcntl
+import math
 import os
 import random
 import select
 import shutil
 import struct
+import sys
 import tempfile
 import termios
 import threading
@@ -112,7 +125,14 @@ class FaultConfig:
 
 @dataclasses.dataclass
 class PortStats:
-    """Counters of one port (bytes in = from the host)."""
+    """
+    Counters of one port (bytes in = from the host).
+
+    ``collisions`` counts replies of several boards to one request that overlapped on the bus
+    (``bytes_collided`` the garbled bytes); ``cycles_skipped`` the 1 ms cycles of this port's
+    boards given up because the physics fell too far behind wall time, and ``max_lag`` [s] the
+    largest lag of simulated behind wall time seen (both also on ``PtyBus``).
+    """
 
     bytes_in: int = 0
     bytes_out: int = 0
@@ -121,6 +141,10 @@ class PortStats:
     bytes_corrupted_in: int = 0
     bytes_corrupted_out: int = 0
     bytes_overflowed: int = 0
+    collisions: int = 0
+    bytes_collided: int = 0
+    cycles_skipped: int = 0
+    max_lag: float = 0.0
     clients_closed: int = 0
     output_discards: int = 0
     bytes_wrong_speed: int = 0
@@ -177,12 +201,16 @@ class PtyPort:
     stats : PortStats
         Counters.
     lock : threading.Lock
-        Held while boards are fed or stepped; hold it to inspect or change boards consistently.
+        Held while the boards are stepped; hold it to inspect or change the boards' physics
+        consistently.  The reader does not take it (replies never wait for the physics).
+    collisions : bool
+        Garble overlapping replies of several boards (see the module docstring).
 
     """
 
     def __init__(self, boards: Sequence[QbmoveBoard], path: str, pace: bool,
-                 faults: FaultConfig, cpus: tuple[int, ...] = ()) -> None:
+                 faults: FaultConfig, cpus: tuple[int, ...] = (),
+                 collisions: bool = True) -> None:
         ids = [b.device_id for b in boards]
         if len(set(ids)) != len(ids):
             raise ValueError(f'boards on one port must have distinct IDs, got {ids}')
@@ -190,6 +218,8 @@ class PtyPort:
         self.path = path
         self.pace = pace
         self.faults = faults
+        #: Garble replies of several boards to one request (see ``PtyBus``); may be changed.
+        self.collisions = collisions
         self._cpus = cpus
         self.stats = PortStats()
         #: The last exception raised while serving bytes or stepping (None if none).
@@ -445,10 +475,13 @@ class PtyPort:
             byte_time = 10.0 / speed       # 8N1
             rx_done = max(t_arrival, self._rx_free) + len(data) * byte_time
             self._rx_free = rx_done
-        replies: list[bytes] = []
-        with self.lock:
-            for board in listeners:
-                replies += board.receive_replies(data)
+        # No lock: the physics thread never delays a reply (see the module docstring).
+        placed: list[tuple[int, int, bytes]] = []
+        for order, board in enumerate(listeners):
+            placed += [(index, order, reply) for index, reply in board.receive_placed(data)]
+        # In the order the requests came, the bus order among replies to the same request.
+        placed.sort()
+        replies = self._transmissions(placed)
         for reply in replies:
             self.stats.replies += 1
             if self.faults.drop_rate > 0 and self._rng.random() < self.faults.drop_rate:
@@ -465,6 +498,32 @@ class PtyPort:
                 self._rx_free = tx_done     # half duplex: RS-485 carries one direction at once
                 _sleep_until(tx_done)
             self._send(self._corrupt(reply, inbound=False))
+
+    def _transmissions(self, placed: list[tuple[int, int, bytes]]) -> list[bytes]:
+        # Boards that answer the same request (broadcast ID 0, ``? CR LF`` to a chain) start
+        # sending at the same moment on the one RS-485 pair.  Their UARTs are never bit-aligned
+        # (a few us apart is several bits at 2 Mbaud) [I], so every byte sent by two or more
+        # boards at once arrives garbled: modelled as a random byte (the fault generator's), the
+        # tail only the longest reply covers intact.
+        out: list[bytes] = []
+        i = 0
+        while i < len(placed):
+            j = i + 1
+            while j < len(placed) and placed[j][0] == placed[i][0]:
+                j += 1
+            group = [reply for _, _, reply in placed[i:j]]
+            if len(group) == 1 or not self.collisions:
+                out += group
+            else:
+                lengths = sorted((len(r) for r in group), reverse=True)
+                overlap = lengths[1]
+                longest = max(group, key=len)
+                garbled = bytes(self._rng.randrange(256) for _ in range(overlap))
+                out.append(garbled + longest[overlap:])
+                self.stats.collisions += 1
+                self.stats.bytes_collided += overlap
+            i = j
+        return out
 
     def _send(self, data: bytes) -> None:
         view = memoryview(data)
@@ -529,6 +588,14 @@ class PtyBus:
         CPUs to pin the port reader threads and the physics thread to (empty: not pinned).
         A reader on the same CPU as the host's bus thread saves a cross-CPU wake-up per
         request and per reply (``bench/driver_rate.py --pin``).
+    collisions : bool
+        Garble the replies of several boards of one port to the same request (broadcast ID 0,
+        ``? CR LF``), as overlapping RS-485 transmissions do (default); False sends them back
+        to back, clean.
+    switch_interval : float
+        Longest time [s] a thread of this process holds the GIL while a port reader waits for
+        it: ``start`` lowers ``sys.setswitchinterval`` to it (never raises it).  Python's 5 ms
+        default would let the physics or any other thread delay a reply past qbAPI's 4 ms.
 
     Examples
     --------
@@ -540,9 +607,14 @@ class PtyBus:
     def __init__(self, ports: Iterable[Sequence[BoardConfig | QbmoveBoard]] = (),
                  link_dir: str | None = None, pace: bool = False,
                  faults: FaultConfig | None = None, max_catchup: int = 100,
-                 reader_cpus: Sequence[int] = (), physics_cpus: Sequence[int] = ()) -> None:
+                 reader_cpus: Sequence[int] = (), physics_cpus: Sequence[int] = (),
+                 collisions: bool = True, switch_interval: float = 2.0e-4) -> None:
         if max_catchup < 1:
             raise ValueError(f'max_catchup must be >= 1, got {max_catchup}')
+        if not (math.isfinite(switch_interval) and 1e-6 <= switch_interval <= 0.1):
+            raise ValueError(f'switch_interval must be in [1e-6, 0.1] s, got {switch_interval}')
+        self.collisions = collisions
+        self.switch_interval = switch_interval
         self._reader_cpus = check_cpu_affinity(reader_cpus)
         self._physics_cpus = check_cpu_affinity(physics_cpus)
         self._own_dir = link_dir is None
@@ -554,6 +626,10 @@ class PtyBus:
         self.ports: list[PtyPort] = []
         self.cycles = 0
         self.skipped_cycles = 0
+        #: Simulated time behind wall time [s] at the physics thread's latest wake-up, and
+        #: the largest such lag seen.
+        self.lag = 0.0
+        self.max_lag = 0.0
         self._running = False
         self._closed = False
         self._stop = threading.Event()
@@ -596,7 +672,7 @@ class PtyBus:
             faults = dataclasses.replace(self._fault_template,
                                          seed=self._fault_template.seed + index)
         port = PtyPort(made, path, self.pace if pace is None else pace, faults,
-                       self._reader_cpus)
+                       self._reader_cpus, self.collisions)
         with self._ports_lock:
             self.ports.append(port)
         if self._running:
@@ -620,6 +696,8 @@ class PtyBus:
             return self
         self._running = True
         self._stop.clear()
+        if sys.getswitchinterval() > self.switch_interval:
+            sys.setswitchinterval(self.switch_interval)
         for port in self.ports:
             port._start()
         self._thread = threading.Thread(target=self._physics_loop, name='qbmove-physics',
@@ -649,6 +727,15 @@ class PtyBus:
     def __exit__(self, *exc: object) -> None:
         self.stop()
 
+    def _note_lag(self, lag: float) -> None:
+        # Lag beyond the cycle in progress: what simulated time owes wall time.
+        self.lag = lag
+        if lag > self.max_lag:
+            self.max_lag = lag
+            with self._ports_lock:
+                for port in self.ports:
+                    port.stats.max_lag = max(port.stats.max_lag, lag)
+
     def _physics_loop(self) -> None:
         pin_current_thread(self._physics_cpus)
         t0 = time.perf_counter()
@@ -656,6 +743,7 @@ class PtyBus:
         while not self._stop.is_set():
             now = time.perf_counter()
             due = int((now - t0) / CYCLE_TIME) - done
+            self._note_lag(max(0.0, now - t0 - done * CYCLE_TIME - CYCLE_TIME))
             if due <= 0:
                 # Sleep to the next cycle boundary.
                 time.sleep(max(0.0, t0 + (done + 1) * CYCLE_TIME - now))
@@ -664,6 +752,9 @@ class PtyBus:
                 # Too far behind (machine overloaded): give up real time for the excess.
                 skipped = due - self.max_catchup
                 self.skipped_cycles += skipped
+                with self._ports_lock:
+                    for port in self.ports:
+                        port.stats.cycles_skipped += skipped
                 t0 += skipped * CYCLE_TIME
                 due = self.max_catchup
             with self._ports_lock:

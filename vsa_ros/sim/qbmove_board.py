@@ -303,7 +303,10 @@ class QbmoveBoard:
         self._packet_buffer = bytearray(128)
         self._rx_buffer = bytearray(128)
         self._rx_length = 0
-        self._out: list[bytes] = []   # one entry per reply the firmware writes
+        # One entry per reply the firmware writes: (index in the bytes being received of the
+        # byte that completed its request, reply).
+        self._out: list[tuple[int, bytes]] = []
+        self._rx_pos = 0
         self._dispatch = self._build_dispatch()
         # SET_INPUTS clamps in position (+current) mode on FW-ADV, always on FW-MMP (§3.2).
         self._clamp_modes = (0, 3) if cfg.flavor == 'ADV' else (0, 1, 2, 3, 4, 5)
@@ -311,7 +314,7 @@ class QbmoveBoard:
         self.time = 0.0
         self._cycles = 0
         self._time_debt = 0.0
-        self._cycles_since_rx = 0
+        self._last_rx_cycle = 0
         self._watchdog_enabled = self._g_mem.watchdog_period > 0
         self._watchdog_fired = False
         self._calibrating = False
@@ -342,7 +345,7 @@ class QbmoveBoard:
         self.baudrate = 460_800 if self._c_mem.baud_rate == 13 else 2_000_000
         self._watchdog_enabled = self._g_mem.watchdog_period > 0
         self._watchdog_fired = False
-        self._cycles_since_rx = 0
+        self._last_rx_cycle = self._cycles
         self._state = _WAIT_START
         self._rx_queue = [0, 0, 0]
 
@@ -432,10 +435,32 @@ class QbmoveBoard:
             Bytes from the host (any split).
 
         """
+        return [reply for _, reply in self.receive_placed(data)]
+
+    def receive_placed(self, data: bytes | bytearray) -> list[tuple[int, bytes]]:
+        """
+        Like ``receive_replies``, with the place of each reply's cause in ``data``.
+
+        Each entry is ``(index, reply)``: ``index`` is the position in ``data`` of the byte
+        that completed the request (its checksum, or the LF of ``? CR LF``); the board starts
+        sending right after it.  A bus uses it to see boards that answer at the same moment.
+
+        May run while another thread runs ``cycle``: the firmware serves the UART between the
+        phases of its control cycle too (``interrupt_manager`` between every step of
+        ``function_scheduler``); replies read the previous cycle's snapshot, which a cycle
+        replaces as a whole, and commands replace the values a cycle reads as a whole.
+
+        Parameters
+        ----------
+        data : bytes-like
+            Bytes from the host (any split).
+
+        """
         if not data or self._deaf or self._rx_disabled:
             return []
-        # Any received byte refreshes the watchdog (§3.7).
-        self._cycles_since_rx = 0
+        # Any received byte refreshes the watchdog (§3.7).  A stamp, not a counter reset, so a
+        # cycle running at the same time cannot undo it.
+        self._last_rx_cycle = self._cycles
         i, n = 0, len(data)
         while i < n:
             state = self._state
@@ -447,6 +472,7 @@ class QbmoveBoard:
                 self._packet_index = index + take
                 i += take
                 if self._packet_index >= self._packet_length:
+                    self._rx_pos = i - 1
                     self._packet_complete()
                     if self._deaf or self._rx_disabled:
                         break
@@ -458,6 +484,7 @@ class QbmoveBoard:
                     self._packet_index = 0
                     self._state = _WAIT_START
             else:
+                self._rx_pos = i
                 self._rx_byte(data[i])
                 i += 1
         out = self._out
@@ -501,7 +528,8 @@ class QbmoveBoard:
     def _write(self, body: bytes | bytearray, device_id: int | None = None) -> None:
         """CommWrite: ``:: g_mem.id (uint8)len body``."""
         dev = self._g_mem.id if device_id is None else device_id
-        self._out.append(bytes((0x3A, 0x3A, dev & 0xFF, len(body) & 0xFF)) + bytes(body))
+        self._out.append((self._rx_pos,
+                          bytes((0x3A, 0x3A, dev & 0xFF, len(body) & 0xFF)) + bytes(body)))
 
     def _ack(self, value: int, device_id: int | None = None) -> None:
         self._write(bytes((value, value)), device_id)
@@ -639,19 +667,21 @@ class QbmoveBoard:
         buf = self._rx_buffer
         a, b = struct.unpack_from('>2h', buf, 1)
         mem, cmem = self._g_mem, self._c_mem
+        # New lists assigned whole: a cycle running meanwhile sees the old or the new pair.
+        refs = list(self._ref_new_pos)
         if mem.control_mode == 2:
             self._ref_new_curr = [a, b]
         elif mem.control_mode == 1:
             self._ref_new_pwm = [a, b]
         else:
             if self._sign < 0:
-                self._ref_new_pos = [_int32((-a) << mem.res[0]), _int32((-b) << mem.res[1])]
+                refs = [_int32((-a) << mem.res[0]), _int32((-b) << mem.res[1])]
             else:
-                self._ref_new_pos = [_int32(a << mem.res[0]), _int32(b << mem.res[1])]
+                refs = [_int32(a << mem.res[0]), _int32(b << mem.res[1])]
         if cmem.pos_lim_flag and mem.control_mode in self._clamp_modes:
-            for i in range(2):
-                self._ref_new_pos[i] = min(max(self._ref_new_pos[i], cmem.pos_lim_inf[i]),
-                                           cmem.pos_lim_sup[i])
+            refs = [min(max(refs[i], cmem.pos_lim_inf[i]), cmem.pos_lim_sup[i])
+                    for i in range(2)]
+        self._ref_new_pos = refs
         self.counters['set_inputs'] += 1
 
     def _cmd_set_inputs(self) -> None:
@@ -701,7 +731,7 @@ class QbmoveBoard:
 
     def _info_get(self, info_type: int) -> None:
         if info_type == 0:
-            self._out.append(self.info_text().encode('ascii'))
+            self._out.append((self._rx_pos, self.info_text().encode('ascii')))
 
     def _cmd_set_zeros(self) -> None:
         mem = self._g_mem
@@ -771,7 +801,7 @@ class QbmoveBoard:
     def _cmd_store_params(self) -> None:
         mem, cmem = self._g_mem, self._c_mem
         if cmem.input_mode == 0:
-            ref = self._ref_new_pos
+            ref = list(self._ref_new_pos)
             for i in range(2):
                 if cmem.m_mult[i] != mem.m_mult[i]:
                     ref[i] = _int32(math.trunc(ref[i] / cmem.m_mult[i]))
@@ -781,6 +811,7 @@ class QbmoveBoard:
             if cmem.pos_lim_flag:
                 for i in range(2):
                     ref[i] = min(max(ref[i], cmem.pos_lim_inf[i]), cmem.pos_lim_sup[i])
+            self._ref_new_pos = ref
         old_id = cmem.id
         self._mem_store(0)
         self._ack(qp.ACK_OK, device_id=old_id if old_id != mem.id else None)
@@ -1035,16 +1066,16 @@ class QbmoveBoard:
         # Watchdog (§3.7): no RX for the period sets g_refNew.onoff = 0 (main.c).  The motor
         # drivers (MOTOR_ON_OFF) are only switched by ACTIVATE, and position modes do not look
         # at onoff, so on FW-ADV 6.1.2 the motors keep being driven; GET_ACTIVATE reads 0.
-        self._cycles_since_rx += 1
+        cycles_since_rx = self._cycles + 1 - self._last_rx_cycle
         if (self._watchdog_enabled and self._g_mem.watchdog_period > 0
                 and not self._watchdog_fired
-                and self._cycles_since_rx * CYCLE_TIME
+                and cycles_since_rx * CYCLE_TIME
                 >= self._g_mem.watchdog_period * WATCHDOG_TICK_SECONDS):
             self._watchdog_fired = True
             self._ref_new_onoff = 0
             if self.config.watchdog_cuts_motors or self._c_mem.control_mode == 2:
                 self.physics.motors_enabled = False
-        if self._cycles_since_rx == 1:
+        if cycles_since_rx == 1:
             self._watchdog_fired = False
         self.physics.step(CYCLE_TIME)
         self._cycles += 1
