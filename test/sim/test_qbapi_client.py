@@ -1,0 +1,143 @@
+"""
+The simulated boards against a client that behaves as qbrobotics' qbAPI v6 (issue 13).
+
+The client (test/support/qbapi_client.py) is written from qbmove-protocol.md §12 and §3.9, not
+from the project's driver: drain before every write, 4 ms of busy-polling for the header and
+4 ms for the rest, text replies read through the 200 ms / 50 ms window, GET_ACTIVATE 1 ms after
+ACTIVATE.  The boards run in a child process, as vsa_sim runs apart from qbadmin.
+"""
+
+import time
+
+import pytest
+from qbapi_client import QbApiClient
+from sim_process import bus_process, minimal_responder
+
+from vsa_ros.core import qbmove_protocol as qp
+
+
+def board(device_id, **extra):
+    return dict(device_id=device_id, watchdog_period=0, seed=device_id, **extra)
+
+
+def retry(call, attempts=3):
+    # The ROS handler's max_repeats (§3.9): a late reply on a loaded machine is retried there
+    # too; the late replies are counted by the client and checked in the timing test below.
+    for _ in range(attempts):
+        value = call()
+        if value is not None:
+            return value
+    return None
+
+
+@pytest.fixture(scope='module')
+def one_board():
+    with bus_process([[board(1)]]) as peer:
+        yield peer
+
+
+def test_ping_and_polling_ids_1_to_127_at_both_speeds(one_board):
+    with QbApiClient(one_board.paths[0]) as client:
+        assert client.ping(1) and not client.ping(2)
+        assert client.list_devices() == [1]
+    # qbadmin -P at 460800: a 2 Mbaud board stays silent (its UART sees framing errors).
+    with QbApiClient(one_board.paths[0], baudrate=460_800) as client:
+        assert client.list_devices() == []
+
+
+def test_info_by_command_and_by_question_mark(one_board):
+    with QbApiClient(one_board.paths[0]) as client:
+        info = qp.parse_info(client.get_info(1))
+        assert info.device_id == 1 and info.firmware_version == 'QBADV v6.1.2'
+        assert info.max_stiffness == 3000 and info.motor_enabled is False
+        # qbadmin's ping without ID: the unframed ?\r\n, one board only.
+        assert qp.parse_info(client.info_all()).device_id == 1
+
+
+def test_parameter_list_through_the_text_window(one_board):
+    with QbApiClient(one_board.paths[0]) as client:
+        raw = client.get_param_list(1)
+        assert len(raw) == 4 + 1151                 # the QBADV list, read until silence
+        params = qp.decode_param_list(raw)
+        assert params.num_params == 13
+        assert params.entries[qp.Param.ID].values == (1,)
+        assert params.entries[qp.Param.CURRENT_LIMIT].values == (1500,)
+        # A text read leaves nothing behind for the next framed request.
+        assert client.ping(1)
+
+
+def test_activation_inputs_measurements_and_currents(one_board):
+    with QbApiClient(one_board.paths[0]) as client:
+        assert retry(lambda: client.activate(1, True)) == 0x03
+        client.set_inputs(1, 2000, -1000)
+        time.sleep(0.3)                     # 0.4 rad at 6 rad/s, then the servo's lag
+        # GET_INPUTS is not negated on FW-ADV (§3.5): it reads back with the opposite sign.
+        assert retry(lambda: client.get_inputs(1)) == (-2000, 1000)
+        m1, m2, shaft = retry(lambda: client.get_measurements(1))
+        assert abs(m1 - 2000) <= 8 and abs(m2 + 1000) <= 8 and abs(shaft - 500) <= 60
+        c1, c2 = retry(lambda: client.get_currents(1))
+        assert c1 > 0 > c2 and abs(c1) < 7729
+        assert retry(lambda: client.activate(1, False)) == 0x00
+        client.set_inputs(1, 0, 0)
+
+
+def test_watchdog_switches_the_activation_off_after_silence(one_board):
+    with QbApiClient(one_board.paths[0]) as client:
+        assert retry(lambda: client.activate(1, True)) == 0x03
+        client.set_watchdog(1, 40)          # qbadmin -W 40: 0.4 s [I: §3.7 tick length]
+        time.sleep(0.1)
+        assert retry(lambda: client.get_activate(1)) == 0x03
+        time.sleep(0.8)                     # no byte for twice the period
+        assert retry(lambda: client.get_activate(1)) == 0x00
+        client.set_watchdog(1, 0)
+        client.activate(1, False)
+
+
+def test_four_boards_answer_each_command_and_only_their_own_ids():
+    with bus_process([[board(i) for i in (1, 2, 3, 4)]]) as peer:
+        with QbApiClient(peer.paths[0]) as client:
+            assert client.list_devices() == [1, 2, 3, 4]
+            for i in (1, 2, 3, 4):
+                assert qp.parse_info(client.get_info(i)).device_id == i
+                assert retry(lambda: client.activate(i, True)) == 0x03
+                client.set_inputs(i, 100 * i, -100 * i)
+            time.sleep(0.3)
+            for i in (1, 2, 3, 4):
+                m1, m2, _ = retry(lambda: client.get_measurements(i))
+                assert abs(m1 - 100 * i) <= 8 and abs(m2 + 100 * i) <= 8
+                assert qp.decode_param_list(client.get_param_list(i)).device_id == i
+        with QbApiClient(peer.paths[0], baudrate=460_800) as client:
+            assert client.list_devices() == []
+        stats = peer.stats()
+        assert stats['ports'][0]['collisions'] == 0 and stats['ports'][0]['errors'] == 0
+
+
+def late_replies(path, requests):
+    with QbApiClient(path) as client:
+        for k in range(requests):
+            client.get_measurements(1 + k % 4)
+        assert client.requests == requests
+        return client.late + client.bad
+
+
+def test_late_replies_at_maximum_co_contraction_are_as_rare_as_a_minimal_responders():
+    # Four boards with their motors at +-2.876 rad (the clamp of qbadmin -s 20000,-20000):
+    # before issue 13, 3 % of the replies missed qbAPI's 4 ms against 0.3 % for a minimal pty
+    # responder on the same loaded machine.  Both peers serve the same 2000 requests here, in
+    # turn; the simulator may not be late much more often than the machine makes the minimal
+    # responder (0 of 10 000 on an idle machine: bench/sim_latency.py).
+    requests = 2000
+    with bus_process([[board(i) for i in (1, 2, 3, 4)]]) as peer:
+        with QbApiClient(peer.paths[0]) as client:
+            for i in (1, 2, 3, 4):
+                retry(lambda: client.activate(i, True))
+                client.set_inputs(i, 15000, -15000)
+        time.sleep(1.0)                     # the motors travel 2.9 rad at 6 rad/s
+        simulated = late_replies(peer.paths[0], requests)
+        stats = peer.stats()
+    with minimal_responder() as responder:
+        baseline = late_replies(responder.paths[0], requests)
+    print(f'late or bad replies in {requests}: simulator {simulated}, minimal responder '
+          f'{baseline}; physics skipped {stats["skipped_cycles"]} cycles, max lag '
+          f'{stats["max_lag"] * 1e3:.1f} ms')
+    assert simulated <= 2 * baseline + 0.002 * requests
