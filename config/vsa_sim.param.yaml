@@ -11,6 +11,8 @@
     flavor: ADV                   # board firmware: ADV (qbmove Advanced) or MMP (Maker Pro)
     link_dir: ''                  # pty symlinks <link_dir>/qbmove<N>; '' = private temp dir
     one_bus: false                # true: all boards on one pty (RS-485 chain)
+    bus_collisions: true          # replies of several boards to one request garble, as on RS-485
+    diagnostics_period: 1.0       # /diagnostics: does simulated time keep up with wall time [s]
     ports_file: ''                # JSON file listing the ptys; '' = none (stdout only)
     link_length: 0.1              # [m]
     link_inertia: 0.01            # lumped on each shaft [kg*m^2]

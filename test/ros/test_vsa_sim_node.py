@@ -285,3 +285,43 @@ def test_executable_prints_ports_and_exits_cleanly_on_sigint(tmp_path):
     assert process.returncode == 0, stderr
     assert not ports_file.exists()
     assert not any(os.path.lexists(p['path']) for p in ports)
+
+
+def test_diagnostics_say_when_simulated_time_falls_behind(ros_context, ros_executor):
+    # Issue 13: a physics slower than real time (here a 3 ms stall in every 1 ms cycle of the
+    # first board) must not go unnoticed: /diagnostics warns with the lag and skipped cycles.
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    sim = VsaSimNode(context=ros_context, parameter_overrides=[
+        Parameter('n_boards', value=2), Parameter('diagnostics_period', value=0.2)])
+    io = Node('sim_diag_io', context=ros_context)
+    received = []
+    io.create_subscription(DiagnosticArray, '/diagnostics', received.append, 50)
+    ros_executor.add_node(sim)
+    ros_executor.add_node(io)
+
+    def levels():
+        return [s.level for s in received[-1].status] if received else []
+
+    with spinning(ros_executor):
+        assert wait_for(lambda: levels() == [DiagnosticStatus.OK] * 2)
+        assert received[-1].status[0].message.startswith('real time')
+        board = sim.arm.boards[0]
+        hook = board.cycle_hook
+
+        def slow():
+            hook()
+            time.sleep(0.003)
+        board.cycle_hook = slow
+
+        def skipped():
+            return int({kv.key: kv.value for kv in received[-1].status[0].values}[
+                'cycles_skipped']) if received else 0
+        # It warns of the lag first (> 10 ms), then of the cycles skipped beyond 100 ms.
+        assert wait_for(lambda: skipped() > 0, timeout=10.0)
+        assert levels() == [DiagnosticStatus.WARN] * 2
+        status = received[-1].status[0]
+        assert 'behind wall time' in status.message
+        assert float({kv.key: kv.value for kv in status.values}['max_lag_ms']) > 50
+        board.cycle_hook = hook
+        # Back in real time: OK again once a report passes without new skips.
+        assert wait_for(lambda: levels() == [DiagnosticStatus.OK] * 2, timeout=10.0)

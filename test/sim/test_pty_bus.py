@@ -348,3 +348,22 @@ def test_replies_leave_in_the_order_of_the_requests():
         raw = request(ser, qp.encode_ping(3) + qp.encode_ping(1), 12)
         assert raw == qp.encode_ping(3) + qp.encode_ping(1)
         assert bus.ports[0].stats.collisions == 0
+
+
+def test_physics_falling_behind_shows_in_the_stats():
+    # Issue 13: simulated time must never lag wall time silently.  A board whose cycle takes
+    # 3 ms (a loaded machine) makes the physics fall behind: lag, then skipped cycles.
+    with PtyBus([boards(1)], max_catchup=20) as bus:
+        board = bus.ports[0].boards[0]
+        assert wait_for(lambda: bus.cycles > 50)
+        assert bus.skipped_cycles == 0 and bus.ports[0].stats.cycles_skipped == 0
+        cycle = board.cycle
+
+        def slow_cycle():
+            cycle()
+            time.sleep(0.003)
+        board.cycle = slow_cycle
+        assert wait_for(lambda: bus.ports[0].stats.cycles_skipped > 0, timeout=5.0)
+        assert bus.skipped_cycles == bus.ports[0].stats.cycles_skipped
+        assert bus.max_lag >= 0.019 and bus.ports[0].stats.max_lag == bus.max_lag
+        assert bus.lag > 0.002

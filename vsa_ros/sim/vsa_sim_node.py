@@ -15,7 +15,12 @@ Publishes
     ``pose`` (geometry_msgs/PoseStamped, while perturbing): the end effector's true pose, with
     the same stamp as the wrench it goes with;
     ``true_stiffness`` (vsa_interfaces/CartesianStiffness, source "true"): eq. 10 at the
-    boards' true shaft angles and spring stiffnesses, for verification.
+    boards' true shaft angles and spring stiffnesses, for verification;
+    ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, every ``diagnostics_period`` s of steady
+    time): one status per port, WARN while the boards' simulated time lags wall time by more
+    than ``LAG_WARNING`` or cycles were skipped since the last report (a loaded machine: the
+    boards then run slower than real ones), with the lag, the skipped cycles, replies and bus
+    collisions as values.
 Services
     ``~/perturb`` (std_srvs/SetBool): start (true) or stop (false) the perturbation. Starting
     centres the random motion on the end effector's present position.
@@ -39,6 +44,7 @@ import os
 import sys
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 import numpy as np
 from rcl_interfaces.msg import (
@@ -47,6 +53,7 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     ParameterType,
 )
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_srvs.srv import SetBool
@@ -78,6 +85,8 @@ from vsa_ros.sim.qbmove_physics import QbmovePhysicsParams
 DEFAULT_POSITIONS_4 = (0.3224, 0.0336, 0.3768, 1.3664)
 #: Default joint stiffness [N*m/rad], the article's initial joint stiffness (method.md).
 DEFAULT_STIFFNESS = 5.0
+#: Lag of simulated behind wall time [s] from which /diagnostics warns: ten firmware cycles.
+LAG_WARNING = 0.01
 
 
 def _range(low: float, high: float) -> dict[str, Any]:
@@ -135,7 +144,7 @@ class VsaSimNode(Node):
         link_dir = p['link_dir'] or None
         if link_dir is not None:
             os.makedirs(link_dir, exist_ok=True)
-        self._bus = PtyBus(link_dir=link_dir)
+        self._bus = PtyBus(link_dir=link_dir, collisions=p['bus_collisions'])
         try:
             groups = [boards] if p['one_bus'] else [[b] for b in boards]
             self.ports_info = []
@@ -160,6 +169,11 @@ class VsaSimNode(Node):
         self._pose_pub = self.create_publisher(PoseStamped, 'pose', 100)
         self._true_pub = self.create_publisher(CartesianStiffness, 'true_stiffness', 10)
         self.create_service(SetBool, '~/perturb', self._on_perturb)
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._reported_skips = [0] * len(self._bus.ports)
+        # Steady time: a lagging simulation must still be reported.
+        self.create_timer(p['diagnostics_period'], self._publish_diagnostics,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.create_timer(1.0 / p['publish_rate'], self._on_sample)
         self.create_timer(1.0 / p['true_stiffness_rate'], self._on_true_stiffness)
         if p['perturb_on_start']:
@@ -183,6 +197,11 @@ class VsaSimNode(Node):
              'directory of the pty symlinks qbmove<N>; empty: a private temporary one', {}),
             ('one_bus', False, t.PARAMETER_BOOL,
              'all boards on one pty (an RS-485 chain) instead of one pty per board', {}),
+            ('bus_collisions', True, t.PARAMETER_BOOL,
+             'garble the replies of several boards to one request (broadcast ID 0, ?CR LF),'
+             ' as on RS-485; false: back to back', {}),
+            ('diagnostics_period', 1.0, t.PARAMETER_DOUBLE,
+             'seconds between /diagnostics messages', _range(0.05, 60.0)),
             ('ports_file', '', t.PARAMETER_STRING,
              'write the pty paths to this JSON file; empty: do not', {}),
             ('link_length', 0.1, t.PARAMETER_DOUBLE, 'length of every link [m]',
@@ -334,6 +353,42 @@ class VsaSimNode(Node):
             return
         self._true_pub.publish(make_cartesian_stiffness(
             self.get_clock().now().to_msg(), self._params['frame_id'], matrix, 'true'))
+
+    # -- diagnostics ------------------------------------------------------------------------
+
+    def diagnostics(self) -> list[DiagnosticStatus]:
+        """Return one status per port, saying whether simulated time keeps up with wall time."""
+        bus = self._bus
+        if bus is None:
+            return []
+        statuses = []
+        lag = bus.lag
+        for index, (port, info) in enumerate(zip(bus.ports, self.ports_info)):
+            stats = port.stats
+            new_skips = stats.cycles_skipped - self._reported_skips[index]
+            self._reported_skips[index] = stats.cycles_skipped
+            status = DiagnosticStatus(name=f'{self.get_name()}: {os.path.basename(port.path)}',
+                                      hardware_id=port.path)
+            if new_skips > 0 or lag > LAG_WARNING:
+                status.level = DiagnosticStatus.WARN
+                status.message = (f'simulated time behind wall time: lag {lag * 1e3:.1f} ms, '
+                                  f'{new_skips} cycles skipped since the last report')
+            else:
+                status.level = DiagnosticStatus.OK
+                status.message = f'real time (lag {lag * 1e3:.1f} ms)'
+            values = {'board_ids': info['board_ids'], 'cycles': bus.cycles,
+                      'lag_ms': round(lag * 1e3, 3), 'max_lag_ms': round(stats.max_lag * 1e3, 3),
+                      'cycles_skipped': stats.cycles_skipped, 'replies': stats.replies,
+                      'collisions': stats.collisions, 'errors': stats.errors}
+            status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+            statuses.append(status)
+        return statuses
+
+    def _publish_diagnostics(self) -> None:
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = self.diagnostics()
+        self._diag_pub.publish(msg)
 
     # -- shutdown ---------------------------------------------------------------------------
 
