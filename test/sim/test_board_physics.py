@@ -98,7 +98,8 @@ def test_coulomb_friction_holds_small_deflections():
 
 
 def test_motor_speed_limit_and_disabled_motors():
-    params = QbmovePhysicsParams(motor_max_speed=2.0)
+    # (+-1 rad of opposed motors is beyond the deflection stop, tested below.)
+    params = QbmovePhysicsParams(motor_max_speed=2.0, max_deflection=math.inf)
     physics = QbmovePhysics(params)
     physics.set_motor_references(1.0, -1.0)
     settle(physics, 0.2)
@@ -142,8 +143,8 @@ def test_wear_changes_a_spring_at_run_time():
 
 def test_stiff_preset_stays_stable():
     # Near the max preset the stiffness is tens of N·m/rad: sub-stepping keeps it bounded.
-    physics = QbmovePhysics(QbmovePhysicsParams(shaft_coulomb=0.0), motor_positions=(0.8, -0.8),
-                            shaft_position=0.2)
+    physics = QbmovePhysics(QbmovePhysicsParams(shaft_coulomb=0.0, max_deflection=math.inf),
+                            motor_positions=(0.8, -0.8), shaft_position=0.2)
     settle(physics, 1.0)
     assert abs(physics.shaft_position) < 1e-3
     assert math.isfinite(physics.shaft_velocity)
@@ -176,7 +177,8 @@ def test_stiff_shaft_matches_a_fine_reference_integration(preset):
     # equilibrium: every step's shaft angle agrees with a tight DOP853 solution, to 5 % of the
     # deflection (0.07 encoder quanta; what remains at 2.876 rad is the phase of the 37 kHz
     # free oscillation, whose amplitude-dependent frequency the linearisation leaves out).
-    params = QbmovePhysicsParams(shaft_coulomb=0.0)
+    # Without the deflection stop: the exponential integrator at states the stop excludes.
+    params = QbmovePhysicsParams(shaft_coulomb=0.0, max_deflection=math.inf)
     physics = QbmovePhysics(params, motor_positions=(preset, -preset), shaft_position=0.0)
     stiffness = physics.stiffness
     assert 0.2 * math.sqrt(params.shaft_inertia / stiffness) < params.stiff_substep
@@ -197,12 +199,16 @@ def test_stiff_shaft_matches_a_fine_reference_integration(preset):
     assert error <= 0.05 * amplitude
 
 
-def test_max_co_contraction_with_a_varying_load_costs_bounded_cpu():
-    # qbadmin -s 20000,-20000 (clamped to +-15000 wire ticks = +-2.876 rad): the springs
-    # reach S ~ 5e7 N·m/rad, where the explicit sub-step is below 1 us.  One simulated second
-    # of the board (motors travelling out, then held, the load changing every cycle) must
-    # cost a bounded CPU time; the loop gives up at twice the bound so a regression fails fast.
-    board = QbmoveBoard(BoardConfig(device_id=1, watchdog_period=0))
+@pytest.mark.parametrize('stop', [0.8, math.inf])
+def test_max_co_contraction_with_a_varying_load_costs_bounded_cpu(stop):
+    # qbadmin -s 20000,-20000 (clamped to +-15000 wire ticks = +-2.876 rad).  With the
+    # deflection stop (the default) the motors stall 0.8 rad from the shaft; without it the
+    # springs reach S ~ 5e7 N·m/rad, where the explicit sub-step is below 1 us.  One simulated
+    # second of the board (motors travelling out, then held, the load changing every cycle)
+    # must cost at most 10 % of a core; the loop gives up at twice that so a regression fails
+    # fast.
+    physics = QbmovePhysicsParams(max_deflection=stop)
+    board = QbmoveBoard(BoardConfig(device_id=1, watchdog_period=0, physics=physics))
     board.receive(qp.encode_activate(1, True))
     board.receive(qp.encode_set_inputs(1, 15000, -15000))
     bound = 0.1
@@ -214,12 +220,47 @@ def test_max_co_contraction_with_a_varying_load_costs_bounded_cpu():
         cycles += 1
     cpu = (time.process_time() - start) / (cycles * 1e-3)
     q1, q2, x = board.physics.angles()
-    print(f'{cycles} cycles, CPU {cpu:.3f} s per simulated second, q {q1:.3f} {q2:.3f} rad, '
-          f'S {board.physics.stiffness:.3g} N·m/rad')
+    print(f'stop {stop} rad: {cycles} cycles, CPU {cpu:.3f} s per simulated second, '
+          f'q {q1:.3f} {q2:.3f} rad, S {board.physics.stiffness:.3g} N·m/rad')
     assert cycles == 1000 and cpu <= bound
-    # (internal frame: FW-ADV stores the references negated)
-    assert abs(q1) == pytest.approx(2.876, abs=0.01) and q2 == pytest.approx(-q1, abs=0.01)
-    assert math.isfinite(x) and abs(x) < 0.01
+    assert math.isfinite(x)
+    if math.isinf(stop):
+        # (internal frame: FW-ADV stores the references negated)
+        assert abs(q1) == pytest.approx(2.876, abs=0.01) and q2 == pytest.approx(-q1, abs=0.01)
+        assert abs(x) < 0.01
+    else:
+        # Both motors stalled at the stop; the load (up to 5 N·m, near the stops' 5.3 N·m)
+        # moves the shaft and the motors with it.
+        assert abs(q1 - q2) == pytest.approx(2 * stop, abs=0.01)
+        assert max(abs(x - q1), abs(x - q2)) <= stop + 1e-9
+
+
+def test_deflection_stop_bounds_the_springs():
+    # The stop (0.8 rad, qbmove-protocol.md §7): motors driven to +-2.876 rad stall 0.8 rad
+    # from the shaft, and a load beyond the springs' torque at the stop (2 k sinh(0.8 a) =
+    # 5.3 N·m) leaves the shaft against the stop, at rest, not beyond.
+    physics = QbmovePhysics()
+    physics.motors_enabled = True
+    physics.set_motor_references(2.876, -2.876)
+    settle(physics, 1.0)
+    np.testing.assert_allclose(physics.motor_positions, [0.8, -0.8], atol=1e-9)
+    assert physics.stiffness == pytest.approx(2 * A * K * math.cosh(0.8 * A), rel=1e-9)
+    assert physics.stiffness < 40.0
+    physics.external_torque = 8.0
+    settle(physics, 0.5)
+    # The shaft pushed until spring 2 (motor at -0.8) is at its stop; motor 1 follows to
+    # within 0.8 rad of it, on to its own reference.
+    x = physics.shaft_position
+    q1, q2 = physics.motor_positions
+    assert x == pytest.approx(q2 + 0.8, abs=1e-9) and physics.shaft_velocity == 0.0
+    assert abs(x - q1) <= 0.8 + 1e-9
+    physics.external_torque = 0.0
+    settle(physics, 1.0)
+    # Unloaded, the springs bring the shaft back between the motors (eq. 4).
+    assert physics.shaft_position == pytest.approx(0.5 * sum(physics.motor_positions),
+                                                   abs=1e-3)
+    with pytest.raises(ValueError, match='max_deflection'):
+        QbmovePhysicsParams(max_deflection=0.0)
 
 
 def test_encoder_quantisation():

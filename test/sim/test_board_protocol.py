@@ -204,7 +204,9 @@ def test_currents_pass_the_firmware_adc_and_saturate_at_7729_ma():
     # qbadmin -s 6000,-6000: the springs hold ~44 A of motor current, which wrapped at 16 bits
     # (-21464 / 21451 mA); the firmware's 12-bit ADC saturates at (4095 - 1638) * 25771 >> 13.
     assert firmware_current(1e6) == 7729
-    board = QbmoveBoard(BoardConfig(device_id=1, watchdog_period=0))
+    # Without the deflection stop, which keeps the default springs below 4 A.
+    board = QbmoveBoard(BoardConfig(device_id=1, watchdog_period=0,
+                                    physics=QbmovePhysicsParams(max_deflection=math.inf)))
     board.receive(qp.encode_activate(1, True))
     board.receive(qp.encode_set_inputs(1, 6000, -6000))
     board.step(1.5)

@@ -153,9 +153,12 @@ class QbApiClient:
         frame = self.request(qp.encode_ping(device_id))
         return frame is not None and frame[4] == qp.Command.PING
 
-    def list_devices(self, ids: range = range(1, 128)) -> list[int]:
-        """Ping every ID in ``ids``; return those that answered."""
-        return [i for i in ids if self.ping(i)]
+    def list_devices(self, ids: range = range(1, 128), passes: int = 1) -> list[int]:
+        """Ping every ID in ``ids``, ``passes`` times over those not found; return the found."""
+        found: set[int] = set()
+        for _ in range(passes):
+            found |= {i for i in ids if i not in found and self.ping(i)}
+        return sorted(found)
 
     def get_info(self, device_id: int) -> str:
         """Return the INFO_ALL text of ``device_id`` (framed request, unframed text)."""

@@ -24,6 +24,15 @@ Model (qbmove-protocol.md §7, method.md eq. 4-5)
   integrator: stable at any stiffness, cost bounded by ``max_substep``).
 - Motors: position servos with a first-order approach to their reference and a speed limit;
   when disabled they hold still (the gearbox is not back-drivable [I]).
+- Deflection stop: no spring deflects by more than ``max_deflection`` (0.8 rad): the third-party
+  "datasheet" model GZ-adv saturates each deflection at +-0.8 rad (qbmove-protocol.md §7,
+  ``advanced_plugin.cpp``) [V there; a mechanical stop inferred, I].  A motor driven further
+  stalls at the stop (so ``qbadmin -s 20000,-20000``, references +-2.876 rad, leaves the motors
+  at +-0.8 rad of the shaft, about 4200 wire ticks, as the real device cannot co-contract to
+  +-164 deg either: its calibration stops at 1 A, §3.4), and a load beyond the stop's torque
+  puts the shaft against the stop, at rest.  This bounds the spring state where a real qbmove
+  bounds it: at most ``k sinh(0.8 a)`` = 2.7 N·m and ``a k cosh(0.8 a)`` = 18 N·m/rad per
+  spring (§7: 2.4 N·m with GZ-adv's own k and a).  ``math.inf`` removes the stop.
 - Motor currents: ``i_m = c_t (-tau_i) + i_f sign(q_i') + noise``, low-pass filtered as the
   firmware filters them (§3.3); signed by the torque the motor produces in the internal frame.
 - Encoders: 65536 internal ticks per turn quantised to 16 ticks (12-bit sensor, §3.1),
@@ -117,7 +126,11 @@ class QbmovePhysicsParams:
         Shortest explicit sub-step [s]: where the stiffness would need shorter ones, the shaft
         is integrated exactly about its linearised equilibrium instead (see the module
         docstring).  The default keeps every preset of §7 (S <= 10 N·m/rad: one sub-step per
-        ms) on the explicit scheme and takes over above S ~ 16 000 N·m/rad.
+        ms) on the explicit scheme and takes over above S ~ 16 000 N·m/rad (reachable only
+        without the deflection stop).
+    max_deflection : float
+        Deflection stop of each spring [rad], |x - q_i| <= max_deflection (module docstring;
+        GZ-adv's 0.8 rad, qbmove-protocol.md §7); ``math.inf``: no stop.
 
     """
 
@@ -134,6 +147,7 @@ class QbmovePhysicsParams:
     current_filter_time: float = 0.005
     max_substep: float = 1.0e-3
     stiff_substep: float = 5.0e-5
+    max_deflection: float = 0.8
 
     def __post_init__(self) -> None:
         if len(self.springs) != 2:
@@ -150,6 +164,9 @@ class QbmovePhysicsParams:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f'{name} must be non-negative and finite, got {value}')
+        if not (self.max_deflection > 0):       # also refuses NaN; inf = no stop
+            raise ValueError(f'max_deflection must be > 0 [rad] (inf: no stop), '
+                             f'got {self.max_deflection}')
 
 
 def spring_torques(shaft: float, motors: npt.ArrayLike,
@@ -428,7 +445,10 @@ class QbmovePhysics:
                  stiff: bool = False) -> None:
         p = self.params
         q1, q2 = float(self._q[0]), float(self._q[1])
-        # Motors: first-order servo with a speed limit, never overshooting the reference.
+        stop = p.max_deflection
+        x_old = self._x
+        # Motors: first-order servo with a speed limit, never overshooting the reference, and
+        # stalled at the deflection stop (a motor already beyond it may only come back).
         if self.motors_enabled:
             vmax_step = p.motor_max_speed * h
             gain = h / p.motor_time_constant
@@ -436,7 +456,7 @@ class QbmovePhysics:
             for q, ref in ((q1, self._q_ref[0]), (q2, self._q_ref[1])):
                 err = ref - q
                 move = max(-vmax_step, min(vmax_step, err * min(gain, 1.0)))
-                new.append(q + move)
+                new.append(min(max(q + move, min(q, x_old - stop)), max(q, x_old + stop)))
             self._qd[0] = (new[0] - q1) / h
             self._qd[1] = (new[1] - q2) / h
             q1, q2 = new
@@ -445,7 +465,17 @@ class QbmovePhysics:
             self._qd = [0.0, 0.0]
         if stiff:
             self._stiff_shaft(h, q1, q2, s1, s2)
-            return
+        else:
+            self._explicit_shaft(h, q1, q2, s1, s2)
+        # The shaft against a stop comes to rest there (both springs' stops bound it).
+        low, high = max(q1, q2) - stop, min(q1, q2) + stop
+        if low <= high and not low <= self._x <= high:
+            self._x = min(max(self._x, low), high)
+            self._xd = 0.0
+
+    def _explicit_shaft(self, h: float, q1: float, q2: float, s1: SpringParams,
+                        s2: SpringParams) -> None:
+        p = self.params
         # Shaft: semi-implicit Euler with viscous damping, Coulomb friction and stiction.
         x = self._x
         drive = (self.external_torque - s1.k * math.sinh(s1.a * (x - q1))
