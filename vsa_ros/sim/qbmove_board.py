@@ -249,8 +249,10 @@ class QbmoveBoard:
     """
     One simulated qbmove: firmware (receive state machine, commProcess, 1 kHz cycle) + physics.
 
-    Not thread-safe by itself: a transport must serialise ``receive`` and ``step`` (the pty bus
-    holds one lock per port).
+    Threads: ``receive`` may run in one thread while ``cycle``/``step`` run in another, as the
+    firmware serves its UART between the phases of its control cycle (``receive_placed``); the
+    pty bus's reader does so without a lock.  Two threads must not ``receive`` at once, nor
+    ``step`` at once.
 
     Parameters
     ----------
