@@ -302,22 +302,25 @@ def test_diagnostics_say_when_simulated_time_falls_behind(ros_context, ros_execu
     def levels():
         return [s.level for s in received[-1].status] if received else []
 
+    def skipped():
+        return int({kv.key: kv.value for kv in received[-1].status[0].values}[
+            'cycles_skipped']) if received else 0
+
     with spinning(ros_executor):
         assert wait_for(lambda: levels() == [DiagnosticStatus.OK] * 2)
         assert received[-1].status[0].message.startswith('real time')
         board = sim.arm.boards[0]
         hook = board.cycle_hook
+        before = skipped()
 
         def slow():
             hook()
             time.sleep(0.003)
         board.cycle_hook = slow
 
-        def skipped():
-            return int({kv.key: kv.value for kv in received[-1].status[0].values}[
-                'cycles_skipped']) if received else 0
         # It warns of the lag first (> 10 ms), then of the cycles skipped beyond 100 ms.
-        assert wait_for(lambda: skipped() > 0, timeout=10.0)
+        # (Start-up may have skipped some already: the count is cumulative.)
+        assert wait_for(lambda: skipped() > before, timeout=10.0)
         assert levels() == [DiagnosticStatus.WARN] * 2
         status = received[-1].status[0]
         assert 'behind wall time' in status.message

@@ -10,6 +10,7 @@ shut down at the two moments that raced with it, deterministically, in a node pr
 
 import subprocess
 import sys
+import time
 
 import pytest
 from ros_process_client import node_process, process_client
@@ -81,3 +82,19 @@ def test_every_node_exits_0_on_sigint_while_running(executable, ros_env, tmp_pat
         returncode = node.interrupt()
     assert returncode == 0, node.output
     assert 'Traceback' not in node.output, node.output
+
+
+@pytest.mark.parametrize('delay', [0.0, 0.1, 0.25, 0.5, 0.9])
+def test_vsa_sim_exits_0_on_sigint_at_any_moment(executable, ros_env, tmp_path, delay):
+    # Issue 13: one SIGINT in five printed "publisher's context is invalid".  Five runs, the
+    # signal at staggered moments after the ports line (printed just before spinning), while
+    # it perturbs and publishes wrench, pose, true stiffness and diagnostics fast.
+    arguments = ['-p', f'link_dir:={tmp_path}', '-p', 'perturb_on_start:=true',
+                 '-p', 'publish_rate:=1000.0', '-p', 'true_stiffness_rate:=200.0',
+                 '-p', 'diagnostics_period:=0.05', '-p', 'n_boards:=2']
+    with node_process([executable('vsa_sim'), '--ros-args', *arguments], ros_env) as node:
+        assert node.wait_for_output('"ports"'), node.output
+        time.sleep(delay)
+        returncode = node.interrupt()
+    assert returncode == 0, node.output
+    assert 'Traceback' not in node.output and 'Error' not in node.output, node.output

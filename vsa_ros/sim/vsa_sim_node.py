@@ -171,9 +171,11 @@ class VsaSimNode(Node):
         self.create_service(SetBool, '~/perturb', self._on_perturb)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._reported_skips = [0] * len(self._bus.ports)
-        # Steady time: a lagging simulation must still be reported.
+        # Steady time: a lagging simulation must still be reported.  The clock is kept: the
+        # timer's wake-ups live in it.
+        self._steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(p['diagnostics_period'], self._publish_diagnostics,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+                          clock=self._steady_clock)
         self.create_timer(1.0 / p['publish_rate'], self._on_sample)
         self.create_timer(1.0 / p['true_stiffness_rate'], self._on_true_stiffness)
         if p['perturb_on_start']:
