@@ -367,3 +367,22 @@ def test_physics_falling_behind_shows_in_the_stats():
         assert bus.skipped_cycles == bus.ports[0].stats.cycles_skipped
         assert bus.max_lag >= 0.019 and bus.ports[0].stats.max_lag == bus.max_lag
         assert bus.lag > 0.002
+
+
+def test_the_physics_waits_between_boards_while_a_request_is_served():
+    # While a reader serves a request (``serving`` cleared), the physics thread does not take
+    # the GIL back for its next board's cycle, up to 2 ms per board: here held for 0.3 s, two
+    # boards run at most 0.3 / 0.004 = 75 cycles instead of 300.
+    with PtyBus([boards(1, 2)]) as bus:
+        port = bus.ports[0]
+        assert port.all_serving == [port.serving]
+        assert wait_for(lambda: bus.cycles > 20)
+        port.serving.clear()
+        start = bus.cycles
+        time.sleep(0.3)
+        held = bus.cycles - start
+        port.serving.set()
+        start = bus.cycles
+        time.sleep(0.3)
+        free = bus.cycles - start
+    assert held <= 80 and free >= 200, (held, free)

@@ -21,8 +21,10 @@ bus behind one FTDI).  A host opens ``port.path`` exactly like a USB serial port
   the firmware's receive state machine) and writes their replies, in the order of the requests.
   It never waits for the physics: it takes no lock (a board serves its UART between the phases
   of its control cycle, as the firmware does, and answers from the snapshot the previous cycle
-  published), and ``start`` lowers Python's GIL switch interval (``switch_interval``) so no
-  other thread holds the interpreter for long while a request waits.  qbAPI gives a reply 4 ms
+  published), ``start`` lowers Python's GIL switch interval (``switch_interval``) so no
+  other thread holds the interpreter for long while a request waits, and while a request is
+  served the physics waits between boards (``PtyPort.serving``) instead of taking the GIL back
+  at each of the reader's system calls.  qbAPI gives a reply 4 ms
   (§12); ``bench/sim_latency.py`` measures the reply latency against a minimal responder.
 - Bus collisions: boards that answer the same request (broadcast ID 0, ``? CR LF`` with several
   boards on the port) transmit at once on RS-485, and every overlapping byte arrives garbled
@@ -225,6 +227,11 @@ class PtyPort:
         #: The last exception raised while serving bytes or stepping (None if none).
         self.last_error: BaseException | None = None
         self.lock = threading.Lock()
+        #: Cleared while the reader serves a request (the physics waits between boards).
+        self.serving = threading.Event()
+        self.serving.set()
+        #: The ``serving`` events of every port of the bus (shared list, set by ``PtyBus``).
+        self.all_serving = [self.serving]
         self._rng = random.Random(faults.seed)
         self._master = -1
         self._slave = -1
@@ -374,25 +381,33 @@ class PtyPort:
             if self._inotify is not None and self._inotify.fd in readable:
                 self._client_events()
             if self._master in readable and not self._unplug_requested.is_set():
-                if self._inotify is not None:
-                    # A client's open precedes its first request: see it first, so its
-                    # discard of stale output cannot come after the reply to that request.
-                    self._client_events()
+                # Hold the physics back between boards while this request is served.
+                self.serving.clear()
                 try:
-                    data = os.read(self._master, 4096)
-                except (BlockingIOError, InterruptedError):
-                    continue
-                except OSError as exc:
-                    if exc.errno == errno.EIO:
-                        time.sleep(0.01)
-                        continue
-                    raise
-                if data:
-                    try:
-                        self._serve(data, time.perf_counter())
-                    except Exception as exc:    # noqa: B902 - a bug must not kill the port
-                        self.stats.errors += 1
-                        self.last_error = exc
+                    self._read_and_serve()
+                finally:
+                    self.serving.set()
+
+    def _read_and_serve(self) -> None:
+        if self._inotify is not None:
+            # A client's open precedes its first request: see it first, so its
+            # discard of stale output cannot come after the reply to that request.
+            self._client_events()
+        try:
+            data = os.read(self._master, 4096)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError as exc:
+            if exc.errno == errno.EIO:
+                time.sleep(0.01)
+                return
+            raise
+        if data:
+            try:
+                self._serve(data, time.perf_counter())
+            except Exception as exc:    # noqa: B902 - a bug must not kill the port
+                self.stats.errors += 1
+                self.last_error = exc
 
     def _drain_wake(self) -> None:
         try:
@@ -488,7 +503,9 @@ class PtyPort:
                 self.stats.replies_dropped += 1
                 continue
             if self.faults.latency > 0:
+                self.serving.set()      # the physics need not wait out an injected latency
                 time.sleep(self.faults.latency)
+                self.serving.clear()
             if self.pace:
                 # One sleep per reply, to when its last byte would have left the board.  The
                 # board starts sending as soon as the request is in (§3.10: a GET_MEASUREMENTS
@@ -546,12 +563,20 @@ class PtyPort:
     def _cycle(self) -> None:
         with self.lock:
             for board in self.boards:
+                # A request being served goes first: the physics, which holds the GIL for a
+                # board's cycle at a time, would otherwise take it back from the reader at each
+                # of its system calls (bounded: a stuck reader cannot stop the physics).
+                for serving in self.all_serving:
+                    serving.wait(_YIELD_LIMIT)
                 try:
                     board.cycle()
                 except Exception as exc:        # noqa: B902 - keep the other boards running
                     self.stats.errors += 1
                     self.last_error = exc
 
+
+# Longest wait [s] of the physics for a reader serving a request, per board cycle.
+_YIELD_LIMIT = 0.002
 
 # A sleep on this VM wakes about 30 us late even with 1 us of timer slack, a third of a
 # GET_MEASUREMENTS round trip; the last stretch of a pacing wait is spun instead.
@@ -624,6 +649,7 @@ class PtyBus:
         self._fault_template = faults if faults is not None else FaultConfig()
         self.max_catchup = max_catchup
         self.ports: list[PtyPort] = []
+        self._all_serving: list[threading.Event] = []
         self.cycles = 0
         self.skipped_cycles = 0
         #: Simulated time behind wall time [s] at the physics thread's latest wake-up, and
@@ -675,6 +701,8 @@ class PtyBus:
                        self._reader_cpus, self.collisions)
         with self._ports_lock:
             self.ports.append(port)
+            self._all_serving.append(port.serving)
+            port.all_serving = self._all_serving
         if self._running:
             port._start()
         return port
