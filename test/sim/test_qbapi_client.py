@@ -20,14 +20,16 @@ def board(device_id, **extra):
     return dict(device_id=device_id, watchdog_period=0, seed=device_id, **extra)
 
 
-def retry(call, attempts=3):
-    # The ROS handler's max_repeats (§3.9), API7's scan passes: a late reply on a loaded
-    # machine is retried there too.  The late replies are counted by the client and checked
-    # in the timing test below, against what the same machine does to a minimal responder.
+def retry(call, attempts=10):
+    # As the ROS handler's max_repeats (§3.9) and API7's scan passes, retried: a machine
+    # shared with other loads can delay a few replies in a row past 4 ms (the minimal
+    # responder's too).  The late replies are counted by the client and checked in the
+    # timing test below, against what the same machine does to a minimal responder.
     for _ in range(attempts):
         value = call()
         if value is not None:
             return value
+        time.sleep(0.005)
     return None
 
 
