@@ -315,3 +315,74 @@ def test_reader_and_physics_threads_are_pinned_where_asked():
     assert os.sched_getaffinity(0) == set(allowed)
     with pytest.raises(ValueError, match='may not run on'):
         PtyBus([boards(3)], reader_cpus=[4096])
+
+
+def test_several_boards_answering_one_request_collide_on_the_bus():
+    # RS-485 (issue 13): a broadcast query or ?\r\n reaches every board of the chain and they
+    # all answer at once; the overlapping bytes arrive garbled, as qbadmin sees on hardware.
+    with PtyBus([boards(1, 2, 3, 4)]) as bus, open_port(bus.ports[0].path) as ser:
+        port = bus.ports[0]
+        raw = request(ser, qp.encode_ping(0), 24)
+        assert len(raw) == 6                    # one transmission, as long as the longest
+        assert raw not in {qp.encode_ping(i) for i in (1, 2, 3, 4)}
+        assert port.stats.collisions == 1 and port.stats.bytes_collided == 6
+        ser.write(b'?\r\n')
+        text = read_until_silence(ser)
+        # Every board's info text is garbled where they overlap; the lines ID: n are lost.
+        assert not any(f'ID: {i}\r\n'.encode() in text for i in (1, 2, 3, 4))
+        assert port.stats.collisions == 2
+        # One board at a time, as the driver addresses them: no collision.
+        assert request(ser, qp.encode_ping(3), 6) == qp.encode_ping(3)
+        assert port.stats.collisions == 2
+        port.collisions = False                 # switched off: back to back, clean
+        assert request(ser, qp.encode_ping(0), 24) == b''.join(
+            qp.encode_ping(i) for i in (1, 2, 3, 4))
+    with PtyBus([boards(1, 2)], collisions=False) as bus, open_port(bus.ports[0].path) as ser:
+        assert request(ser, qp.encode_ping(0), 12) == qp.encode_ping(1) + qp.encode_ping(2)
+
+
+def test_replies_leave_in_the_order_of_the_requests():
+    # Two requests in one write, the later board first on the bus: each board answers when
+    # its own request is in, so board 3's reply comes first.
+    with PtyBus([boards(1, 2, 3)]) as bus, open_port(bus.ports[0].path) as ser:
+        raw = request(ser, qp.encode_ping(3) + qp.encode_ping(1), 12)
+        assert raw == qp.encode_ping(3) + qp.encode_ping(1)
+        assert bus.ports[0].stats.collisions == 0
+
+
+def test_physics_falling_behind_shows_in_the_stats():
+    # Issue 13: simulated time must never lag wall time silently.  A board whose cycle takes
+    # 3 ms (a loaded machine) makes the physics fall behind: lag, then skipped cycles.
+    with PtyBus([boards(1)], max_catchup=20) as bus:
+        board = bus.ports[0].boards[0]
+        assert wait_for(lambda: bus.cycles > 50)
+        assert bus.skipped_cycles == 0 and bus.ports[0].stats.cycles_skipped == 0
+        cycle = board.cycle
+
+        def slow_cycle():
+            cycle()
+            time.sleep(0.003)
+        board.cycle = slow_cycle
+        assert wait_for(lambda: bus.ports[0].stats.cycles_skipped > 0, timeout=5.0)
+        assert bus.skipped_cycles == bus.ports[0].stats.cycles_skipped
+        assert bus.max_lag >= 0.019 and bus.ports[0].stats.max_lag == bus.max_lag
+        assert bus.lag > 0.002
+
+
+def test_the_physics_waits_between_boards_while_a_request_is_served():
+    # While a reader serves a request (``serving`` cleared), the physics thread does not take
+    # the GIL back for its next board's cycle, up to 2 ms per board: here held for 0.3 s, two
+    # boards run at most 0.3 / 0.004 = 75 cycles instead of 300.
+    with PtyBus([boards(1, 2)]) as bus:
+        port = bus.ports[0]
+        assert port.all_serving == [port.serving]
+        assert wait_for(lambda: bus.cycles > 20)
+        port.serving.clear()
+        start = bus.cycles
+        time.sleep(0.3)
+        held = bus.cycles - start
+        port.serving.set()
+        start = bus.cycles
+        time.sleep(0.3)
+        free = bus.cycles - start
+    assert held <= 80 and free >= 200, (held, free)
