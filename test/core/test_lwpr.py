@@ -6,6 +6,7 @@ from analytic identities (independence of outputs, output normalisation) or from
 differences, never from the code under test itself.
 """
 
+import copy
 import json
 import math
 import os
@@ -312,6 +313,50 @@ def test_bad_update_input_raises_and_leaves_model_unchanged(trained, x, y):
 def test_bad_predict_input_raises(trained, method, x):
     with pytest.raises(ValueError):
         getattr(trained['P1'], method)(x)
+
+
+def _input_forms(values):
+    """Return the same float64 values as the array forms a caller may pass, by name."""
+    base = np.array(values, dtype=np.float64)
+    readonly = base.copy()
+    readonly.flags.writeable = False
+    strided = np.zeros(2 * base.size)
+    strided[::2] = base
+    return {
+        'list': list(values), 'tuple': tuple(values), 'float32': base.astype(np.float32),
+        'big-endian': base.astype('>f8'), 'read-only': readonly, 'broadcast':
+        np.broadcast_to(base, (1, base.size))[0], 'strided': strided[::2],
+        'row': base[None, :].copy(), 'column': base[:, None].copy(),
+    }
+
+
+def test_every_input_form_gives_the_values_of_a_float64_vector(trained):
+    # The kernels' entry points trust their arguments' types (lwpr.py _entry_point), so every
+    # other form must be converted first: same numbers as the plain float64 vector, and a
+    # read-only array (a broadcast, a message's buffer) must not be refused.
+    x0 = [0.3125, -0.4375]          # exact in float32 too
+    plain = np.array(x0)
+    model = trained['P2']
+    expected = {'predict': model.predict(plain), 'predict_conf': model.predict_conf(plain),
+                'predict_J': model.predict_J(plain)}
+    reference = copy.deepcopy(model)
+    y_ref = reference.update(plain, np.array([0.75]))
+    for name, x in _input_forms(x0).items():
+        np.testing.assert_array_equal(model.predict(x), expected['predict'], err_msg=name)
+        for method in ('predict_conf', 'predict_J'):
+            for got, want in zip(getattr(model, method)(x), expected[method]):
+                np.testing.assert_array_equal(got, want, err_msg=f'{method} {name}')
+        for y_name, y in _input_forms([0.75]).items():
+            learner = copy.deepcopy(model)
+            np.testing.assert_array_equal(learner.update(x, y), y_ref, err_msg=f'{name} {y_name}')
+            _assert_same_state(_snapshot(learner), _snapshot(reference))
+    # A 2-D array with more than one row or column is not an input vector (the entry point
+    # would read its first column).
+    for method in ('predict', 'predict_conf', 'predict_J'):
+        with pytest.raises(ValueError, match='shape'):
+            getattr(model, method)(np.zeros((2, 2)))
+    with pytest.raises(ValueError, match='shape'):
+        copy.deepcopy(model).update(np.zeros((2, 2)), [0.0])
 
 
 def test_bad_batch_and_cutoff_raise(trained):

@@ -65,9 +65,27 @@ _GROW = 16                 # the reference grows its RF pointer arrays by 16
 PARALLEL_MIN_QUERIES = 20000
 # numba's workqueue threading layer must not be entered from two threads at once.
 _PARALLEL_LOCK = threading.Lock()
-# The two kernels of the control loop, as module globals (one attribute lookup less per call).
-_update = _kern.update
-_predict = _kern.predict
+
+
+def _entry_point(kernel: Any) -> Any:
+    """
+    Return the compiled function of a kernel with one signature, without numba's dispatcher.
+
+    The dispatcher works out the numba type of every argument on each call (~0.1 us per array
+    argument, a third of a predict); the entry point only unboxes them, trusting their types:
+    it must get C-contiguous float64 arrays of the signature's dimensions (the callers check
+    what comes from outside), else it reads memory wrongly.
+    """
+    (signature,) = kernel.signatures
+    return kernel.overloads[signature].entry_point
+
+
+# The two kernels of the control loop, called without the dispatcher (checked arguments).
+_update = _entry_point(_kern.update)
+_predict = _entry_point(_kern.predict)
+_NDARRAY = np.ndarray
+_F64 = np.dtype(np.float64)
+_INF = math.inf
 
 _KERNELS = {'gaussian': 'Gaussian', 'bisquare': 'BiSquare'}
 
@@ -470,6 +488,7 @@ class LWPR:
 
     def _check_x(self, x: Any) -> FloatArray:
         # Shape only: the kernels refuse a non-finite x (code BAD_X), before changing anything.
+        # The result is a float64 ndarray of shape (n_in,), what the entry points trust.
         a = np.asarray(x, dtype=np.float64)
         if a.shape != (self._n_in,):
             if a.size == self._n_in and a.ndim <= 2 and (a.ndim == 0 or 1 in a.shape):
@@ -520,16 +539,15 @@ class LWPR:
             If x or y has the wrong shape or is not finite; the model is then unchanged.
 
         """
-        # The common case inline (a microsecond matters here); the checks reshape the others.
-        x = np.asarray(x, dtype=np.float64)
-        if x.shape != self._x_shape:
+        # The common case inline (a microsecond matters here): a float64 array of the right
+        # shape goes to the kernel's entry point as it is; the checks convert the others.
+        if type(x) is not _NDARRAY or x.dtype is not _F64 or x.shape != self._x_shape:
             x = self._check_x(x)
-        y = np.asarray(y, dtype=np.float64)
-        if y.shape != self._y_shape:
+        if type(y) is not _NDARRAY or y.dtype is not _F64 or y.shape != self._y_shape:
             y = self._check_y(y)
         out = np.empty(self._n_out)
         code = _update(self._rf, self._meta, x, y, out)
-        if code != _kern.OK:
+        if code:                            # not OK
             if code == _kern.BAD_X:
                 raise ValueError('x must be finite (no NaN or infinity)')
             if code == _kern.BAD_Y:
@@ -538,7 +556,7 @@ class LWPR:
             # the sample now (NO_ROOM) or it was learned and the next one may need one (FULL).
             self._grow()
             if code == _kern.NO_ROOM:
-                code = _kern.update(self._rf, self._meta, x, y, out)
+                code = _update(self._rf, self._meta, x, y, out)
                 if code == _kern.FULL:
                     self._grow()
         return out
@@ -564,13 +582,12 @@ class LWPR:
             projections, §2.8), 0 where none contributes.
 
         """
-        x = np.asarray(x, dtype=np.float64)
-        if x.shape != self._x_shape:
+        if type(x) is not _NDARRAY or x.dtype is not _F64 or x.shape != self._x_shape:
             x = self._check_x(x)
-        if type(cutoff) is not float or not 0.0 <= cutoff < math.inf:
+        if type(cutoff) is not float or not 0.0 <= cutoff < _INF:
             cutoff = self._check_cutoff(cutoff)
         out = np.empty(self._n_out)
-        if _predict(self._rf, self._meta, x, cutoff, out) != _kern.OK:
+        if _predict(self._rf, self._meta, x, cutoff, out):     # not OK
             raise ValueError('x must be finite (no NaN or infinity)')
         return out
 

@@ -55,6 +55,8 @@ INIT_SMALL = 1e-10      # initial sum_w and n_data of a projection (§2.2)
 OK, NO_ROOM, FULL, BAD_X, BAD_Y = 0, 1, 2, -1, -2
 
 _ST = 'float64[:, :, ::1]'
+# Inputs only read: read-only arrays (a broadcast, a buffer from a message) are accepted too.
+_IN = 'Array(float64, 1, "A", readonly=True)'
 _KERNEL = {'cache': True, 'nogil': True}
 # Small helpers called once per RF are inlined (numba IR): a call costs more than they do.
 _INLINE = {'cache': True, 'nogil': True, 'inline': 'always'}
@@ -603,7 +605,7 @@ def _split(meta, n, n_out):
     return meta[0:c0], meta[c0:p0], meta[p0:]
 
 
-@njit('int64(' + _ST + ', float64[::1], float64[:], float64[:], float64[::1])', **_KERNEL)
+@njit('int64(' + _ST + ', float64[::1], ' + _IN + ', ' + _IN + ', float64[::1])', **_KERNEL)
 def update(st, meta, x, y, out):
     """
     Learn one sample (x, y) in raw units; write the fit of every output into ``out`` (§2.3).
@@ -813,13 +815,13 @@ def _predict(st, meta, x, cutoff, out, conf, with_conf):
     return OK
 
 
-@njit('int64(' + _ST + ', float64[::1], float64[:], float64, float64[::1])', **_KERNEL)
+@njit('int64(' + _ST + ', float64[::1], ' + _IN + ', float64, float64[::1])', **_KERNEL)
 def predict(st, meta, x, cutoff, out):
     """Predict every output at the raw input x into ``out`` (see :func:`_predict`)."""
     return _predict(st, meta, x, cutoff, out, out, False)
 
 
-@njit('int64(' + _ST + ', float64[::1], float64[:], float64, float64[::1], float64[::1])',
+@njit('int64(' + _ST + ', float64[::1], ' + _IN + ', float64, float64[::1], float64[::1])',
       **_KERNEL)
 def predict_conf(st, meta, x, cutoff, out, conf):
     """Predict every output at x into ``out`` and its confidence into ``conf`` (§2.8)."""
@@ -855,7 +857,7 @@ def _slope(sd, j, lay, n, n_eff, a, slope):
             slope[i] = slope[i] + b_r * a[r * n + i]
 
 
-@njit('int64(' + _ST + ', float64[::1], float64[:], float64, float64[::1], float64[:, ::1])',
+@njit('int64(' + _ST + ', float64[::1], ' + _IN + ', float64, float64[::1], float64[:, ::1])',
       **_KERNEL)
 def predict_jacobian(st, meta, x, cutoff, out, jac):
     """
