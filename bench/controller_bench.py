@@ -63,8 +63,10 @@ def time_cycles(joints, cycles, t0, moving, learn, step=True):
     """Return the mean wall time [s] of one cycle of all joints."""
     for joint in joints:
         joint.learner.learning_enabled = learn
-        # Worst case: every quasi-static sample learned (no cap per rest period).
+        # Worst case: every quasi-static sample learned (no cap per rest period, and also while
+        # the observer, which sees constant currents here, no longer counts as identified).
         joint.learner.max_samples_per_rest = 0
+        joint.require_identified = False
         joint.learner.gate = type(joint.learner.gate)(GateConfig(min_duration=0.0,
                                                                  velocity_window=0.02))
     learned = [j.learner.stats.learned for j in joints]

@@ -8,7 +8,7 @@ import pytest
 from scipy.optimize import brentq
 
 from vsa_ros.core.qbmove_model import (
-    FIRMWARE_MAX_PRESET, MOTOR_LIMIT, QbmoveModel, SpringParameters)
+    FIRMWARE_MAX_PRESET, MOTOR_LIMIT, QbmoveModel, solve_increasing, SpringParameters)
 
 A, K = 6.8465, 0.0223
 ASYM = QbmoveModel(SpringParameters(k=1.15 * K, a=A), SpringParameters(k=K, a=A))
@@ -184,3 +184,46 @@ def test_round_trip_property(k1, k2, a1, a2, x, fraction):
     assert _direct_stiffness(model.spring1, model.spring2, x, result.q1, result.q2) == \
         pytest.approx(s, rel=1e-9)
     assert not result.clamped
+
+
+def test_one_element_solve_is_that_element_of_a_vector_solve():
+    # solve_increasing runs one element on floats (the controller's case) and vectors on
+    # arrays: both must give the same bits, converged flags and shapes.
+    def func(z):
+        return np.sinh(3.0 * z) - offsets * np.cosh(z), 3.0 * np.cosh(3.0 * z) + 0 * z
+
+    offsets = np.array([-2.0, -0.3, 0.0, 0.7, 5.0, 40.0])
+    low, high = np.full(6, -2.0), np.full(6, 2.0)
+    root, ok = solve_increasing(func, low, high, start=np.full(6, 0.1))
+    all_offsets = offsets
+    for i in range(6):
+        offsets = all_offsets[i:i + 1]
+        one, one_ok = solve_increasing(func, low[:1], high[:1], start=np.full(1, 0.1))
+        assert one.shape == (1,) and one_ok.shape == (1,)
+        assert one[0] == root[i] and one_ok[0] == ok[i]
+    assert ok[:5].all()
+
+
+def test_cached_results_follow_parameter_changes():
+    # The inverse keeps recent results and the preset bound per set of parameters: changing
+    # any public attribute must give what a new model with those parameters gives.
+    base = {'spring1': SpringParameters(k=1.15 * K, a=A),
+            'spring2': SpringParameters(k=K, a=A),
+            'max_preset': 0.65, 'max_deflection': 0.8, 'motor_limits': (-MOTOR_LIMIT, MOTOR_LIMIT)}
+    changes = {'spring1': SpringParameters(k=1.3 * K, a=A),
+               'spring2': SpringParameters(k=0.9 * K, a=A),
+               'max_preset': 0.5, 'max_deflection': 0.6, 'motor_limits': (-1.0, 1.0)}
+    requests = ((0.4, 6.0), (0.4, 30.0), (-1.2, 3.0), (0.9, 12.0))
+    for name, value in changes.items():
+        model = QbmoveModel(**base)
+        before = [model.inverse(*r) for r in requests]
+        assert [model.inverse(*r) for r in requests] == before
+        setattr(model, name, value)
+        fresh = QbmoveModel(**dict(base, **{name: value}))
+        for request in requests:
+            got, want = model.inverse(*request), fresh.inverse(*request)
+            assert (got.q1, got.q2, got.stiffness) == (want.q1, want.q2, want.stiffness), name
+        assert model.stiffness_range(0.4)[1] == fresh.stiffness_range(0.4)[1], name
+    # A zero's sign is not lost to a cached request of the other zero.
+    model.inverse(0.0, 6.0)
+    assert math.copysign(1.0, model.inverse(-0.0, 6.0).position) == -1.0

@@ -454,16 +454,17 @@ class JointLearner:
         prior = self.prior.inverse(position, stiffness)
         x = float(prior.position)
         s = float(prior.stiffness)
-        residual = np.asarray(self.model.predict(np.array([x, s]), cutoff=self.support_cutoff),
-                              dtype=np.float64)
-        residual_valid = bool(np.all(np.isfinite(residual)))
-        residual = np.clip(residual, -self.max_residual, self.max_residual)
+        residual = self.model.predict(np.array([x, s]), cutoff=self.support_cutoff)
+        # On floats (what np.clip does to two elements, without its ~10 us per call).
+        r1, r2 = float(residual[0]), float(residual[1])
+        residual_valid = math.isfinite(r1) and math.isfinite(r2)
         if not residual_valid:
             # A degenerate receptive field must never send a NaN to the motors: the static
             # prior alone is a safe command, and the flag lets the caller report it.
-            residual = np.zeros(2)
-        q1 = float(prior.q1) + float(residual[0])
-        q2 = float(prior.q2) + float(residual[1])
+            r1 = r2 = 0.0
+        cap = self.max_residual
+        q1 = float(prior.q1) + min(max(r1, -cap), cap)
+        q2 = float(prior.q2) + min(max(r2, -cap), cap)
         c1, c2 = self._clip_motors(q1, q2)
         motor_clamped = abs(c1 - q1) > 1e-12 or abs(c2 - q2) > 1e-12
         return JointCommand(

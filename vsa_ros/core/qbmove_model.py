@@ -215,6 +215,9 @@ def solve_increasing(func: Callable[[FloatArray], tuple[FloatArray, FloatArray]]
     low = np.array(low, dtype=np.float64)
     high = np.array(high, dtype=np.float64)
     z = 0.5 * (low + high) if start is None else np.clip(start, low, high)
+    if z.size == 1:
+        return _solve_one(func, float(low.flat[0]), float(high.flat[0]), float(z.flat[0]), tol,
+                          max_iter, z.shape)
     converged = np.zeros(z.shape, dtype=bool)
     for _ in range(max_iter):
         value, slope = func(z)
@@ -231,6 +234,36 @@ def solve_increasing(func: Callable[[FloatArray], tuple[FloatArray, FloatArray]]
         if np.all(converged):
             break
     return z, converged
+
+
+def _solve_one(func: Callable[[FloatArray], tuple[FloatArray, FloatArray]], low: float,
+               high: float, z: float, tol: float, max_iter: int,
+               shape: tuple[int, ...]) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
+    # solve_increasing for one element, on Python floats: the same steps in the same order,
+    # so the same numbers (float arithmetic is numpy's; func keeps its ufuncs), at a fifth of
+    # the cost of the ~25 numpy calls per iteration on one-element arrays (the controller's
+    # inverse solves one request at a time).
+    converged = False
+    for _ in range(max_iter):
+        value, slope = func(np.float64(z))
+        value = np.asarray(value).item()
+        slope = np.asarray(slope).item()
+        converged = converged or value == 0.0
+        if value < 0.0:
+            low = z
+        if value > 0.0:
+            high = z
+        # slope 0 makes numpy's Newton step inf or NaN: bisection, as below.
+        newton = z - value / slope if slope != 0.0 else math.nan
+        bad = not math.isfinite(newton) or newton <= low or newton >= high
+        z_next = 0.5 * (low + high) if bad else newton
+        if converged:
+            z_next = z
+        converged = converged or abs(z_next - z) <= tol or high - low <= tol
+        z = z_next
+        if converged:
+            break
+    return np.full(shape, z), np.full(shape, converged)
 
 
 class QbmoveModel:
@@ -273,6 +306,11 @@ class QbmoveModel:
         self.max_preset = float(max_preset)
         self.max_deflection = float(max_deflection)
         self.motor_limits = limits
+        # Results that depend on the parameters only, or on a few recent scalar requests; each
+        # is stored with the parameters it was computed for (they are public attributes).
+        self._preset_cache: tuple[tuple[object, ...], float] | None = None
+        self._recent: tuple[tuple[object, ...], dict[tuple[float, float], InverseResult]] = \
+            ((), {})
 
     def __repr__(self) -> str:
         return (f'QbmoveModel({self.spring1!r}, {self.spring2!r}, max_preset={self.max_preset}, '
@@ -323,6 +361,11 @@ class QbmoveModel:
             Shaft and motor positions [rad].
 
         """
+        if type(x) is float and type(q1) is float and type(q2) is float and \
+                math.isfinite(x) and math.isfinite(q1) and math.isfinite(q2):
+            # Three floats (the observer's call every sample): the same sums and ufuncs on
+            # scalars, without the broadcast (a tenth of the cost).
+            return self.spring1.stiffness(x - q1) + self.spring2.stiffness(x - q2)
         x, q1, q2 = np.broadcast_arrays(_as_array(x, 'x'), _as_array(q1, 'q1'),
                                         _as_array(q2, 'q2'))
         return _out(self.spring1.stiffness(x - q1) + self.spring2.stiffness(x - q2))
@@ -373,10 +416,18 @@ class QbmoveModel:
         return d2, dd2
 
     def _stiffness_of_u(self, u: FloatArray) -> tuple[FloatArray, FloatArray]:
+        # _spring2_deflection and the springs' stiffness() inline: each sinh and cosh is
+        # computed once (the same expressions, so the same numbers, with 5 ufuncs instead of 9).
         s1, s2 = self.spring1, self.spring2
-        d2, dd2 = self._spring2_deflection(u)
-        value = s1.stiffness(u) + s2.stiffness(d2)
-        slope = s1.a ** 2 * s1.k * np.sinh(s1.a * u) + s2.a ** 2 * s2.k * np.sinh(s2.a * d2) * dd2
+        a1u = s1.a * np.asarray(u, dtype=np.float64)
+        sinh1 = np.sinh(a1u)
+        d2 = np.arcsinh(s1.k / s2.k * sinh1) / s2.a
+        a2d2 = s2.a * d2
+        stiff1 = s1.a * s1.k * np.cosh(a1u)
+        stiff2 = s2.a * s2.k * np.cosh(a2d2)
+        dd2 = stiff1 / stiff2
+        value = stiff1 + stiff2
+        slope = s1.a ** 2 * s1.k * sinh1 + s2.a ** 2 * s2.k * np.sinh(a2d2) * dd2
         return value, slope
 
     def _max_u(self, x: FloatArray) -> FloatArray:
@@ -395,15 +446,23 @@ class QbmoveModel:
         if self.symmetric:
             bounds.append(np.full(x.shape, self.max_preset))
         else:
+            bounds.append(np.full(x.shape, self._preset_bound()))
+        return np.min(np.stack(bounds), axis=0)
+
+    def _preset_bound(self) -> float:
+        # The u where the preset (u + d2) / 2 reaches max_preset: independent of x, so solved
+        # once per set of parameters (the same solve for every element as before: same value).
+        params = (self.spring1, self.spring2, self.max_preset)
+        if self._preset_cache is None or self._preset_cache[0] != params:
             def preset_residual(u: FloatArray) -> tuple[FloatArray, FloatArray]:
                 d2, dd2 = self._spring2_deflection(u)
                 return u + d2 - 2.0 * self.max_preset, 1.0 + dd2
 
-            u_preset, _ = solve_increasing(preset_residual, np.zeros(x.shape),
-                                           np.full(x.shape, 2.0 * self.max_preset),
-                                           start=np.full(x.shape, self.max_preset))
-            bounds.append(u_preset)
-        return np.min(np.stack(bounds), axis=0)
+            u_preset, _ = solve_increasing(preset_residual, np.zeros(1),
+                                           np.full(1, 2.0 * self.max_preset),
+                                           start=np.full(1, self.max_preset))
+            self._preset_cache = (params, float(u_preset[0]))
+        return self._preset_cache[1]
 
     def stiffness_range(self, x: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """
@@ -447,6 +506,28 @@ class QbmoveModel:
             Motor references, the achieved position and stiffness and the clamp flags.
 
         """
+        # A controller at rest asks for the same scalar request cycle after cycle, and learning
+        # a sample asks twice: the last few results are kept (exact float keys; no zeros, whose
+        # sign would be lost in the key).
+        params = (self.spring1, self.spring2, self.max_preset, self.max_deflection,
+                  self.motor_limits)
+        key = None
+        if type(position) is float and type(stiffness) is float and position and stiffness:
+            key = (position, stiffness)
+            if self._recent[0] != params:
+                self._recent = (params, {})
+            hit = self._recent[1].get(key)
+            if hit is not None:
+                return hit
+        result = self._inverse(position, stiffness)
+        if key is not None:
+            recent = self._recent[1]
+            recent[key] = result
+            if len(recent) > 4:
+                del recent[next(iter(recent))]
+        return result
+
+    def _inverse(self, position: ArrayLike, stiffness: ArrayLike) -> InverseResult:
         x_req, s_req = np.broadcast_arrays(_as_array(position, 'position'),
                                            _as_array(stiffness, 'stiffness'))
         shape = x_req.shape
