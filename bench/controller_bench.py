@@ -19,15 +19,22 @@ Run: ``.venv/bin/python bench/controller_bench.py [--repeats 5] [--cycles 300]``
 
 import argparse
 import math
+from pathlib import Path
 import statistics
+import sys
 import time
 
 import numpy as np
 
-from vsa_ros.core.joint_learner import GateConfig, JointLearner, ObservedJoint
-from vsa_ros.core.stiffness_observer import StiffnessObserver, StiffnessObserverConfig
-from vsa_ros.core.training_patterns import training_sequence
-from vsa_ros.sim.qbmove_physics import QbmovePhysics, QbmovePhysicsParams, SpringParams
+# The sources beside this file, not the copy installed in the venv (as lwpr_bench.py).
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from vsa_ros.core.joint_learner import GateConfig, JointLearner, ObservedJoint  # noqa: E402
+from vsa_ros.core.stiffness_observer import (  # noqa: E402
+    StiffnessObserver, StiffnessObserverConfig)
+from vsa_ros.core.training_patterns import training_sequence  # noqa: E402
+from vsa_ros.sim.qbmove_physics import (  # noqa: E402
+    QbmovePhysics, QbmovePhysicsParams, SpringParams)
 
 N_JOINTS = 4
 DRIVER_RATE = 100.0  # Hz, qbmove_driver's default

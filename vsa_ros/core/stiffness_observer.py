@@ -299,10 +299,12 @@ class StiffnessObserver:
         self._mean_current = np.zeros(shape)
         # n_samples_ when each bin last took a sample (fading by a neighbour does not count).
         self._updated = np.zeros(shape)
-        self._last: tuple[float, FloatArray] | None = None
-        self._velocity = np.zeros(3)
-        self._anchor = np.full(2, np.nan)
-        self._direction = np.zeros(2, dtype=int)
+        # Per-sample state on floats (update runs every sample: numpy on 2-3 elements costs
+        # more than the arithmetic); (q1, q2, x) order.
+        self._last: tuple[float, tuple[float, float, float]] | None = None
+        self._velocity = [0.0, 0.0, 0.0]
+        self._anchor = [math.nan, math.nan]
+        self._direction = [0, 0]
         self._pairs: deque[tuple[float, float]] = deque(maxlen=self.config.balance_buffer)
         self._since_fit = 0
         self._dirty = False
@@ -336,11 +338,12 @@ class StiffnessObserver:
 
         """
         t = _finite(t, 't')
-        position = np.array([_finite(q1, 'q1'), _finite(q2, 'q2'), _finite(x, 'x')])
-        currents = np.array([_finite(current1, 'current1'), _finite(current2, 'current2')])
+        position = (_finite(q1, 'q1'), _finite(q2, 'q2'), _finite(x, 'x'))
+        currents = (_finite(current1, 'current1'), _finite(current2, 'current2'))
         cfg = self.config
+        velocity, anchor, direction = self._velocity, self._anchor, self._direction
         if self._last is None:
-            self._anchor = position[:2].copy()
+            anchor[:] = position[:2]
         else:
             t_last, last = self._last
             if t < t_last:
@@ -348,21 +351,26 @@ class StiffnessObserver:
             dt = t - t_last
             if dt > 0.0:
                 gain = dt / (cfg.velocity_time_constant + dt)
-                self._velocity += gain * ((position - last) / dt - self._velocity)
+                for i in range(3):
+                    velocity[i] += gain * ((position[i] - last[i]) / dt - velocity[i])
         self._last = (t, position)
         # Friction direction: hysteresis on motor motion (a turning point moves the anchor).
-        moved = position[:2] - self._anchor
-        far = np.abs(moved) >= cfg.direction_threshold
-        self._direction = np.where(far, np.sign(moved).astype(int), self._direction)
-        same = np.sign(moved).astype(int) == self._direction
-        self._anchor = np.where(far | same, position[:2], self._anchor)
-        deflection = position[2] - position[:2]
-        self._last_deflection = (float(deflection[0]), float(deflection[1]))
+        for i in range(2):
+            moved = position[i] - anchor[i]
+            sign = (moved > 0.0) - (moved < 0.0)
+            far = abs(moved) >= cfg.direction_threshold
+            if far:
+                direction[i] = sign
+            if far or sign == direction[i]:
+                anchor[i] = position[i]
+        deflection = (position[2] - position[0], position[2] - position[1])
+        self._last_deflection = deflection
         if quasi_static is None:
-            quasi_static = bool(np.all(np.abs(self._velocity) <= cfg.max_velocity))
-        if not quasi_static or np.any(np.abs(deflection) >= cfg.deflection_range):
+            quasi_static = all(abs(v) <= cfg.max_velocity for v in velocity)
+        limit = cfg.deflection_range
+        if not quasi_static or abs(deflection[0]) >= limit or abs(deflection[1]) >= limit:
             return False
-        bins = np.floor((deflection + cfg.deflection_range) / cfg.bin_width).astype(int)
+        bins = [math.floor((d + limit) / cfg.bin_width) for d in deflection]
         decay = 1.0 - 1.0 / cfg.bin_memory
         for spring in range(2):
             table = self._direction[spring] + 1
