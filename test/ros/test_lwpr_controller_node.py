@@ -1,7 +1,9 @@
 """lwpr_controller in-process: references -> motor commands, online learning, services, files."""
 
 import math
+import sys
 import threading
+import time
 
 from builtin_interfaces.msg import Duration, Time
 import numpy as np
@@ -332,8 +334,9 @@ def test_model_is_saved_at_shutdown_after_learning(ros_context, tmp_path):
                                             np.array([[0.1, -0.1]]),
                                             stamp=seconds_to_stamp(0.01 * i))
         node._on_joint_states(msg)
-    learned = node.joints['j1'].learner.num_rfs
+    # The samples are queued for the learning thread: destroying the node learns them first.
     node.destroy_node()
+    learned = node.joints['j1'].learner.num_rfs
     assert learned > 0
     assert sum(LWPR.load(tmp_path / 'j1.lwpr').num_rfs) == learned
 
@@ -406,3 +409,53 @@ def test_crafted_model_and_observer_files_are_moved_aside_and_the_node_starts_fr
         assert sum(LWPR.load(model).num_rfs) == 0
     finally:
         node.destroy_node()
+
+
+def test_a_slow_learning_step_does_not_hold_up_motor_commands(harness_factory):
+    """
+    Learning runs beside the executor: references get their motor commands while it learns.
+
+    The joint's step is made 30 ms of Python (busy, holding the GIL between switches: what an
+    observer refit of many joints costs), and joint_states arrive at 100 Hz, faster than they
+    are learned. Learned in the joint_states callback, a reference would queue behind the steps
+    (hundreds of ms here); on the learning thread it waits for the GIL only (the switch
+    interval, 1 ms as the node's main sets it).
+    """
+    harness = harness_factory(require_identified=False)
+    joint = harness.controller.joints['j1']
+    real_step = joint.step
+
+    def slow_step(*args):
+        end = time.perf_counter() + 0.03
+        while time.perf_counter() < end:
+            pass
+        return real_step(*args)
+
+    received = []
+    harness.node.create_subscription(
+        JointState, 'motor_commands', lambda msg: received.append(time.perf_counter()), 100)
+    assert wait_for(lambda: harness.controller._command_pub.get_subscription_count() >= 2)
+    joint.step = slow_step
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(0.001)
+    try:
+        sent = []
+        for i in range(25):
+            publish_state(harness, 10.0 + 0.02 * i, 0.4, -0.2, 0.1)
+            time.sleep(0.01)
+            publish_state(harness, 10.01 + 0.02 * i, 0.4, -0.2, 0.1)
+            sent.append(time.perf_counter())
+            harness.send_references(['j1'], [0.1], [2.0 + 0.25 * i])
+            time.sleep(0.01)
+        # One command per reference, in order (command_period 0: no re-sends).
+        assert wait_for(lambda: len(received) >= len(sent), timeout=20.0)
+        latencies = [got - put for got, put in zip(received, sent)]
+        # Every sample is learned, in order, after the commands went out.
+        assert wait_for(lambda: len(harness.states) >= 50, timeout=20.0)
+    finally:
+        sys.setswitchinterval(interval)
+    assert harness.controller.dropped == 0
+    assert [state.header.stamp for state in harness.states] == sorted(
+        (state.header.stamp for state in harness.states), key=lambda s: (s.sec, s.nanosec))
+    assert any(state.learning[0] for state in harness.states)
+    assert np.median(latencies) < 0.015, latencies

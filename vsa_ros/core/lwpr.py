@@ -251,6 +251,19 @@ class LWPR:
         self._rf = np.zeros((self._n_out, _GROW, self._n_rows))
         self._meta: FloatArray | None = None
         self._build_index()
+        # The kernels release the GIL: a thread that learns and one that predicts (the
+        # controller's) would otherwise meet inside the state. Held for one kernel call.
+        self._lock = threading.Lock()
+
+    def __getstate__(self) -> dict[str, Any]:
+        # Copies and pickles get a lock of their own.
+        state = dict(self.__dict__)
+        del state['_lock']
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._lock = threading.Lock()
 
     # ------------------------------------------------------------------ parameters
 
@@ -546,19 +559,21 @@ class LWPR:
         if type(y) is not _NDARRAY or y.dtype is not _F64 or y.shape != self._y_shape:
             y = self._check_y(y)
         out = np.empty(self._n_out)
-        code = _update(self._rf, self._meta, x, y, out)
-        if code:                            # not OK
-            if code == _kern.BAD_X:
-                raise ValueError('x must be finite (no NaN or infinity)')
-            if code == _kern.BAD_Y:
-                raise ValueError('y must be finite (no NaN or infinity)')
-            # An output has no free row for the RF this sample may add: grow, and learn
-            # the sample now (NO_ROOM) or it was learned and the next one may need one (FULL).
-            self._grow()
-            if code == _kern.NO_ROOM:
-                code = _update(self._rf, self._meta, x, y, out)
-                if code == _kern.FULL:
-                    self._grow()
+        with self._lock:
+            code = _update(self._rf, self._meta, x, y, out)
+            if code and code != _kern.BAD_X and code != _kern.BAD_Y:
+                # An output has no free row for the RF this sample may add: grow, and learn
+                # the sample now (NO_ROOM) or it was learned and the next one may need one
+                # (FULL).
+                self._grow()
+                if code == _kern.NO_ROOM:
+                    code = _update(self._rf, self._meta, x, y, out)
+                    if code == _kern.FULL:
+                        self._grow()
+        if code == _kern.BAD_X:
+            raise ValueError('x must be finite (no NaN or infinity)')
+        if code == _kern.BAD_Y:
+            raise ValueError('y must be finite (no NaN or infinity)')
         return out
 
     # ------------------------------------------------------------------ prediction
@@ -587,7 +602,9 @@ class LWPR:
         if type(cutoff) is not float or not 0.0 <= cutoff < _INF:
             cutoff = self._check_cutoff(cutoff)
         out = np.empty(self._n_out)
-        if _predict(self._rf, self._meta, x, cutoff, out):     # not OK
+        with self._lock:
+            code = _predict(self._rf, self._meta, x, cutoff, out)
+        if code:                            # not OK
             raise ValueError('x must be finite (no NaN or infinity)')
         return out
 
@@ -616,7 +633,9 @@ class LWPR:
         c = self._check_cutoff(cutoff)
         y = np.empty(self._n_out)
         conf = np.empty(self._n_out)
-        if _kern.predict_conf(self._rf, self._meta, x, c, y, conf) != _kern.OK:
+        with self._lock:
+            code = _kern.predict_conf(self._rf, self._meta, x, c, y, conf)
+        if code != _kern.OK:
             raise ValueError('x must be finite (no NaN or infinity)')
         return y, conf
 
@@ -646,7 +665,9 @@ class LWPR:
         c = self._check_cutoff(cutoff)
         y = np.empty(self._n_out)
         jac = np.empty((self._n_out, self._n_in))
-        if _kern.predict_jacobian(self._rf, self._meta, x, c, y, jac) != _kern.OK:
+        with self._lock:
+            code = _kern.predict_jacobian(self._rf, self._meta, x, c, y, jac)
+        if code != _kern.OK:
             raise ValueError('x must be finite (no NaN or infinity)')
         return y, jac
 
@@ -679,7 +700,8 @@ class LWPR:
         c = self._check_cutoff(cutoff)
         xn = np.ascontiguousarray(a / self._norm_in)
         out = np.empty((a.shape[0], self._n_out))
-        tab = _kern.linear_models(self._rf, self._meta, self._n_in)
+        with self._lock:
+            tab = _kern.linear_models(self._rf, self._meta, self._n_in)
         q_skip = _kern.q_skip(c, self._p['kernel'] == 'Gaussian')
         if a.shape[0] >= PARALLEL_MIN_QUERIES:
             with _PARALLEL_LOCK:
@@ -697,6 +719,15 @@ class LWPR:
         The file is written to a temporary file in the same directory, flushed to disk and
         renamed over ``path``, so a crash leaves either the old or the new file.
         """
+        with self._lock:            # a consistent copy while another thread learns
+            arrays = self._file_arrays()
+        buf = io.BytesIO()
+        np.savez(buf, **arrays)
+        data = buf.getvalue()
+        write_bytes_atomically(path, data)
+
+    def _file_arrays(self) -> dict[str, np.ndarray]:
+        """Return copies of the arrays of a model file (the members :meth:`load` reads)."""
         arrays: dict[str, np.ndarray] = {
             'format': np.array(FORMAT_NAME),
             'version': np.array(FORMAT_VERSION, dtype=np.int64),
@@ -720,10 +751,7 @@ class LWPR:
             for name in _SAVED_FIELDS:
                 a, b, _ = self._layout[name]
                 arrays[f'rf{d}_{name}'] = st[a:b].copy()
-        buf = io.BytesIO()
-        np.savez(buf, **arrays)
-        data = buf.getvalue()
-        write_bytes_atomically(path, data)
+        return arrays
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> LWPR:

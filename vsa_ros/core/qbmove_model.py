@@ -309,8 +309,10 @@ class QbmoveModel:
         # Results that depend on the parameters only, or on a few recent scalar requests; each
         # is stored with the parameters it was computed for (they are public attributes).
         self._preset_cache: tuple[tuple[object, ...], float] | None = None
-        self._recent: tuple[tuple[object, ...], dict[tuple[float, float], InverseResult]] = \
-            ((), {})
+        # (Immutable tuples, replaced whole: a thread that learns and one that commands may
+        # share a model.)
+        self._recent: tuple[tuple[object, ...],
+                            tuple[tuple[tuple[float, float], InverseResult], ...]] = ((), ())
 
     def __repr__(self) -> str:
         return (f'QbmoveModel({self.spring1!r}, {self.spring2!r}, max_preset={self.max_preset}, '
@@ -514,17 +516,16 @@ class QbmoveModel:
         key = None
         if type(position) is float and type(stiffness) is float and position and stiffness:
             key = (position, stiffness)
-            if self._recent[0] != params:
-                self._recent = (params, {})
-            hit = self._recent[1].get(key)
-            if hit is not None:
-                return hit
+            kept, entries = self._recent
+            if kept == params:
+                for request, hit in entries:
+                    if request == key:
+                        return hit
+            else:
+                entries = ()
         result = self._inverse(position, stiffness)
         if key is not None:
-            recent = self._recent[1]
-            recent[key] = result
-            if len(recent) > 4:
-                del recent[next(iter(recent))]
+            self._recent = (params, ((key, result),) + entries[:3])
         return result
 
     def _inverse(self, position: ArrayLike, stiffness: ArrayLike) -> InverseResult:

@@ -36,12 +36,22 @@ a corrupt or oversized file (model or observer tables) is logged as an error, mo
 ``<file>.corrupt`` and the joint starts from the static prior (or a fresh observer). Saves are
 atomic, every ``save_period`` seconds when something was learned, and at shutdown; temporary
 files that a save killed mid-write left behind are removed at start.
+
+Learning runs on a thread of its own: the joint_states callback only queues the sample, so the
+executor that publishes motor commands is never held up by a learning step (an observer refit of
+every joint at once takes milliseconds). The thread steps the joints (gate, observer, LWPR) and
+publishes ``vsa_state``; the executor's predictions read the models, which lock themselves
+around each kernel call (microseconds), and the prior, which the learning thread replaces whole.
+Saves and ``set_learning`` wait for the sample being learned.
 """
 
 from __future__ import annotations
 
 import math
 import os
+import queue
+import sys
+import threading
 from typing import Any
 
 import numpy as np
@@ -77,6 +87,8 @@ from vsa_ros.nodes.sim_time import refuse_sim_time_changes
 
 #: File name suffix of a joint's model inside a model directory.
 MODEL_SUFFIX = '.lwpr'
+#: joint_states samples waiting to be learned at most (10 s at the driver's 100 Hz).
+_MAX_QUEUED = 1000
 
 
 def _float_range(low: float, high: float) -> list[FloatingPointRange]:
@@ -126,6 +138,7 @@ class LwprControllerNode(Node):
         super().__init__('lwpr_controller', **kwargs)
         self._files: dict[str, str] = {}
         self._learned_since_save = False
+        self._learning_thread: threading.Thread | None = None
         try:
             self._setup()
         except Exception:
@@ -186,6 +199,14 @@ class LwprControllerNode(Node):
             self.create_timer(p['save_period'], self._on_save_timer)
         # A clock switched to /clock at runtime would stop both timers (re-send and saves).
         refuse_sim_time_changes(self)
+        # Learning: samples queue here (at most _MAX_QUEUED; newer ones are dropped and
+        # counted), the thread learns them in order under _learn_lock.
+        self._samples: queue.SimpleQueue[tuple[Any, float, Any] | None] = queue.SimpleQueue()
+        self.dropped = 0
+        self._learn_lock = threading.Lock()
+        self._learning_thread = threading.Thread(target=self._learn_loop,
+                                                 name='lwpr_controller learning', daemon=True)
+        self._learning_thread.start()
         self.get_logger().info(
             f'controlling {self.joint_names}; models '
             f'{self._files if self._files else "not saved (model_path empty)"}; '
@@ -313,14 +334,15 @@ class LwprControllerNode(Node):
         if not self._files:
             return False, 'model_path is empty: nowhere to save'
         saved, failed = [], []
-        for name, path in self._files.items():
-            try:
-                directory = os.path.dirname(os.path.abspath(path))
-                os.makedirs(directory, exist_ok=True)
-                save_joint(path, self.joints[name])
-                saved.append(path)
-            except OSError as error:
-                failed.append(f'{name}: {error}')
+        with self._learn_lock:   # not in the middle of a sample
+            for name, path in self._files.items():
+                try:
+                    directory = os.path.dirname(os.path.abspath(path))
+                    os.makedirs(directory, exist_ok=True)
+                    save_joint(path, self.joints[name])
+                    saved.append(path)
+                except OSError as error:
+                    failed.append(f'{name}: {error}')
         if failed:
             message = f'saving failed for {"; ".join(failed)}'
             self.get_logger().error(message)
@@ -333,7 +355,8 @@ class LwprControllerNode(Node):
             self.save_models()
 
     def destroy_node(self) -> None:
-        """Save the models (if anything was learned since the last save), then destroy."""
+        """Learn the queued samples, save the models (if anything was learned), then destroy."""
+        self.stop_learning()
         if self._files and self._learned_since_save:
             self.save_models()
         super().destroy_node()
@@ -348,9 +371,10 @@ class LwprControllerNode(Node):
     def _on_set_learning(self, request: SetBool.Request,
                          response: SetBool.Response) -> SetBool.Response:
         self.learning = bool(request.data)
-        for joint in self.joints.values():
-            joint.learner.learning_enabled = self.learning
-            joint.learner.gate.reset()
+        with self._learn_lock:
+            for joint in self.joints.values():
+                joint.learner.learning_enabled = self.learning
+                joint.learner.gate.reset()
         response.success = True
         response.message = f'learning {"on" if self.learning else "off"}'
         return response
@@ -457,6 +481,36 @@ class LwprControllerNode(Node):
             t = self._stamp_time.seconds(stamp)
         else:
             t = self._clock_time.seconds(self.get_clock().now().nanoseconds)
+        if self._samples.qsize() >= _MAX_QUEUED:
+            self.dropped += 1
+            self.get_logger().warning(
+                f'learning is {_MAX_QUEUED} joint_states behind: dropped {self.dropped} so far',
+                throttle_duration_sec=self._params['warning_period'])
+            return
+        self._samples.put((msg.header.stamp, t, measurements))
+
+    def stop_learning(self) -> None:
+        """Learn the samples queued so far, then end the learning thread (idempotent)."""
+        thread, self._learning_thread = self._learning_thread, None
+        if thread is not None:
+            self._samples.put(None)
+            thread.join()
+
+    def _learn_loop(self) -> None:
+        while True:
+            item = self._samples.get()
+            if item is None:
+                return
+            try:
+                with self._learn_lock:
+                    self._learn(*item)
+            except Exception as error:  # noqa: BLE001 - the thread must outlive one bad sample
+                if not self.context.ok():
+                    return      # shut down: publishing failed
+                self.get_logger().error(f'learning a joint_states sample failed: {error!r}')
+
+    def _learn(self, stamp: Any, t: float, measurements: Any) -> None:
+        """Step every joint with one joint_states sample and publish vsa_state."""
         n = len(self.joint_names)
         state = np.full((n, 6), np.nan)
         learned = np.zeros(n, dtype=bool)
@@ -471,12 +525,15 @@ class LwprControllerNode(Node):
         state[:, 3] = self._stiffness_ref
         state[:, 4:] = self._commands
         self._state_pub.publish(make_vsa_joint_state(
-            msg.header.stamp, self.joint_names, state, self._clamped, learned,
+            stamp, self.joint_names, state, self._clamped, learned,
             [self.joints[name].learner.num_rfs for name in self.joint_names]))
 
 
 def main(args: list[str] | None = None) -> None:
     """Run the lwpr_controller node until shutdown (models are saved on the way out)."""
+    # The learning thread runs Python (the observer) between its kernel calls: the executor
+    # gets the GIL back within 1 ms of asking, not the default 5 ms.
+    sys.setswitchinterval(0.001)
     spin_node(LwprControllerNode, args)
 
 
