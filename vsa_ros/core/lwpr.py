@@ -80,9 +80,11 @@ def _entry_point(kernel: Any) -> Any:
     return kernel.overloads[signature].entry_point
 
 
-# The two kernels of the control loop, called without the dispatcher (checked arguments).
+# The kernels of single queries, called without the dispatcher (checked arguments).
 _update = _entry_point(_kern.update)
 _predict = _entry_point(_kern.predict)
+_predict_conf = _entry_point(_kern.predict_conf)
+_predict_jacobian = _entry_point(_kern.predict_jacobian)
 _NDARRAY = np.ndarray
 _F64 = np.dtype(np.float64)
 _INF = math.inf
@@ -634,7 +636,7 @@ class LWPR:
         y = np.empty(self._n_out)
         conf = np.empty(self._n_out)
         with self._lock:
-            code = _kern.predict_conf(self._rf, self._meta, x, c, y, conf)
+            code = _predict_conf(self._rf, self._meta, x, c, y, conf)
         if code != _kern.OK:
             raise ValueError('x must be finite (no NaN or infinity)')
         return y, conf
@@ -666,7 +668,7 @@ class LWPR:
         y = np.empty(self._n_out)
         jac = np.empty((self._n_out, self._n_in))
         with self._lock:
-            code = _kern.predict_jacobian(self._rf, self._meta, x, c, y, jac)
+            code = _predict_jacobian(self._rf, self._meta, x, c, y, jac)
         if code != _kern.OK:
             raise ValueError('x must be finite (no NaN or infinity)')
         return y, jac
