@@ -559,9 +559,14 @@ class LWPR:
         if type(x) is not _NDARRAY or x.dtype is not _F64 or x.shape != self._x_shape:
             x = self._check_x(x)
         if type(y) is not _NDARRAY or y.dtype is not _F64 or y.shape != self._y_shape:
-            y = self._check_y(y)
+            # A list of floats (the usual target) in one conversion.
+            y = np.asarray(y, dtype=np.float64)
+            if y.shape != self._y_shape:
+                y = self._check_y(y)
         out = np.empty(self._n_out)
-        with self._lock:
+        lock = self._lock
+        lock.acquire()          # (a with statement costs twice as much: ~0.3 us here)
+        try:
             code = _update(self._rf, self._meta, x, y, out)
             if code and code != _kern.BAD_X and code != _kern.BAD_Y:
                 # An output has no free row for the RF this sample may add: grow, and learn
@@ -572,6 +577,8 @@ class LWPR:
                     code = _update(self._rf, self._meta, x, y, out)
                     if code == _kern.FULL:
                         self._grow()
+        finally:
+            lock.release()
         if code == _kern.BAD_X:
             raise ValueError('x must be finite (no NaN or infinity)')
         if code == _kern.BAD_Y:
@@ -604,8 +611,12 @@ class LWPR:
         if type(cutoff) is not float or not 0.0 <= cutoff < _INF:
             cutoff = self._check_cutoff(cutoff)
         out = np.empty(self._n_out)
-        with self._lock:
+        lock = self._lock
+        lock.acquire()
+        try:
             code = _predict(self._rf, self._meta, x, cutoff, out)
+        finally:
+            lock.release()
         if code:                            # not OK
             raise ValueError('x must be finite (no NaN or infinity)')
         return out
