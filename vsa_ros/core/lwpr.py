@@ -65,9 +65,29 @@ _GROW = 16                 # the reference grows its RF pointer arrays by 16
 PARALLEL_MIN_QUERIES = 20000
 # numba's workqueue threading layer must not be entered from two threads at once.
 _PARALLEL_LOCK = threading.Lock()
-# The two kernels of the control loop, as module globals (one attribute lookup less per call).
-_update = _kern.update
-_predict = _kern.predict
+
+
+def _entry_point(kernel: Any) -> Any:
+    """
+    Return the compiled function of a kernel with one signature, without numba's dispatcher.
+
+    The dispatcher works out the numba type of every argument on each call (~0.1 us per array
+    argument, a third of a predict); the entry point only unboxes them, trusting their types:
+    it must get C-contiguous float64 arrays of the signature's dimensions (the callers check
+    what comes from outside), else it reads memory wrongly.
+    """
+    (signature,) = kernel.signatures
+    return kernel.overloads[signature].entry_point
+
+
+# The kernels of single queries, called without the dispatcher (checked arguments).
+_update = _entry_point(_kern.update)
+_predict = _entry_point(_kern.predict)
+_predict_conf = _entry_point(_kern.predict_conf)
+_predict_jacobian = _entry_point(_kern.predict_jacobian)
+_NDARRAY = np.ndarray
+_F64 = np.dtype(np.float64)
+_INF = math.inf
 
 _KERNELS = {'gaussian': 'Gaussian', 'bisquare': 'BiSquare'}
 
@@ -233,6 +253,19 @@ class LWPR:
         self._rf = np.zeros((self._n_out, _GROW, self._n_rows))
         self._meta: FloatArray | None = None
         self._build_index()
+        # The kernels release the GIL: a thread that learns and one that predicts (the
+        # controller's) would otherwise meet inside the state. Held for one kernel call.
+        self._lock = threading.Lock()
+
+    def __getstate__(self) -> dict[str, Any]:
+        # Copies and pickles get a lock of their own.
+        state = dict(self.__dict__)
+        del state['_lock']
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._lock = threading.Lock()
 
     # ------------------------------------------------------------------ parameters
 
@@ -470,6 +503,7 @@ class LWPR:
 
     def _check_x(self, x: Any) -> FloatArray:
         # Shape only: the kernels refuse a non-finite x (code BAD_X), before changing anything.
+        # The result is a float64 ndarray of shape (n_in,), what the entry points trust.
         a = np.asarray(x, dtype=np.float64)
         if a.shape != (self._n_in,):
             if a.size == self._n_in and a.ndim <= 2 and (a.ndim == 0 or 1 in a.shape):
@@ -520,27 +554,35 @@ class LWPR:
             If x or y has the wrong shape or is not finite; the model is then unchanged.
 
         """
-        # The common case inline (a microsecond matters here); the checks reshape the others.
-        x = np.asarray(x, dtype=np.float64)
-        if x.shape != self._x_shape:
+        # The common case inline (a microsecond matters here): a float64 array of the right
+        # shape goes to the kernel's entry point as it is; the checks convert the others.
+        if type(x) is not _NDARRAY or x.dtype is not _F64 or x.shape != self._x_shape:
             x = self._check_x(x)
-        y = np.asarray(y, dtype=np.float64)
-        if y.shape != self._y_shape:
-            y = self._check_y(y)
+        if type(y) is not _NDARRAY or y.dtype is not _F64 or y.shape != self._y_shape:
+            # A list of floats (the usual target) in one conversion.
+            y = np.asarray(y, dtype=np.float64)
+            if y.shape != self._y_shape:
+                y = self._check_y(y)
         out = np.empty(self._n_out)
-        code = _update(self._rf, self._meta, x, y, out)
-        if code != _kern.OK:
-            if code == _kern.BAD_X:
-                raise ValueError('x must be finite (no NaN or infinity)')
-            if code == _kern.BAD_Y:
-                raise ValueError('y must be finite (no NaN or infinity)')
-            # An output has no free row for the RF this sample may add: grow, and learn
-            # the sample now (NO_ROOM) or it was learned and the next one may need one (FULL).
-            self._grow()
-            if code == _kern.NO_ROOM:
-                code = _kern.update(self._rf, self._meta, x, y, out)
-                if code == _kern.FULL:
-                    self._grow()
+        lock = self._lock
+        lock.acquire()          # (a with statement costs twice as much: ~0.3 us here)
+        try:
+            code = _update(self._rf, self._meta, x, y, out)
+            if code and code != _kern.BAD_X and code != _kern.BAD_Y:
+                # An output has no free row for the RF this sample may add: grow, and learn
+                # the sample now (NO_ROOM) or it was learned and the next one may need one
+                # (FULL).
+                self._grow()
+                if code == _kern.NO_ROOM:
+                    code = _update(self._rf, self._meta, x, y, out)
+                    if code == _kern.FULL:
+                        self._grow()
+        finally:
+            lock.release()
+        if code == _kern.BAD_X:
+            raise ValueError('x must be finite (no NaN or infinity)')
+        if code == _kern.BAD_Y:
+            raise ValueError('y must be finite (no NaN or infinity)')
         return out
 
     # ------------------------------------------------------------------ prediction
@@ -564,13 +606,18 @@ class LWPR:
             projections, §2.8), 0 where none contributes.
 
         """
-        x = np.asarray(x, dtype=np.float64)
-        if x.shape != self._x_shape:
+        if type(x) is not _NDARRAY or x.dtype is not _F64 or x.shape != self._x_shape:
             x = self._check_x(x)
-        if type(cutoff) is not float or not 0.0 <= cutoff < math.inf:
+        if type(cutoff) is not float or not 0.0 <= cutoff < _INF:
             cutoff = self._check_cutoff(cutoff)
         out = np.empty(self._n_out)
-        if _predict(self._rf, self._meta, x, cutoff, out) != _kern.OK:
+        lock = self._lock
+        lock.acquire()
+        try:
+            code = _predict(self._rf, self._meta, x, cutoff, out)
+        finally:
+            lock.release()
+        if code:                            # not OK
             raise ValueError('x must be finite (no NaN or infinity)')
         return out
 
@@ -599,7 +646,9 @@ class LWPR:
         c = self._check_cutoff(cutoff)
         y = np.empty(self._n_out)
         conf = np.empty(self._n_out)
-        if _kern.predict_conf(self._rf, self._meta, x, c, y, conf) != _kern.OK:
+        with self._lock:
+            code = _predict_conf(self._rf, self._meta, x, c, y, conf)
+        if code != _kern.OK:
             raise ValueError('x must be finite (no NaN or infinity)')
         return y, conf
 
@@ -629,7 +678,9 @@ class LWPR:
         c = self._check_cutoff(cutoff)
         y = np.empty(self._n_out)
         jac = np.empty((self._n_out, self._n_in))
-        if _kern.predict_jacobian(self._rf, self._meta, x, c, y, jac) != _kern.OK:
+        with self._lock:
+            code = _predict_jacobian(self._rf, self._meta, x, c, y, jac)
+        if code != _kern.OK:
             raise ValueError('x must be finite (no NaN or infinity)')
         return y, jac
 
@@ -662,7 +713,8 @@ class LWPR:
         c = self._check_cutoff(cutoff)
         xn = np.ascontiguousarray(a / self._norm_in)
         out = np.empty((a.shape[0], self._n_out))
-        tab = _kern.linear_models(self._rf, self._meta, self._n_in)
+        with self._lock:
+            tab = _kern.linear_models(self._rf, self._meta, self._n_in)
         q_skip = _kern.q_skip(c, self._p['kernel'] == 'Gaussian')
         if a.shape[0] >= PARALLEL_MIN_QUERIES:
             with _PARALLEL_LOCK:
@@ -680,6 +732,15 @@ class LWPR:
         The file is written to a temporary file in the same directory, flushed to disk and
         renamed over ``path``, so a crash leaves either the old or the new file.
         """
+        with self._lock:            # a consistent copy while another thread learns
+            arrays = self._file_arrays()
+        buf = io.BytesIO()
+        np.savez(buf, **arrays)
+        data = buf.getvalue()
+        write_bytes_atomically(path, data)
+
+    def _file_arrays(self) -> dict[str, np.ndarray]:
+        """Return copies of the arrays of a model file (the members :meth:`load` reads)."""
         arrays: dict[str, np.ndarray] = {
             'format': np.array(FORMAT_NAME),
             'version': np.array(FORMAT_VERSION, dtype=np.int64),
@@ -703,10 +764,7 @@ class LWPR:
             for name in _SAVED_FIELDS:
                 a, b, _ = self._layout[name]
                 arrays[f'rf{d}_{name}'] = st[a:b].copy()
-        buf = io.BytesIO()
-        np.savez(buf, **arrays)
-        data = buf.getvalue()
-        write_bytes_atomically(path, data)
+        return arrays
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> LWPR:
