@@ -212,13 +212,15 @@ def test_max_co_contraction_with_a_varying_load_costs_bounded_cpu(stop):
     board.receive(qp.encode_activate(1, True))
     board.receive(qp.encode_set_inputs(1, 15000, -15000))
     bound = 0.1
-    start = time.process_time()
+    # This thread's CPU time: the process's would count whatever other threads an earlier test
+    # in the same worker left spinning.
+    start = time.thread_time()
     cycles = 0
-    while cycles < 1000 and time.process_time() - start < 2 * bound:
+    while cycles < 1000 and time.thread_time() - start < 2 * bound:
         board.physics.external_torque = 5.0 * math.sin(2 * math.pi * 3.0 * cycles * 1e-3)
         board.cycle()
         cycles += 1
-    cpu = (time.process_time() - start) / (cycles * 1e-3)
+    cpu = (time.thread_time() - start) / (cycles * 1e-3)
     q1, q2, x = board.physics.angles()
     print(f'stop {stop} rad: {cycles} cycles, CPU {cpu:.3f} s per simulated second, '
           f'q {q1:.3f} {q2:.3f} rad, S {board.physics.stiffness:.3g} N·m/rad')
