@@ -21,6 +21,7 @@
     frame_id: base_link
     publish_rate: 200.0           # wrench and pose while perturbing [Hz]
     true_stiffness_rate: 10.0     # [Hz]
+    true_joint_state_rate: 10.0   # [Hz] true joint angles and stiffnesses (scoring tracking)
     perturb_on_start: false       # or call ~/perturb (std_srvs/SetBool)
     perturbation_amplitude: 0.01  # each way in X and Y [m]; at most 0.015 (the article)
     move_duration: 0.6            # one minimum-jerk move between random waypoints [s]
