@@ -50,6 +50,8 @@ class NodeProcess:
     """A node executable run as a process, its output collected by a thread."""
 
     def __init__(self, command, env):
+        # faulthandler dumps every thread's stack on SIGABRT: what a hung node was doing.
+        env = {**env, 'PYTHONFAULTHANDLER': '1'}
         self.process = subprocess.Popen(command, env=env, stdout=subprocess.PIPE,
                                         stderr=subprocess.STDOUT, text=True)
         self._lines = []
@@ -82,6 +84,16 @@ class NodeProcess:
             self.process.send_signal(signal_number)
         try:
             return self.process.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.process.send_signal(signal.SIGABRT)
+            try:
+                self.process.wait(timeout=10.0)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+            self._reader.join(timeout=5.0)
+            raise AssertionError(f'{self.process.args[0]} did not exit within {timeout} s of '
+                                 f'signal {signal_number}; its output and thread stacks:\n'
+                                 f'{self.output}') from None
         finally:
             self._reader.join(timeout=5.0)
 
