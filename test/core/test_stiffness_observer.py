@@ -178,17 +178,15 @@ def test_a_short_recording_replaces_the_stale_curve_where_it_disagrees():
                                  start_time=before[-1, 0] + 1.0)
     after, _ = simulate_board(worn, seed=4, sequence=sequence)
     errors = {}
-    for rule in ('periodic', 'since the recording', 'marked change'):
+    for rule in ('periodic', 'marked change'):
         replay = StiffnessObserver(observer.config)
         replay.set_state(observer.get_state())
-        start = replay.n_samples_
-        if rule == 'marked change':  # what ObservedJoint's drift test does online
-            replay.mark_change(start)
+        if rule == 'marked change':  # what vsa_relearn and the drift test do
+            replay.mark_change(replay.n_samples_)
         assert 0 < feed(replay, after) < observer.config.stale_after
-        replay.fit(stale_before=start if rule == 'since the recording' else None)
+        replay.fit()
         errors[rule] = _relative_errors(replay, worn)[0]
     assert np.max(errors['periodic']) > 0.1
-    assert np.max(errors['since the recording']) < 0.03, errors
     assert np.max(errors['marked change']) < 0.03, errors
 
 

@@ -401,19 +401,17 @@ class StiffnessObserver:
 
     # -- identification --------------------------------------------------------------------------
 
-    def _fit_spring(self, spring: int, stale_before: int | None = None) -> SpringFit | None:
+    def _fit_spring(self, spring: int) -> SpringFit | None:
         cfg = self.config
         mask = self._weight[spring] > _EMPTY
         if np.count_nonzero(mask) < 3:
             return None
-        if stale_before is None:
-            stale = mask & (self.n_samples_ - self._updated[spring] > cfg.stale_after)
-            if not cfg.stale_after:
-                stale[:] = False
-            if self._change_mark is not None:
-                stale |= mask & (self._updated[spring] < self._change_mark)
-        else:
-            stale = mask & (self._updated[spring] < stale_before)
+        updated = self._updated[spring]
+        stale = np.zeros_like(mask)
+        if cfg.stale_after:
+            stale |= mask & (self.n_samples_ - updated > cfg.stale_after)
+        if self._change_mark is not None:
+            stale |= mask & (updated < self._change_mark)
         if np.any(stale):
             self._drop_disagreeing(spring, mask & ~stale, stale)
             mask = self._weight[spring] > _EMPTY
@@ -528,29 +526,19 @@ class StiffnessObserver:
         From the next fit on, bins last updated before it are tested against the fresh bins as
         stale ones are, however recently: what a worn spring left where the data have not
         returned yet is dropped as soon as the fresh data contradict it, not ``stale_after``
-        samples later. (`ObservedJoint`'s drift test calls this.)
+        samples later. `ObservedJoint`'s drift test calls this, and ``vsa_relearn`` with the
+        count before its bag, so that the bag's data overrule the tables wherever they
+        disagree, however short the bag.
 
         """
         self._change_mark = int(since)
 
-    def fit(self, stale_before: int | None = None) -> tuple[SpringFit, SpringFit] | None:
-        """
-        Refit both springs to the tables now; return the fits (None until both have data).
-
-        Parameters
-        ----------
-        stale_before : int, optional
-            Bins last updated before this sample count (``n_samples_``) are the stale ones
-            tested against the fresh bins, instead of those older than ``stale_after``
-            samples: e.g. the count when a recording started, so that what the recording
-            says about a worn spring replaces the tables wherever they disagree with it, even
-            when it holds fewer than ``stale_after`` samples.
-
-        """
+    def fit(self) -> tuple[SpringFit, SpringFit] | None:
+        """Refit both springs to the tables now; return the fits (None until both have data)."""
         self._since_fit = 0
         self._dirty = False
         self._model = None
-        fit1, fit2 = self._fit_spring(0, stale_before), self._fit_spring(1, stale_before)
+        fit1, fit2 = self._fit_spring(0), self._fit_spring(1)
         if fit1 is None or fit2 is None:
             self._fits = None
             return None

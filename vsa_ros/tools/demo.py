@@ -976,7 +976,7 @@ class Pipeline:
         """Subscribe the demo's node to everything it waits for or records."""
         from geometry_msgs.msg import PoseStamped, WrenchStamped
         from sensor_msgs.msg import JointState
-        from vsa_interfaces.msg import CartesianStiffness, VsaJointState
+        from vsa_interfaces.msg import CartesianStiffness, JointReferences, VsaJointState
 
         c = self.client
         self.joint_states = Latest()
@@ -999,6 +999,9 @@ class Pipeline:
 
         c.subscribe(VsaJointState, 'vsa_state', on_vsa_state, depth=10)
         c.subscribe(CartesianStiffness, 'true_stiffness', self.true_stiffness.put, depth=10)
+        # One publisher of the references for training and tracking (each new one would have
+        # to be discovered by the controller again).
+        self.references = c.publisher(JointReferences, 'joint_references')
         n = len(JOINT_NAMES)
         self.true_joint_recorder = Recorder(lambda m: (
             (stamp_seconds(m.header), *m.position, *m.stiffness)
@@ -1264,7 +1267,7 @@ class Pipeline:
                     condition.notify_all()
 
         self.client.subscribe(JointState, 'joint_states', on_joint_states, depth=50)
-        publisher = self.client.publisher(JointReferences, 'joint_references')
+        publisher = self.references
         patterns = ', '.join(map(str, s.training_patterns))
         with tqdm(total=len(sequence), desc=f'training (patterns {patterns})', unit='step',
                   file=sys.stdout, dynamic_ncols=False, ncols=90) as bar:
@@ -1307,7 +1310,7 @@ class Pipeline:
         s = self.settings
         step = f'Fig. 5 over ROS: {label}'
         t_ref, x_ref, k_ref = tracking_reference(s.tracking_duration, s.tracking_period)
-        publisher = self.client.publisher(JointReferences, 'joint_references')
+        publisher = self.references
         n = len(JOINT_NAMES)
 
         def send(position: float, stiffness: float) -> float:

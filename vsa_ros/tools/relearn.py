@@ -269,7 +269,8 @@ def relearn(bag: str, model_path: str, output: str | None = None, joint: str | N
             last_t = t
     # With every sample of the bag, not the last periodic refit; what the springs were before
     # the bag stays only where the bag agrees with it.
-    observer.fit(stale_before=samples_before)
+    observer.mark_change(samples_before)
+    observer.fit()
     springs, identified = observer.model()
     if require_identified and not identified:
         raise RelearnError(f'the observer could not identify the springs of {joint} from this '
