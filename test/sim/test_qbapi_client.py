@@ -130,6 +130,9 @@ def late_replies(paths, requests, block=200):
             client.close()
 
 
+# Alone, after the parallel run: a latency comparison is only fair when no other test shares
+# the two cores (in parallel CI it saw 101 late replies against the responder's 7).
+@pytest.mark.exclusive
 def test_late_replies_at_maximum_co_contraction_are_as_rare_as_a_minimal_responders():
     # Four boards with motor references +-2.876 rad (the clamp of qbadmin -s 20000,-20000):
     # before issue 13, 7 % of the replies missed qbAPI's 4 ms (late, or a late one read as the
