@@ -60,6 +60,53 @@ def test_a_shutdown_racing_with_the_node_exits_0_without_a_traceback(ros_env, mo
     assert 'Traceback' not in output and 'exited cleanly' in output, output
 
 
+# A node whose timer callback holds a bare lock almost all the time, as vsa_sim's arm does through
+# contextlib.ExitStack (where an exception between the lock's __enter__ and the registration of
+# its exit leaves it held).  A KeyboardInterrupt raised by the SIGINT inside the callback would
+# leave the lock held, and a destroy_node that takes it would hang.
+HOLDING_SCRIPT = """
+import threading
+import time
+from rclpy.node import Node
+from vsa_ros.nodes.runner import spin_node
+
+
+class Holder(Node):
+    def __init__(self):
+        super().__init__('lock_holder')
+        self.lock = threading.Lock()
+        self.callbacks = 0
+        self.create_timer(0.001, self.tick)
+
+    def tick(self):
+        self.lock.acquire()
+        self.callbacks += 1
+        if self.callbacks == 20:
+            print('holding', flush=True)
+        deadline = time.perf_counter() + 0.02
+        while time.perf_counter() < deadline:
+            pass
+        self.lock.release()
+
+    def destroy_node(self):
+        print('lock free at destroy:', self.lock.acquire(timeout=2.0), flush=True)
+        super().destroy_node()
+
+
+spin_node(Holder)
+"""
+
+
+def test_sigint_does_not_raise_inside_a_callback(ros_env):
+    # Issue 13: vsa_sim hung for ever in its bus's stop, a port lock held by nobody.
+    with node_process([sys.executable, '-c', HOLDING_SCRIPT], ros_env) as node:
+        assert node.wait_for_output('holding'), node.output
+        returncode = node.interrupt()
+    assert returncode == 0, node.output
+    assert 'lock free at destroy: True' in node.output, node.output
+    assert 'Traceback' not in node.output, node.output
+
+
 @pytest.mark.parametrize('name, arguments, service', [
     ('qbmove_driver', ['-p', 'port:=/nonexistent/ttyUSB9', '-p', 'autostart:=true'],
      '/qbmove_driver/get_info'),

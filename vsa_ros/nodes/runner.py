@@ -13,17 +13,50 @@ guard_condition: context is not valid", then ``'SingleThreadedExecutor' object h
 '_sigint_gc'`` from its ``__del__``), and a callback publishing just after the shutdown
 ("publisher's context is invalid").  So the executor is made right after ``rclpy.init``, before
 anything can take time, and an error raised once the context is shut down counts as shutdown.
+
+rclpy's handler also chains to Python's, which raises KeyboardInterrupt at whatever bytecode the
+main thread runs, even between a lock's ``__enter__`` and the registration of its exit (in
+``contextlib.ExitStack``): the lock then stays held, and vsa_sim hung for ever in its bus's
+``stop`` (seen twice in 90 CI runs).  So while rclpy's handler is installed, the first SIGINT
+does not raise: the shut-down context alone ends the spin, at a callback boundary.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+import contextlib
+import signal
 import sys
+from types import FrameType
 
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import get_current_signal_handlers_options, SignalHandlerOptions
+
+
+@contextlib.contextmanager
+def sigint_ends_spin_only() -> Iterator[None]:
+    """
+    Within: a SIGINT shuts rclpy down (its own handler) without raising KeyboardInterrupt.
+
+    Enter before ``rclpy.init``.  A SIGINT while rclpy's handler is not installed (before init,
+    after shutdown) or a second one (the user insists) raises KeyboardInterrupt as usual.
+    """
+    received = 0
+
+    def on_sigint(signum: int, frame: FrameType | None) -> None:
+        nonlocal received
+        received += 1
+        if received > 1 or get_current_signal_handlers_options() not in (
+                SignalHandlerOptions.SIGINT, SignalHandlerOptions.ALL):
+            raise KeyboardInterrupt
+    previous = signal.signal(signal.SIGINT, on_sigint)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def spin_node(make_node: Callable[[], Node], args: list[str] | None = None, *,
@@ -41,6 +74,12 @@ def spin_node(make_node: Callable[[], Node], args: list[str] | None = None, *,
         Called with the node before spinning (e.g. lifecycle autostart).
 
     """
+    with sigint_ends_spin_only():
+        _spin(make_node, args, on_start)
+
+
+def _spin(make_node: Callable[[], Node], args: list[str] | None,
+          on_start: Callable[[Node], None] | None) -> None:
     rclpy.init(args=args)
     node = None
     executor = None

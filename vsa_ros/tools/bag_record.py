@@ -35,6 +35,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from vsa_ros.io.bags import BagError, BagWriter, OfferedQos, STORAGE_FORMATS
+from vsa_ros.nodes.runner import sigint_ends_spin_only
 
 
 def message_class(msgtype: str) -> Any:
@@ -243,6 +244,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (BagError, ValueError) as error:
         print(f'vsa_bag_record: {error}', file=sys.stderr)
         return 1
+    with sigint_ends_spin_only():    # a KeyboardInterrupt inside a write would lose the bag
+        return _record(args, ros_args, writer)
+
+
+def _record(args: argparse.Namespace, ros_args: list[Any], writer: BagWriter) -> int:
     rclpy.init(args=['vsa_bag_record', *ros_args])
     node = rclpy.create_node('vsa_bag_record')
     executor = SingleThreadedExecutor()
