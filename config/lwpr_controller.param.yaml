@@ -12,7 +12,7 @@
     torque_constant: 0.6667      # [N*m/A] spring-side torque constant of motor 1 (observer scale)
     torque_constant_ratio: 1.0   # motor 2 / motor 1
     estimate_torque_ratio: false # identify the ratio from the unloaded torque balance
-    observer_bin_memory: 10      # samples per observer deflection bin: short, so wear is followed
+    observer_bin_memory: 40      # samples per observer deflection bin: two rests at 100 Hz
     # Directory of <joint>.lwpr files (created on the first save) or, for one joint, the file.
     # Each model has its observer's tables beside it (<file>.observer.npz). Empty: no files.
     model_path: ''
@@ -20,6 +20,8 @@
     learning: true               # online learning at start (~/set_learning switches it)
     require_identified: true     # learn only after the observer identified both springs
     follow_observer: true        # identified springs become the prior (false: prior_k, prior_a)
+    equilibrium_from_torque: true  # rests learned at x - T / S, T the currents' spring torque
+                                   # (shaft friction and loads removed; false: where it stopped)
     # Quasi-static gate: speeds over >= velocity_window below the thresholds for min_duration.
     # One 12-bit encoder quantum (1.5 mrad) over 0.1 s is 0.015 rad/s, well below 0.05.
     max_shaft_speed: 0.05        # [rad/s]

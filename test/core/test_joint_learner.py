@@ -272,10 +272,11 @@ def test_observed_joint_learns_only_once_the_observer_identified_the_springs():
     assert not bad.result.learned and bad.result.reason == 'non-finite measurement'
 
 
-def _observed_actuator_run(joint, actuator, references, t=0.0, hold=15):
+def _observed_actuator_run(joint, actuator, references, t=0.0, hold=15, shaft_offset=0.0):
     """Hold each reference, feeding the actuator's static state and currents to the joint."""
     for q1, q2 in references:
-        x = float(actuator.equilibrium(q1, q2))
+        # A shaft held off the springs' equilibrium (friction, a load): the currents say so.
+        x = float(actuator.equilibrium(q1, q2)) + shaft_offset
         tau1, tau2 = (float(v) for v in actuator.spring_torques(x, q1, q2))
         for _ in range(hold):
             t += 0.01
@@ -322,6 +323,36 @@ def test_identified_springs_become_the_prior_and_a_spring_change_restarts_the_re
         StiffnessObserverConfig(torque_constant=1 / 1.5)), follow_observer=False)
     _observed_actuator_run(fixed, actuator, references[::4])
     assert fixed.learner.prior is nominal
+
+
+@pytest.mark.parametrize('from_torque', [True, False])
+def test_rests_held_off_the_springs_equilibrium_are_learned_at_it(from_torque):
+    # Issue 17: shaft friction holds each rest off the springs' equilibrium; learnt where the
+    # shaft stopped, the model learnt that offset. Learnt at x - T / S (T from the currents) it
+    # commands the equilibrium.
+    actuator = asymmetric_actuator()
+    references = np.vstack([training_pattern(n) for n in (1, 2, 3, 4, 5)])
+    joint = ObservedJoint(JointLearner(gate=GateConfig(min_duration=0.05, velocity_window=0.05)),
+                          StiffnessObserver(StiffnessObserverConfig(torque_constant=1 / 1.5)),
+                          model_refresh_period=0.0, equilibrium_from_torque=from_torque)
+    t = _observed_actuator_run(joint, actuator, references)
+    _observed_actuator_run(joint, actuator, references, t=t, shaft_offset=0.02)
+    assert joint.learner.stats.learned > 100
+    errors = []
+    for position, stiffness in ((-0.4, 2.0), (0.0, 4.0), (0.3, 6.0)):
+        command = joint.learner.predict(position, stiffness)
+        errors.append(float(actuator.equilibrium(command.motor1, command.motor2)) - position)
+    if from_torque:
+        assert np.max(np.abs(errors)) < 0.004, errors
+    else:   # the offset was learnt: the commands put the shaft 20 mrad off where it was held
+        assert np.min(np.abs(errors)) > 0.01, errors
+    # A rest farther than max_equilibrium_shift from its equilibrium is not learnt at all.
+    far = float(actuator.equilibrium(0.3, -0.3)) + 0.3
+    tau1, tau2 = (float(v) for v in actuator.spring_torques(far, 0.3, -0.3))
+    for n in range(30):
+        step = joint.step(t + 101.0 + 0.01 * n, 0.3, -0.3, far, 1.5 * tau1, 1.5 * tau2)
+    assert step.quasi_static
+    assert (step.result.reason == "far from the springs' equilibrium") == from_torque
 
 
 def test_no_residual_is_extrapolated_where_no_receptive_field_supports_the_query():

@@ -152,15 +152,19 @@ def test_shape_asymmetry_identified():
     assert model.spring2.k == pytest.approx(0.025, rel=0.06)
 
 
-def test_adapts_after_a_30_percent_spring_change():
-    observer = StiffnessObserver(StiffnessObserverConfig(torque_constant=KT))
+@pytest.mark.parametrize('bin_memory, passes', [(10, 1), (40, 2)])
+def test_adapts_after_a_30_percent_spring_change(bin_memory, passes):
+    # A bin averages over bin_memory samples: 15-sample rests replace bins of 10 in one pass of
+    # the patterns, bins of 40 (the default, less noisy) in two.
+    observer = StiffnessObserver(StiffnessObserverConfig(torque_constant=KT,
+                                                         bin_memory=bin_memory))
     before, _ = simulate_board(ASYMMETRIC, seed=3)
     feed(observer, before)
     errors_before, _, _ = _relative_errors(observer, ASYMMETRIC)
     worn = (ASYMMETRIC[0], (0.7 * K, A))
     stale, _, _ = _relative_errors(observer, worn)
     assert np.max(stale) > 0.1  # the old estimate is wrong for the worn spring
-    after, _ = simulate_board(worn, seed=4, start_time=before[-1, 0] + 1.0)
+    after, _ = simulate_board(worn, seed=4, passes=passes, start_time=before[-1, 0] + 1.0)
     feed(observer, after)
     errors_after, _, _ = _relative_errors(observer, worn)
     assert np.max(errors_after) < 0.07, f'max relative error {np.max(errors_after):.3f}'
@@ -324,3 +328,28 @@ def test_state_round_trip_through_npz(tmp_path):
     state['weight'] = state['weight'][:, :, :10]
     with pytest.raises(ValueError, match='weight'):
         restored.set_state(state)
+
+
+def test_spring_torque_is_the_springs_net_torque_measured_by_the_currents():
+    # Issue 17: a rest held off the springs' equilibrium (shaft friction, a load) is learned at
+    # the equilibrium, x - T / S, with T from the currents; T must be the true net torque.
+    samples, _ = simulate_board(ASYMMETRIC, seed=3)
+    observer = StiffnessObserver(StiffnessObserverConfig(torque_constant=KT))
+    feed(observer, samples)
+    assert math.isnan(StiffnessObserver(StiffnessObserverConfig(
+        torque_constant=KT)).spring_torque(0.1, -0.1))   # nothing identified yet
+    (k1, a1), (k2, a2) = ASYMMETRIC
+    # Both motors move up to a preset of 0.2 rad, so both gearboxes' friction adds the same way.
+    t, q1, q2 = samples[-1, 0], samples[-1, 1] + 0.3, samples[-1, 2] + 0.1
+    for offset in (-0.03, 0.0, 0.02):
+        x = float(_balance(k1, a1, k2, a2, q1, q2)) + offset
+        true_torque = k1 * math.sinh(a1 * (x - q1)) + k2 * math.sinh(a2 * (x - q2))
+        # What the board reports: each motor holds its spring, plus its gearbox friction.
+        i1 = -k1 * math.sinh(a1 * (x - q1)) / KT + 0.03
+        i2 = -k2 * math.sinh(a2 * (x - q2)) / KT + 0.03
+        t += 1.0 / RATE
+        observer.update(t, q1, q2, x, i1, i2, quasi_static=False)
+        torque = observer.spring_torque(i1, i2)
+        stiffness = _true_stiffness(ASYMMETRIC, x, q1, q2)
+        # Within 1 mrad of equilibrium position (the rig's friction offsets are about 10).
+        assert abs(torque - true_torque) / stiffness < 1e-3, (offset, torque, true_torque)

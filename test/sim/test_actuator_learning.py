@@ -56,6 +56,26 @@ def test_fig5_learned_feed_forward_beats_the_static_model_on_an_asymmetric_board
 
 
 @pytest.mark.slow
+def test_fig5_shaft_friction_does_not_bias_the_learned_model_on_the_5_degree_rig():
+    # Issue 17: in 5 deg steps the rests sat inside the shaft's friction band on the side each
+    # step left them, and the residual learnt that offset (12.2 mrad against 10.4 for the true
+    # springs' inverse, no better than the static model). Rests are now learned at the springs'
+    # equilibrium from the measured torque.
+    rig = ActuatorRig(asymmetry=0.15, seed=2)
+    rig.joint.spring_change = 0.05
+    rig.train(step_deg=5.0, step_duration=0.4)
+    rig.train(step_deg=5.0, step_duration=0.4)
+    assert rig.joint.learner.stats.learned > 1000
+    learned = copy.deepcopy(rig).track(rig.joint.learner).position_rms
+    true_inverse = copy.deepcopy(rig).track(rig.true_spring_learner()).position_rms
+    static = copy.deepcopy(rig).track(JointLearner()).position_rms
+    print(f'\n5 deg rig: position RMS static {static * 1e3:.2f}, true inverse '
+          f'{true_inverse * 1e3:.2f}, learned {learned * 1e3:.2f} mrad')
+    assert learned <= 1.05 * true_inverse
+    assert learned <= 0.9 * static
+
+
+@pytest.mark.slow
 def test_fig6_incremental_learning_recovers_after_a_spring_changes(trained):
     rig = copy.deepcopy(trained)
     before = copy.deepcopy(rig).track(rig.joint.learner)

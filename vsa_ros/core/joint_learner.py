@@ -677,12 +677,27 @@ class ObservedJoint:
         converges (the arm's joints, a first training pass): each move restarted the residual,
         a trained arm kept 13-259 samples per joint, and one bare-actuator run ended worse
         than the static model.
+    equilibrium_from_torque : bool
+        Learn each rest at its springs' equilibrium, x - T / S, instead of where the shaft
+        stopped, with T the springs' net torque measured by the currents
+        (`StiffnessObserver.spring_torque`) and S the observed stiffness. Shaft friction holds
+        a rest anywhere inside its band, on a side set by how each step of the training
+        patterns overshot, so the raw rests taught the residual a friction offset that slow
+        tracking, which approaches from both sides, does not share (rig, 5 deg steps: position
+        RMS 12.2 mrad against 10.4 for the true springs' inverse; with the correction 10.6).
+        An external torque on the shaft is removed the same way, so the inverse model stays
+        the unloaded one. Only once the springs are identified.
+    max_equilibrium_shift : float
+        Rests whose equilibrium is farther than this from the shaft [rad] are not learned
+        (a load or a current fault, not friction), > 0.
 
     """
 
     def __init__(self, learner: JointLearner, observer: StiffnessObserver,
                  require_identified: bool = True, model_refresh_period: float = 0.5,
-                 follow_observer: bool = True, spring_change: float = 0.0) -> None:
+                 follow_observer: bool = True, spring_change: float = 0.0,
+                 equilibrium_from_torque: bool = True,
+                 max_equilibrium_shift: float = 0.1) -> None:
         if not isinstance(learner, JointLearner):
             raise TypeError(f'learner must be JointLearner, got {type(learner).__name__}')
         if not isinstance(observer, StiffnessObserver):
@@ -692,6 +707,8 @@ class ObservedJoint:
         self.require_identified = bool(require_identified)
         self.follow_observer = bool(follow_observer)
         self.spring_change = _positive(spring_change, 'spring_change', allow_zero=True)
+        self.equilibrium_from_torque = bool(equilibrium_from_torque)
+        self.max_equilibrium_shift = _positive(max_equilibrium_shift, 'max_equilibrium_shift')
         self._learnt_against: QbmoveModel | None = None
         self._learnt_since = 0  # observer samples when _learnt_against was identified
         self._learnt_model: LWPR | None = None
@@ -786,6 +803,14 @@ class ObservedJoint:
             self.learner.stats.offered += 1
             result = self.learner._reject('observer not identified') if quasi_static else \
                 self.learner._reject('not quasi-static')
+        elif quasi_static and identified and self.equilibrium_from_torque and stiffness > 0.0:
+            shift = -self.observer.spring_torque(current1, current2) / stiffness
+            if not abs(shift) <= self.max_equilibrium_shift:   # NaN too
+                self.learner.stats.offered += 1
+                result = self.learner._reject("far from the springs' equilibrium")
+            else:
+                result = self.learner.observe(t, shaft + shift, motor1, motor2, stiffness,
+                                              quasi_static=True)
         else:
             result = self.learner.observe(t, shaft, motor1, motor2, stiffness,
                                           quasi_static=quasi_static)

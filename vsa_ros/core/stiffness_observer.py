@@ -120,7 +120,12 @@ class StiffnessObserverConfig:
     bin_width : float
         Width of a deflection bin [rad].
     bin_memory : int
-        Samples a bin averages over before it starts forgetting.
+        Samples a bin averages over before it starts forgetting. 40 is two training-pattern
+        rests at 100 Hz: with 10 each rest replaced its bins' means, and the identified springs
+        moved by about 0.5 % from one pass to the next (rig: stiffness tracking 0.016-0.040
+        N*m/rad from pass to pass, 0.016-0.022 with 40), while after a 30 % spring change the
+        fresh data still overrule the old bins within two passes (stale bins are tested by
+        `mark_change`).
     exponent_range : tuple of float
         (low, high) search range of the spring exponents a_i [rad^-1].
     min_deflection_span : float
@@ -156,7 +161,7 @@ class StiffnessObserverConfig:
     prior: QbmoveModel = field(default_factory=QbmoveModel)
     deflection_range: float = 1.0
     bin_width: float = 0.01
-    bin_memory: int = 10
+    bin_memory: int = 40
     exponent_range: tuple[float, float] = (3.0, 12.0)
     min_deflection_span: float = 0.15
     min_bins: int = 8
@@ -546,6 +551,33 @@ class StiffnessObserver:
         if fit1.identified and fit2.identified:
             self._fit_ratio(self._fits)
         return self._fits
+
+    def spring_torque(self, current1: float, current2: float) -> float:
+        """
+        Return the springs' net torque on the shaft measured by the currents [N*m].
+
+        sum_i kt_i sign(c_i) (i_i - f_i s_i - b_i): each current with its spring's identified
+        friction (for the motor's motion direction at the latest sample) and offset removed,
+        which is k_i sinh(a_i delta_i) on the identified curve. At rest it balances the shaft's
+        friction and any external torque: zero only at the springs' own equilibrium. NaN until
+        both springs are identified.
+
+        Parameters
+        ----------
+        current1, current2 : float
+            Motor currents [A] of the latest sample given to :meth:`update`.
+
+        """
+        fits = self._fits
+        if fits is None or not (fits[0].identified and fits[1].identified):
+            return math.nan
+        kt = (self.config.torque_constant, self.config.torque_constant * self._ratio)
+        torque = 0.0
+        for spring, current in enumerate((float(current1), float(current2))):
+            fit = fits[spring]
+            torque += kt[spring] * math.copysign(1.0, fit.current_scale) * (
+                current - fit.friction * self._direction[spring] - fit.offset)
+        return torque
 
     # -- persistence -----------------------------------------------------------------------------
 

@@ -168,7 +168,9 @@ class LwprControllerNode(Node):
             self._load_observer(name, observer)
             self.joints[name] = ObservedJoint(learner, observer,
                                               require_identified=p['require_identified'],
-                                              follow_observer=p['follow_observer'])
+                                              follow_observer=p['follow_observer'],
+                                              equilibrium_from_torque=p[
+                                                  'equilibrium_from_torque'])
         self.learning = bool(p['learning'])
         for joint in self.joints.values():
             joint.learner.learning_enabled = self.learning
@@ -226,7 +228,7 @@ class LwprControllerNode(Node):
              {'floating_point_range': _float_range(1e-3, 1e3)}),
             ('estimate_torque_ratio', False,
              'identify the torque constant ratio from the unloaded torque balance', {}),
-            ('observer_bin_memory', 10,
+            ('observer_bin_memory', StiffnessObserverConfig.bin_memory,
              'samples a deflection bin of the stiffness observer averages over (forgetting)',
              {}),
             ('model_path', '', 'directory of <joint>.lwpr model files, or the file of a single '
@@ -239,6 +241,9 @@ class LwprControllerNode(Node):
             ('follow_observer', True,
              "the observer's identified springs become the static prior (false: prior_k, "
              'prior_a throughout)', {}),
+            ('equilibrium_from_torque', True,
+             "learn each rest at the springs' equilibrium from the currents' measured torque "
+             '(removes shaft friction and load offsets; false: where the shaft stopped)', {}),
             ('max_shaft_speed', 0.05, 'quasi-static gate: largest shaft speed [rad/s]',
              {'floating_point_range': _float_range(1e-6, 100.0)}),
             ('max_motor_speed', 0.05, 'quasi-static gate: largest motor speed [rad/s]',

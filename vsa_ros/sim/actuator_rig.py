@@ -188,9 +188,9 @@ class ActuatorRig:
         self.board = QbmovePhysics(QbmovePhysicsParams(springs=(springs[0], springs[1]),
                                                        **physics), seed=seed)
         self.board.motors_enabled = True
-        # config/lwpr_controller.param.yaml: default gate and prior, observer_bin_memory 10.
+        # config/lwpr_controller.param.yaml: default gate, prior and observer.
         self.joint = ObservedJoint(JointLearner(), StiffnessObserver(
-            StiffnessObserverConfig(torque_constant=TORQUE_CONSTANT, bin_memory=10)))
+            StiffnessObserverConfig(torque_constant=TORQUE_CONSTANT)))
         self.t = 0.0
 
     def measure(self) -> Sample:

@@ -207,7 +207,8 @@ def relearn(bag: str, model_path: str, output: str | None = None, joint: str | N
             torque_constant_ratio: float = 1.0, gate: GateConfig | None = None,
             holdout_every: int = 5, passes: int = 3, new: bool = False,
             require_identified: bool = True, prior: QbmoveModel | None = None,
-            observer_bin_memory: int = 10, progress: bool = False) -> RelearnSummary:
+            observer_bin_memory: int = StiffnessObserverConfig.bin_memory,
+            progress: bool = False) -> RelearnSummary:
     """
     Update a saved model from a bag (see the module docstring); return the summary.
 
@@ -397,7 +398,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--new', action='store_true', help='start a model if --model is absent')
     parser.add_argument('--no-require-identified', action='store_true',
                         help='learn even if the observer cannot identify the springs')
-    parser.add_argument('--observer-bin-memory', type=int, default=10,
+    parser.add_argument('--observer-bin-memory', type=int,
+                        default=StiffnessObserverConfig.bin_memory,
                         help='samples per deflection bin of the stiffness observer')
     parser.add_argument('--max-shaft-speed', type=float, default=0.05, help='[rad/s]')
     parser.add_argument('--max-motor-speed', type=float, default=0.05, help='[rad/s]')
