@@ -16,11 +16,12 @@ an LWPR model with inputs (x [rad], S [N*m/rad]) and outputs the motor residuals
 The prior starts as the nominal symmetric springs (or the configured ones); once the stiffness
 observer has identified the joint's two springs, ``ObservedJoint`` makes them the prior. Every
 quasi-static sample teaches LWPR the measured inverse map, since its target is the measured
-motors minus the prior at the measured (x, S). The prior takes the strongly non-linear part (the
-arccosh of eq. 5) and, once identified, the asymmetry of the springs, so LWPR only learns what
-the spring model cannot explain (shaft friction, the model's own error), which is small and
-smooth. A worn spring changes the feed-forward as soon as the observer has re-identified it (its
-bins forget within a few samples each), without waiting for LWPR to forget. Before any data, and
+motors minus the prior at the measured (x, S), with x the rest's spring equilibrium from the
+measured torque (``ObservedJoint``'s ``equilibrium_from_torque``). The prior takes the strongly
+non-linear part (the arccosh of eq. 5) and, once identified, the asymmetry of the springs, so
+LWPR only learns what the spring model cannot explain (the model's own error, as the currents
+show it), which is small and smooth. A worn spring changes the feed-forward as soon as the
+observer has re-identified it, without waiting for LWPR to forget. Before any data, and
 where no receptive field supports a query (``support_cutoff``), LWPR contributes nothing and the
 prior alone is commanded.
 
@@ -615,6 +616,10 @@ class JointLearner:
         return float(np.sqrt(np.mean(np.square(errors))))
 
 
+#: The learner's reason for a rest whose equilibrium shift is unknown or too large.
+FAR_FROM_EQUILIBRIUM = "far from the springs' equilibrium"
+
+
 @dataclass(frozen=True)
 class JointStep:
     """
@@ -768,6 +773,21 @@ class ObservedJoint:
             self.refresh_prior()
         return float(self._springs.stiffness(shaft, motor1, motor2)), self._identified
 
+    def equilibrium_shift(self, stiffness: float, current1: float, current2: float,
+                          direction: tuple[int, int] | None = None) -> float:
+        """
+        Return the shift from a rest to its springs' equilibrium, -T / S [rad].
+
+        T is `StiffnessObserver.spring_torque` (``direction`` as there), S the observed
+        stiffness [N*m/rad]. NaN when the springs are not identified, S is not positive or the
+        shift exceeds ``max_equilibrium_shift`` (such a rest is not learned).
+
+        """
+        if not stiffness > 0.0:
+            return math.nan
+        shift = -self.observer.spring_torque(current1, current2, direction) / stiffness
+        return shift if abs(shift) <= self.max_equilibrium_shift else math.nan
+
     def step(self, t: float, motor1: float, motor2: float, shaft: float, current1: float,
              current2: float) -> JointStep:
         """
@@ -803,11 +823,11 @@ class ObservedJoint:
             self.learner.stats.offered += 1
             result = self.learner._reject('observer not identified') if quasi_static else \
                 self.learner._reject('not quasi-static')
-        elif quasi_static and identified and self.equilibrium_from_torque and stiffness > 0.0:
-            shift = -self.observer.spring_torque(current1, current2) / stiffness
-            if not abs(shift) <= self.max_equilibrium_shift:   # NaN too
+        elif quasi_static and identified and self.equilibrium_from_torque:
+            shift = self.equilibrium_shift(stiffness, current1, current2)
+            if math.isnan(shift):
                 self.learner.stats.offered += 1
-                result = self.learner._reject("far from the springs' equilibrium")
+                result = self.learner._reject(FAR_FROM_EQUILIBRIUM)
             else:
                 result = self.learner.observe(t, shaft + shift, motor1, motor2, stiffness,
                                               quasi_static=True)

@@ -552,31 +552,41 @@ class StiffnessObserver:
             self._fit_ratio(self._fits)
         return self._fits
 
-    def spring_torque(self, current1: float, current2: float) -> float:
+    @property
+    def motion_direction(self) -> tuple[int, int]:
+        """Each motor's last motion direction s_i (-1, 0 or +1) as of the latest sample."""
+        return self._direction[0], self._direction[1]
+
+    def spring_torque(self, current1: float, current2: float,
+                      direction: tuple[int, int] | None = None) -> float:
         """
         Return the springs' net torque on the shaft measured by the currents [N*m].
 
         sum_i kt_i sign(c_i) (i_i - f_i s_i - b_i): each current with its spring's identified
-        friction (for the motor's motion direction at the latest sample) and offset removed,
-        which is k_i sinh(a_i delta_i) on the identified curve. At rest it balances the shaft's
-        friction and any external torque: zero only at the springs' own equilibrium. NaN until
-        both springs are identified.
+        friction and offset removed, which is k_i sinh(a_i delta_i) on the identified curve. At
+        rest it balances the shaft's friction and any external torque: zero only at the
+        springs' own equilibrium. NaN until both springs are identified.
 
         Parameters
         ----------
         current1, current2 : float
-            Motor currents [A] of the latest sample given to :meth:`update`.
+            Motor currents [A].
+        direction : tuple of int, optional
+            The motors' motion directions s_i at that sample (`motion_direction` then); None
+            for the latest sample given to :meth:`update`.
 
         """
         fits = self._fits
         if fits is None or not (fits[0].identified and fits[1].identified):
             return math.nan
+        if direction is None:
+            direction = self.motion_direction
         kt = (self.config.torque_constant, self.config.torque_constant * self._ratio)
         torque = 0.0
         for spring, current in enumerate((float(current1), float(current2))):
             fit = fits[spring]
             torque += kt[spring] * math.copysign(1.0, fit.current_scale) * (
-                current - fit.friction * self._direction[spring] - fit.offset)
+                current - fit.friction * direction[spring] - fit.offset)
         return torque
 
     # -- persistence -----------------------------------------------------------------------------

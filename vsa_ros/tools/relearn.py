@@ -15,7 +15,9 @@ inverse model.
 
 Offline the whole bag is available, so the observer first identifies the springs from every
 sample, and the quasi-static samples are then learned with the stiffness of the springs as
-identified at the end (online learning has to use the springs known so far). The quasi-static
+identified at the end (online learning has to use the springs known so far), each at its
+springs' equilibrium from the measured torque as online (``--raw-rests``: where the shaft
+stopped). The quasi-static
 samples are split by rest period: every ``--holdout-every``-th period is held out and only used
 to measure the model's error (RMS over both motors of predicted minus measured motor positions, in
 rad) before and after learning.
@@ -208,6 +210,7 @@ def relearn(bag: str, model_path: str, output: str | None = None, joint: str | N
             holdout_every: int = 5, passes: int = 3, new: bool = False,
             require_identified: bool = True, prior: QbmoveModel | None = None,
             observer_bin_memory: int = StiffnessObserverConfig.bin_memory,
+            equilibrium_from_torque: bool = True,
             progress: bool = False) -> RelearnSummary:
     """
     Update a saved model from a bag (see the module docstring); return the summary.
@@ -254,8 +257,11 @@ def relearn(bag: str, model_path: str, output: str | None = None, joint: str | N
 
     # Pass 1: gate every sample and let the observer identify the springs from all of them.
     samples_before = observer.n_samples_
-    path = ObservedJoint(learner, observer, require_identified=require_identified)
+    path = ObservedJoint(learner, observer, require_identified=require_identified,
+                         equilibrium_from_torque=equilibrium_from_torque)
     quasi = np.zeros(len(samples), dtype=bool)
+    # Each sample's motor motion directions, for its gearbox friction in the measured torque.
+    directions = np.zeros((len(samples), 2), dtype=int)
     last_t = -math.inf
     for i, row in enumerate(tqdm(samples, desc='observing', unit='sample',
                                  disable=not progress)):
@@ -268,6 +274,7 @@ def relearn(bag: str, model_path: str, output: str | None = None, joint: str | N
             observer.update(t, motor1, motor2, shaft, current1, current2,
                             quasi_static=bool(quasi[i]))
             last_t = t
+        directions[i] = observer.motion_direction
     # With every sample of the bag, not the last periodic refit; what the springs were before
     # the bag stays only where the bag agrees with it.
     observer.mark_change(samples_before)
@@ -288,6 +295,19 @@ def relearn(bag: str, model_path: str, output: str | None = None, joint: str | N
                            EXIT_DATA)
     rows = samples[usable]
     stiffness = np.asarray(springs.stiffness(rows[:, 3], rows[:, 1], rows[:, 2]))
+    if path.equilibrium_from_torque and identified:
+        # As ObservedJoint online: each rest at its springs' equilibrium, with the springs
+        # identified from the whole bag; a rest too far from it is neither learned nor scored.
+        shift = np.array([path.equilibrium_shift(float(s), float(row[4]), float(row[5]),
+                                                 (int(d[0]), int(d[1])))
+                          for s, row, d in zip(stiffness, rows, directions[usable])])
+        keep = np.isfinite(shift)
+        if not np.any(keep):
+            raise RelearnError(f"no quasi-static sample of {joint} near its springs' "
+                               'equilibrium (measured torque too large)', EXIT_DATA)
+        rows, stiffness, shift = rows[keep].copy(), stiffness[keep], shift[keep]
+        rows[:, 3] += shift
+        usable[np.flatnonzero(usable)[~keep]] = False
     segment = _segments(quasi)[usable]
     held = segment % holdout_every == holdout_every - 1
     train = ~held
@@ -401,6 +421,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--observer-bin-memory', type=int,
                         default=StiffnessObserverConfig.bin_memory,
                         help='samples per deflection bin of the stiffness observer')
+    parser.add_argument('--raw-rests', action='store_true',
+                        help="learn each rest where the shaft stopped, not at its springs' "
+                        "equilibrium (the controller's equilibrium_from_torque:=false)")
     parser.add_argument('--max-shaft-speed', type=float, default=0.05, help='[rad/s]')
     parser.add_argument('--max-motor-speed', type=float, default=0.05, help='[rad/s]')
     parser.add_argument('--min-duration', type=float, default=0.1, help='[s]')
@@ -438,7 +461,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             torque_constant_ratio=args.torque_constant_ratio, gate=gate,
             holdout_every=args.holdout_every, passes=args.passes, new=args.new,
             require_identified=not args.no_require_identified, prior=prior,
-            observer_bin_memory=args.observer_bin_memory, progress=not args.quiet)
+            observer_bin_memory=args.observer_bin_memory,
+            equilibrium_from_torque=not args.raw_rests, progress=not args.quiet)
     except RelearnError as error:
         print(f'vsa_relearn: {error}; {args.model} left unchanged', file=sys.stderr)
         return error.code
