@@ -77,11 +77,13 @@ def write_foreign_bag(path, rows, storage='sqlite3', compression=CompressionMode
                 rotation=types['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=0.0, w=1.0)))
         writer.write(tf_static, stamps_ns[0] - 1,
                      store.serialize_cdr(types[TF](transforms=[transform]), TF))
+        extra = len(names) - 3  # joints beyond motor 1, motor 2, shaft (a preset joint) read 0
         for stamp_ns, (_, q1, q2, x, i1, i2) in zip(stamps_ns, rows):
             msg = types[JS](header=header(stamp_ns), name=list(names),
-                            position=np.array([q1, q2, x], dtype=np.float64),
+                            position=np.array([q1, q2, x] + [0.0] * extra, dtype=np.float64),
                             velocity=np.array([], dtype=np.float64),
-                            effort=np.array([i1, i2, np.nan], dtype=np.float64))
+                            effort=np.array([i1, i2, np.nan] + [0.0] * extra,
+                                            dtype=np.float64))
             writer.write(states, stamp_ns, store.serialize_cdr(msg, JS))
     return Path(path)
 
@@ -134,6 +136,17 @@ def test_one_pass_over_perfectly_periodic_stamps_lowers_the_held_out_error(tmp_p
     assert after < 0.5 * before
 
 
+def test_samples_are_timed_from_the_first_stamp_exactly_at_epoch_scale(tmp_path, training_rows):
+    # Seconds since the first stamp, from integer ns: float seconds of epoch-scale stamps are
+    # quantised to 0.24 us, so their 10 ms periods would differ from 0.01 s by up to that.
+    bag = write_foreign_bag(tmp_path / 'robot', training_rows[:200])
+    joint, samples, messages = relearn.read_joint_samples(str(bag), '/arm/joint_states', None)
+    assert (joint, messages) == ('j1', 200)
+    assert samples[0, 0] == 0.0
+    np.testing.assert_allclose(np.diff(samples[:, 0]), 0.01, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(samples[:, 1:4], np.asarray(training_rows[:200])[:, 1:4])
+
+
 def test_epoch_scale_stamps_find_as_many_rest_samples_as_small_ones(tmp_path, training_rows,
                                                                     capsys):
     """The same data stamped at t = 100 s and at epoch scale gates identically."""
@@ -183,7 +196,9 @@ def test_relearn_finds_a_namespaced_topic_by_its_relative_name(tmp_path, trainin
 
 def test_relearn_reads_joint_states_named_as_qbrobotics_driver_names_them(
         tmp_path, training_rows, capsys):
-    names = ['qbmove2_motor_1_joint', 'qbmove2_motor_2_joint', 'qbmove2_shaft_joint']
+    # All four joints their driver publishes; the stiffness-preset one is not a measurement.
+    names = ['qbmove2_motor_1_joint', 'qbmove2_motor_2_joint', 'qbmove2_shaft_joint',
+             'qbmove2_stiffness_preset_virtual_joint']
     bag = write_foreign_bag(tmp_path / 'qb', training_rows, topic='/joint_states', names=names)
     # The model file names the board, so no --joint is needed (issue 16: "the bag has boards
     # []"); a model of another board would be refused (issue 15).
