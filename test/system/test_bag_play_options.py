@@ -139,6 +139,17 @@ def test_player_replays_a_foreign_compressed_bag_with_a_namespaced_topic(
     assert [m.position[0] for m in received] == pytest.approx([0.01 * i for i in range(5)])
 
 
+def test_topics_plays_only_the_topics_named(spinning, ros_context, tmp_path):  # noqa: F811
+    rows = [(0.0, 0.01 * i, -0.01 * i, 0.0, 0.0, 0.0) for i in range(3)]
+    bag = write_foreign_bag(tmp_path / 'robot', rows)  # /tf_static and /arm/joint_states
+    player_node = rclpy.create_node('selecting_player', context=ros_context)
+    spinning.add_node(player_node)
+    player = BagPlayer(player_node, str(bag), rate=10.0, topics=['/arm/joint_states'])
+    # /tf_static is left out, not skipped for its type (tf2_msgs is missing in the pip venv).
+    assert set(player.publishers) == {'/arm/joint_states'} and player.skipped == {}
+    assert player.play() == 3
+
+
 def test_negative_options_are_usage_errors(capsys):
     assert bag_play.main(['some_bag', '--start-offset', '-1']) == 2
     assert bag_play.main(['some_bag', '--clock', '-5']) == 2
