@@ -9,7 +9,7 @@ import pytest
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import DurabilityPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker
 from vsa_interfaces.msg import CartesianStiffness
@@ -23,7 +23,7 @@ from vsa_ros.nodes.conversions import (
     seconds_to_stamp,
 )
 from vsa_ros.nodes.stiffness_estimator_node import (
-    LATCHED_QOS, MARKER_QOS, StiffnessEstimatorNode)
+    LATCHED_QOS, StiffnessEstimatorNode)
 
 K_TRUE = np.array([[300.0, 40.0], [40.0, 120.0]])
 EQUILIBRIUM = np.array([0.10, 0.30])
@@ -141,6 +141,12 @@ def test_best_effort_sensor_publishers_feed_an_estimate(ros_context, ros_executo
     np.testing.assert_allclose(estimate, K_TRUE, atol=0.02 * 300.0)
 
 
+#: A Marker display in RViz set to durability Transient Local: it matches only a latched
+#: publisher (a volatile one is incompatible), and gets the publisher's last markers on joining.
+RVIZ_LATCHED = QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
 def test_markers_are_latched_for_an_rviz_started_late(ros_context, ros_executor):
     harness = Harness(ros_context, ros_executor)
     with spinning(ros_executor):
@@ -151,11 +157,10 @@ def test_markers_are_latched_for_an_rviz_started_late(ros_context, ros_executor)
         late_markers = []
         late = Node('late_rviz', context=ros_context)
         late.create_subscription(Marker, 'estimated_stiffness_marker', late_markers.append,
-                                 MARKER_QOS)
+                                 RVIZ_LATCHED)
         ros_executor.add_node(late)
         # Both ellipses arrive from the publisher's history (or the next timer tick).
         assert wait_for(lambda: {m.ns for m in late_markers} >= {'estimated', 'commanded'})
-    assert MARKER_QOS.durability == DurabilityPolicy.TRANSIENT_LOCAL
 
 
 def test_nan_stale_out_of_order_and_unpaired_are_dropped_and_counted(ros_context, ros_executor):
