@@ -1,7 +1,9 @@
 """package.xml declares every package the code imports (rosdep installs what it lists)."""
 
 import ast
+import configparser
 from pathlib import Path
+import re
 import sys
 import xml.etree.ElementTree as ET
 
@@ -11,6 +13,8 @@ PYTHON_KEYS = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'serial': 'py
                'matplotlib': 'python3-matplotlib', 'tqdm': 'python3-tqdm',
                'yaml': 'python3-yaml', 'rosbags': 'python3-rosbags-pip',
                'numba': 'python3-numba'}
+#: pytest plugins, by the ini option or marker that needs them -> their rosdep keys.
+PLUGIN_KEYS = {'timeout': 'python3-pytest-timeout'}
 
 
 def imported_top_levels(paths):
@@ -42,3 +46,17 @@ def test_every_test_import_is_a_test_depend_or_exec_depend():
     known = declared('exec_depend') | declared('test_depend')
     missing = sorted(keys.get(m, m) for m in modules if keys.get(m, m) not in known)
     assert missing == []
+
+
+def test_the_pytest_plugins_the_suite_needs_are_test_depends():
+    # A plugin is not imported, so the check above misses it: without pytest-timeout, pytest.ini's
+    # `timeout` is an unknown option and, with --strict-markers, every file using
+    # @pytest.mark.timeout fails at collection (issue 16, on apt ROS).
+    ini = configparser.ConfigParser()
+    ini.read(REPO / 'pytest.ini')
+    used = set(ini['pytest']) | {marker for path in (REPO / 'test').rglob('*.py')
+                                 for marker in re.findall(r'pytest\.mark\.(\w+)',
+                                                          path.read_text())}
+    needed = {PLUGIN_KEYS[name] for name in used if name in PLUGIN_KEYS}
+    assert needed == {'python3-pytest-timeout'}
+    assert needed <= declared('test_depend') | declared('exec_depend')
