@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import rclpy
 from rclpy.parameter import Parameter
-from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import qos_profile_sensor_data, ReliabilityPolicy
 from rosbags.rosbag2 import CompressionMode, Reader
 from sensor_msgs.msg import JointState
 from test_bags import (  # noqa: F401 (fixtures)
@@ -130,6 +130,8 @@ def test_player_replays_a_foreign_compressed_bag_with_a_namespaced_topic(
     player_node = rclpy.create_node('foreign_player', context=ros_context)
     spinning.add_node(player_node)
     player = BagPlayer(player_node, str(bag), rate=10.0)
+    assert player.publishers['/arm/joint_states'].qos_profile.reliability == \
+        ReliabilityPolicy.BEST_EFFORT
     # tf2_msgs is not in the pip venv (ros2-from-pip.md); apt ROS has it.
     assert set(player.skipped) == (set() if importlib.util.find_spec('tf2_msgs')
                                    else {'/tf_static'})
