@@ -55,16 +55,24 @@ def test_fig5_learned_feed_forward_beats_the_static_model_on_an_asymmetric_board
     assert stiffness_static > 0.2
 
 
-@pytest.mark.slow
-def test_fig5_shaft_friction_does_not_bias_the_learned_model_on_the_5_degree_rig():
-    # Issue 17: in 5 deg steps the rests sat inside the shaft's friction band on the side each
-    # step left them, and the residual learnt that offset (12.2 mrad against 10.4 for the true
-    # springs' inverse, no better than the static model). Rests are now learned at the springs'
-    # equilibrium from the measured torque.
+@pytest.fixture(scope='module')
+def trained_in_5_degree_steps():
+    """Return a rig after two passes of the training patterns in 5 deg steps (method.md)."""
     rig = ActuatorRig(asymmetry=0.15, seed=2)
     rig.joint.spring_change = 0.05
     rig.train(step_deg=5.0, step_duration=0.4)
     rig.train(step_deg=5.0, step_duration=0.4)
+    return rig
+
+
+@pytest.mark.slow
+def test_fig5_shaft_friction_does_not_bias_the_learned_model_on_the_5_degree_rig(
+        trained_in_5_degree_steps):
+    # Issue 17: in 5 deg steps the rests sat inside the shaft's friction band on the side each
+    # step left them, and the residual learnt that offset (12.2 mrad against 10.4 for the true
+    # springs' inverse, no better than the static model). Rests are now learned at the springs'
+    # equilibrium from the measured torque.
+    rig = trained_in_5_degree_steps
     assert rig.joint.learner.stats.learned > 1000
     learned = copy.deepcopy(rig).track(rig.joint.learner).position_rms
     true_inverse = copy.deepcopy(rig).track(rig.true_spring_learner()).position_rms
@@ -73,6 +81,29 @@ def test_fig5_shaft_friction_does_not_bias_the_learned_model_on_the_5_degree_rig
           f'{true_inverse * 1e3:.2f}, learned {learned * 1e3:.2f} mrad')
     assert learned <= 1.05 * true_inverse
     assert learned <= 0.9 * static
+
+
+@pytest.mark.slow
+def test_relearning_a_recorded_pass_keeps_the_friction_out_on_the_5_degree_rig(
+        trained_in_5_degree_steps, tmp_path):
+    # vsa_relearn learns each rest at its springs' equilibrium too: learning where the shaft
+    # stopped, one relearned pass after wear tracked at 11.6-11.8 mrad against 10.4 online.
+    rig = copy.deepcopy(trained_in_5_degree_steps)
+    before = copy.deepcopy(rig).track(rig.joint.learner).position_rms
+    model = tmp_path / 'j1.lwpr'
+    save_joint(model, rig.joint)
+    rig.change_spring(1, 0.7)
+    rows = []
+    rig.train(step_deg=5.0, step_duration=0.4, learn=False, record=rows)
+    write_samples_bag(tmp_path / 'after_change', rows, joint='j1')
+    assert relearn.main([str(tmp_path / 'after_change'), '--model', str(model), '--quiet']) == 0
+    rig.joint.learner.replace_model(LWPR.load(model))
+    assert load_observer_state(model, rig.joint.observer)
+    rig.joint.refresh_prior()
+    relearned = rig.track(rig.joint.learner).position_rms
+    print(f'\n5 deg rig: position RMS before the change {before * 1e3:.2f}, relearned after it '
+          f'{relearned * 1e3:.2f} mrad')
+    assert relearned <= 1.1 * before
 
 
 @pytest.mark.slow
