@@ -1243,8 +1243,10 @@ class Pipeline:
         from vsa_interfaces.msg import JointReferences
 
         from vsa_ros.core.qbmove_model import QbmoveModel
+        from vsa_ros.core.timebase import RelativeTime
         from vsa_ros.core.training_patterns import RestPacer, training_sequence
-        from vsa_ros.nodes.conversions import joint_measurements_from_joint_state
+        from vsa_ros.nodes.conversions import (joint_measurements_from_joint_state,
+                                               stamp_to_nanoseconds)
 
         s = self.settings
         sequence = training_sequence(step_duration=s.training_max_hold,
@@ -1257,13 +1259,14 @@ class Pipeline:
         pacer = RestPacer(len(JOINT_NAMES), rest_duration=s.training_rest_duration,
                           min_hold=s.training_min_hold, max_hold=s.training_max_hold)
         condition = threading.Condition()
+        # As the controller: seconds since the first stamp, exact from integer nanoseconds.
+        clock = RelativeTime()
 
         def on_joint_states(message: Any) -> None:
             rows = joint_measurements_from_joint_state(message, JOINT_NAMES)
-            stamp = message.header.stamp
+            t = clock.seconds(stamp_to_nanoseconds(message.header.stamp))
             with condition:
-                if pacer.update(stamp.sec + stamp.nanosec * 1e-9, rows[:, 2], rows[:, 0],
-                                rows[:, 1]):
+                if pacer.update(t, rows[:, 2], rows[:, 0], rows[:, 1]):
                     condition.notify_all()
 
         self.client.subscribe(JointState, 'joint_states', on_joint_states, depth=50)
