@@ -28,3 +28,9 @@ def test_default_tolerance_of_0_02_rad(difference, learned):
 def test_zero_tolerance_learns_only_q1_at_least_q2(difference, learned):
     learner = JointLearner(branch_tolerance=0.0)
     assert learner.learn(0.3, 4.0, 0.3 + difference / 2, 0.3 - difference / 2).learned is learned
+
+
+def test_exactly_minus_the_tolerance_is_still_learned():
+    # "Below -branch_tolerance" is the other branch; 0.0 - 0.02 == -0.02 exactly in floats.
+    assert JointLearner().learn(0.01, 4.0, 0.0, 0.02).learned
+    assert not JointLearner().learn(0.01, 4.0, 0.0, 0.0201).learned

@@ -86,7 +86,7 @@ def test_a_crafted_model_exits_4_without_a_traceback(tmp_path):
     crafted_model(model)
     before = model.read_bytes()
     done = run_relearn(tmp_path / 'no_bag_needed', '--model', model)
-    assert done.returncode == relearn.EXIT_MODEL, done.stderr
+    assert done.returncode == 4, done.stderr
     assert 'Traceback' not in done.stderr and 'num_rfs' in done.stderr
     assert model.read_bytes() == before
 
@@ -96,7 +96,7 @@ def test_crafted_observer_tables_exit_4(tmp_path):
     JointLearner().model.save(model)
     Path(str(model) + '.observer.npz').write_bytes(b'PK\x03\x04 truncated')
     done = run_relearn(tmp_path / 'no_bag_needed', '--model', model)
-    assert done.returncode == relearn.EXIT_MODEL, done.stderr
+    assert done.returncode == 4, done.stderr
     assert 'observer' in done.stderr and 'Traceback' not in done.stderr
 
 
@@ -106,7 +106,7 @@ def test_a_bag_without_the_models_joint_is_refused_with_exit_3(tmp_path, qbmove1
     JointLearner().model.save(model)
     before = model.read_bytes()
     done = run_relearn(qbmove1_bag, '--model', model)
-    assert done.returncode == relearn.EXIT_BAG, done.stdout + done.stderr
+    assert done.returncode == 3, done.stdout + done.stderr
     assert "joint 'qbmove2'" in done.stderr and "['qbmove1']" in done.stderr
     assert '--joint' in done.stderr
     assert model.read_bytes() == before
@@ -129,18 +129,19 @@ def test_the_joint_from_the_model_file_name_is_named_in_the_summary(tmp_path, qb
 
 
 def test_wrong_type_and_empty_topics_have_their_exit_codes(tmp_path):
-    # Documented: a topic of another type is a bad bag (3); an empty one has no data (5).
+    # Documented: a topic of another type is a bad bag (3); an empty one has no data (5).  The
+    # numbers, not relearn's constants: a changed constant is a changed interface.
     model = tmp_path / 'qbmove1.lwpr'
     JointLearner().model.save(model)
     wrong = tmp_path / 'wrong_type'
     with BagWriter(wrong) as writer:
         writer.add_topic('/joint_states', 'std_msgs/msg/String')
         writer.write('/joint_states', 1, bytes([0, 1, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0]))
-    assert relearn.main([str(wrong), '--model', str(model), '-q']) == relearn.EXIT_BAG
+    assert relearn.main([str(wrong), '--model', str(model), '-q']) == 3
     empty = tmp_path / 'empty'
     with BagWriter(empty) as writer:
         writer.add_topic('/joint_states', JS)
-    assert relearn.main([str(empty), '--model', str(model), '-q']) == relearn.EXIT_DATA
+    assert relearn.main([str(empty), '--model', str(model), '-q']) == 5
 
 
 @pytest.mark.parametrize('option, value', [
