@@ -238,9 +238,17 @@ def test_sim_time_before_the_first_clock_message_checks_no_future(ros_context, r
     assert harness.node.dropped['future'] == 0 and harness.node.dropped['stale'] == 0
 
 
+def stamp_of(msg):
+    """Return a message's header stamp [s]."""
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
 def test_reset_forgets_samples(ros_context, ros_executor):
     harness = Harness(ros_context, ros_executor)
     with spinning(ros_executor):
+        # With a commanded matrix every timer tick publishes its marker: evidence of ticks.
+        harness.commanded_pub.publish(make_cartesian_stiffness(
+            seconds_to_stamp(harness.now()), 'base', K_COMMANDED, 'commanded'))
         last = harness.publish_synthetic(60, seed=2)
         assert wait_for(lambda: harness.node._estimator.n_samples == 60)
         assert wait_for(lambda: len(harness.estimates) > 0)
@@ -250,13 +258,18 @@ def test_reset_forgets_samples(ros_context, ros_executor):
         response = future.result()
         assert response.success and '60' in response.message
         assert harness.node._estimator.n_samples == 0
-        count = len(harness.estimates)
-        time.sleep(0.3)
-        # Below min_samples after the reset: nothing new is published.
-        assert len(harness.estimates) == count
+        reset_at = harness.now()   # every tick stamped later ran after the reset
+        # Below min_samples after the reset: ticks (their markers, 0.1 s = two periods on)
+        # publish no estimate.
+        assert wait_for(lambda: any(m.ns == 'commanded' and stamp_of(m) > reset_at + 0.1
+                                    for m in harness.markers))
+        assert [m for m in harness.estimates if stamp_of(m) > reset_at] == []
         # Old stamps are accepted again after a reset (a replayed run starts over).
         harness.publish_synthetic(30, seed=3, start=last - 0.5)
         assert wait_for(lambda: any(m.n_samples == 30 for m in harness.estimates))
+    # Every estimate since the reset has at least min_samples (20), all of them new ones.
+    since = [m.n_samples for m in harness.estimates if stamp_of(m) > reset_at]
+    assert since and all(20 <= n <= 30 for n in since), since
     assert harness.node.dropped['out_of_order'] == 0
 
 

@@ -361,7 +361,8 @@ def test_worker_holds_position_on_activation_and_reactivates_after_replug(sim):
         assert wait_for(lambda: worker.latest() is not None and worker.latest().ok.all())
         assert worker.set_motors(True) == {}
         np.testing.assert_allclose(worker.commands()[0], [0.3, 0.1], atol=2 * QUANTUM)
-        time.sleep(0.1)
+        cycles = worker.cycles
+        assert wait_for(lambda: worker.cycles > cycles + 10)     # held there meanwhile
         np.testing.assert_allclose(truth(port, board)[:2], [0.3, 0.1], atol=3 * QUANTUM)
         worker.set_commands([[0.5, 0.5]])
         assert wait_for(lambda: np.allclose(truth(port, board)[:2], [0.5, 0.5], atol=3e-3))
@@ -376,7 +377,8 @@ def test_worker_holds_position_on_activation_and_reactivates_after_replug(sim):
         port.replug()
         assert wait_for(lambda: worker.latest().ok.all(), timeout=10.0)
         assert wait_for(lambda: board.motors_on, timeout=10.0)
-        time.sleep(0.1)
+        cycles = worker.cycles
+        assert wait_for(lambda: worker.cycles > cycles + 10)     # held there meanwhile
         np.testing.assert_allclose(truth(port, board)[:2], [0.5, 0.5], atol=3e-3)
         worker.set_commands([[-0.2, 0.1]])
         assert wait_for(lambda: np.allclose(truth(port, board)[:2], [-0.2, 0.1], atol=3e-3))
