@@ -12,6 +12,7 @@ from builtin_interfaces.msg import Time
 import numpy as np
 import pytest
 from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from vsa_interfaces.msg import JointReferences
 
 from vsa_ros.nodes import conversions
@@ -97,6 +98,16 @@ def test_a_message_naming_thousands_of_unknown_joints_gives_a_short_error():
     msg = JointReferences(name=names, position=[0.0] * 3000, stiffness=[1.0] * 3000)
     with pytest.raises(JointReferenceError) as error:
         joint_references_from_msg(msg, ['a'])
+    assert len(str(error.value)) < 400 and '2995 more' in str(error.value)
+
+
+def test_a_trajectory_naming_thousands_of_unknown_joints_gives_a_short_error():
+    # The controller logs this error: with every name in it, a 90 kB warning line.
+    names = [f'stranger_{i:05d}_' + 'x' * 20 for i in range(3000)]
+    msg = JointTrajectory(joint_names=names,
+                          points=[JointTrajectoryPoint(positions=[0.0] * 3000)])
+    with pytest.raises(JointReferenceError) as error:
+        conversions.joint_trajectory_from_msg(msg, ['a'])
     assert len(str(error.value)) < 400 and '2995 more' in str(error.value)
 
 

@@ -632,7 +632,7 @@ def joint_trajectory_from_msg(msg: JointTrajectory, boards: Sequence[str]
         column[joints.preset] = (index, 2)
     unknown = [name for name in names if name not in column]
     if unknown:
-        raise JointReferenceError(f'joint_trajectory names unknown joints {unknown}')
+        raise JointReferenceError(f'joint_trajectory names unknown joints {names_text(unknown)}')
     given = [column[name] for name in names]
     for index in {board for board, _ in given}:
         kinds = [kind for board, kind in given if board == index]
