@@ -5,6 +5,8 @@ import subprocess
 
 import numpy as np
 import pytest
+from ros_process_client import node_process, process_client
+from vsa_test_support import wait_for
 
 from vsa_ros.core.kinematics import PlanarArm
 
@@ -55,3 +57,18 @@ def test_vsa_shape_without_a_shaper_says_so(executable, ros_env):
                           env=ros_env, capture_output=True, text=True, timeout=60)
     assert done.returncode == 2
     assert 'not available' in done.stderr
+
+
+def test_sigint_while_waiting_ends_vsa_shape_without_a_traceback(executable, ros_env):
+    # A user gives up on an absent shaper: before, rclpy's 'context is invalid' traceback, rc 1.
+    command = [executable('vsa_shape'), '0.1', '0.2', '10', '10', '--timeout', '60']
+    with node_process(command, ros_env) as shape, \
+            process_client(ros_env['ROS_DOMAIN_ID']) as client:
+        # Waiting for the service: its node is in the graph.
+        assert wait_for(lambda: not shape.alive()
+                        or 'vsa_shape' in client.node.get_node_names(), timeout=30.0)
+        assert shape.alive(), shape.output
+        returncode = shape.interrupt()
+    assert returncode == 2, shape.output       # no answer (the documented status)
+    assert 'Traceback' not in shape.output, shape.output
+    assert 'vsa_shape: interrupted before an answer' in shape.output, shape.output

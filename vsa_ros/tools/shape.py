@@ -6,7 +6,8 @@ For users without ros2cli. Example::
     vsa_shape 0.0241 0.3564 60 350 --q0 1.1472 1.1272 -0.2472 0.7154 --apply
 
 Exit status: 0 when the target was reached, 1 when the shaper answered success=false, 2 when
-the service could not be reached.
+the service could not be reached or no answer came (also when interrupted by SIGINT: one line,
+no traceback).
 
 """
 
@@ -17,8 +18,11 @@ import math
 import sys
 
 import rclpy
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from vsa_interfaces.srv import ShapeStiffness
+
+from vsa_ros.nodes.runner import sigint_ends_spin_only
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -84,25 +88,46 @@ def main(argv: list[str] | None = None) -> int:
     if not all(math.isfinite(v) for v in values):
         print('vsa_shape: targets must be finite numbers', file=sys.stderr)
         return 2
-    rclpy.init()
-    node = Node('vsa_shape')
-    try:
-        client = node.create_client(ShapeStiffness, args.service)
-        if not client.wait_for_service(timeout_sec=args.timeout):
-            print(f'vsa_shape: service {args.service} not available after {args.timeout} s '
-                  '(is stiffness_shaper running?)', file=sys.stderr)
-            return 2
-        future = client.call_async(make_request(args))
-        rclpy.spin_until_future_complete(node, future, timeout_sec=args.timeout)
-        if not future.done() or future.result() is None:
-            print(f'vsa_shape: no answer within {args.timeout} s', file=sys.stderr)
-            return 2
-        response = future.result()
-        print(format_response(response))
-        return 0 if response.success else 1
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    # SIGINT shuts rclpy down (rclpy's handler) instead of raising KeyboardInterrupt anywhere;
+    # rclpy's calls then fail on the invalid context, which means "interrupted".
+    with sigint_ends_spin_only():
+        rclpy.init()
+        node = None
+        try:
+            node = Node('vsa_shape')
+            return _call(node, args)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        except Exception:  # noqa: B902 - what rclpy raises once SIGINT shut its context down
+            if rclpy.ok():
+                raise
+        finally:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+    print('vsa_shape: interrupted before an answer', file=sys.stderr)
+    return 2
+
+
+def _call(node: Node, args: argparse.Namespace) -> int:
+    client = node.create_client(ShapeStiffness, args.service)
+    available = client.wait_for_service(timeout_sec=args.timeout)
+    if not rclpy.ok():
+        raise ExternalShutdownException()
+    if not available:
+        print(f'vsa_shape: service {args.service} not available after {args.timeout} s '
+              '(is stiffness_shaper running?)', file=sys.stderr)
+        return 2
+    future = client.call_async(make_request(args))
+    rclpy.spin_until_future_complete(node, future, timeout_sec=args.timeout)
+    if not rclpy.ok():
+        raise ExternalShutdownException()
+    if not future.done() or future.result() is None:
+        print(f'vsa_shape: no answer within {args.timeout} s', file=sys.stderr)
+        return 2
+    response = future.result()
+    print(format_response(response))
+    return 0 if response.success else 1
 
 
 if __name__ == '__main__':
