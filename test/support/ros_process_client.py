@@ -49,11 +49,11 @@ def process_client(domain_id, name='reliability_client'):
 class NodeProcess:
     """A node executable run as a process, its output collected by a thread."""
 
-    def __init__(self, command, env):
+    def __init__(self, command, env, **popen_options):
         # faulthandler dumps every thread's stack on SIGABRT: what a hung node was doing.
         env = {**env, 'PYTHONFAULTHANDLER': '1'}
         self.process = subprocess.Popen(command, env=env, stdout=subprocess.PIPE,
-                                        stderr=subprocess.STDOUT, text=True)
+                                        stderr=subprocess.STDOUT, text=True, **popen_options)
         self._lines = []
         self._lock = threading.Lock()
         self._reader = threading.Thread(target=self._read, daemon=True)
@@ -106,9 +106,9 @@ class NodeProcess:
 
 
 @contextlib.contextmanager
-def node_process(command, env):
-    """Run a node executable for the block; killed afterwards if it still runs."""
-    process = NodeProcess(command, env)
+def node_process(command, env, **popen_options):
+    """Run a node executable for the block (``popen_options`` to Popen); killed afterwards."""
+    process = NodeProcess(command, env, **popen_options)
     try:
         yield process
     finally:

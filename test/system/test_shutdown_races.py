@@ -1,5 +1,5 @@
 """
-A shutdown at any moment ends a node cleanly: exit 0, no traceback (issue 15, 10).
+A shutdown at any moment ends a node or vsa_bag_play cleanly: exit 0, no traceback (issue 15, 10).
 
 The same race made test/system/test_node_startup.py flaky.
 
@@ -8,13 +8,21 @@ shut down at the two moments that raced with it, deterministically, in a node pr
 ``vsa_ros.nodes.runner.spin_node``.
 """
 
+import os
+import signal
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
+import rclpy
+from rclpy.context import Context
 from ros_process_client import node_process, process_client
+from test_bags import serialized_joint_states, write_bag
 from vsa_test_support import wait_for
+
+from vsa_ros.tools.bag_play import BagPlayer
 
 # A node whose on_start (autostart's place) or timer callback shuts the context down, as a
 # SIGINT arriving at that moment does, and then carries on as the real code does.
@@ -145,3 +153,51 @@ def test_vsa_sim_exits_0_on_sigint_at_any_moment(executable, ros_env, tmp_path, 
         returncode = node.interrupt()
     assert returncode == 0, node.output
     assert 'Traceback' not in node.output and 'Error' not in node.output, node.output
+
+
+@pytest.fixture
+def sparse_bag(tmp_path):
+    """Return a bag of 100 joint_states 50 ms apart: the player mostly waits (and ticks /clock)."""
+    path = tmp_path / 'sparse'
+    write_bag(path, '/joint_states', [i * 50_000_000 for i in range(100)],
+              serialized_joint_states([(0.05 * i, 0.0, 0.0, 0.0, 0.0, 0.0) for i in range(100)]))
+    return path
+
+
+def test_the_player_stops_when_the_context_shuts_down_under_it(sparse_bag):
+    # A SIGINT while vsa_bag_play waited between messages: the /clock publish of its wait loop
+    # raised "publisher's context is invalid" (a traceback, rc 1, in 3 of 6 runs).
+    context = Context()
+    rclpy.init(context=context, domain_id=int(os.environ['VSA_TEST_DOMAIN_BASE']) + 8)
+    node = rclpy.create_node('player', context=context)
+    try:
+        player = BagPlayer(node, str(sparse_bag), clock_rate=1000.0)
+        shut_down = threading.Thread(target=lambda: wait_for(lambda: player.published >= 3)
+                                     and context.try_shutdown())
+        shut_down.start()
+        count = player.play()
+        shut_down.join()
+        assert 3 <= count < 100
+    finally:
+        node.destroy_node()
+        context.try_shutdown()
+
+
+def ignore_sigint():
+    """Start a child with SIGINT ignored, as a shell starts a background job (``cmd &``)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def test_vsa_bag_play_exits_0_on_sigint_while_playing(executable, ros_env, sparse_bag):
+    # Started as a background job, Python raises no KeyboardInterrupt: rclpy's handler only
+    # shuts the context down, and the next /clock publish raised (rc 1, traceback).
+    command = [executable('vsa_bag_play'), str(sparse_bag), '--delay', '0', '--clock', '1000']
+    with node_process(command, ros_env, preexec_fn=ignore_sigint) as player, \
+            process_client(ros_env['ROS_DOMAIN_ID']) as client:
+        # Playing: its /clock publisher is in the graph.
+        assert wait_for(lambda: not player.alive() or client.node.count_publishers('/clock'),
+                        timeout=30.0), player.output
+        assert player.alive(), player.output
+        returncode = player.interrupt()
+    assert returncode == 0, player.output
+    assert 'Traceback' not in player.output, player.output

@@ -19,7 +19,7 @@ warning, as ``ros2 bag play`` does.
 ``--clock`` publishes the bag's time on ``/clock`` (rosgraph_msgs/Clock, at the given rate and
 before every message), so nodes with ``use_sim_time`` follow the recording's clock.
 
-Exit codes: 0 played, 1 the bag could not be read, 2 usage.
+Exit codes: 0 played (or stopped by SIGINT), 1 the bag could not be read, 2 usage.
 """
 
 from __future__ import annotations
@@ -38,6 +38,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from vsa_ros.io.bags import bag_offered_qos, bag_topics, BagError, read_bag, replay_qos
+from vsa_ros.nodes.runner import sigint_ends_spin_only
 from vsa_ros.tools.bag_record import message_class, qos_profile
 
 
@@ -166,6 +167,8 @@ class BagPlayer:
                         return False
                 else:
                     sleep(step)
+                if self._stopped(stop):
+                    return False    # a SIGINT shut the context down while it waited
                 if self.clock_period:
                     self._publish_clock(first + int((clock() - start) * self.rate * 1e9))
             if self._stopped(stop):
@@ -208,14 +211,24 @@ def main(argv: Sequence[str] | None = None) -> int:
         print('vsa_bag_play: --rate must be > 0, --delay, --start-offset and --clock >= 0',
               file=sys.stderr)
         return 2
+    # SIGINT shuts rclpy down instead of raising KeyboardInterrupt anywhere (as vsa_bag_record);
+    # the player stops when it sees that.
+    with sigint_ends_spin_only():
+        return _play(args, ros_args)
+
+
+def _play(args: argparse.Namespace, ros_args: list[Any]) -> int:
     rclpy.init(args=['vsa_bag_play', *ros_args])
-    node = rclpy.create_node('vsa_bag_play')
+    node = None
     status = 0
     try:
+        node = rclpy.create_node('vsa_bag_play')
         player = BagPlayer(node, args.bag, rate=args.rate, topics=args.topics,
                            start_offset=args.start_offset, loop=args.loop,
                            clock_rate=args.clock)
-        time.sleep(args.delay)
+        end_of_delay = time.monotonic() + args.delay
+        while rclpy.ok() and time.monotonic() < end_of_delay:   # a SIGINT ends the delay too
+            time.sleep(min(0.05, max(0.0, end_of_delay - time.monotonic())))
         count = player.play()
         print(f'vsa_bag_play: published {count} messages from {args.bag}')
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -223,8 +236,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BagError as error:
         print(f'vsa_bag_play: {error}', file=sys.stderr)
         status = 1
+    except Exception:  # noqa: B902 - a publish racing with the shutdown is the shutdown
+        if rclpy.ok():
+            raise
     finally:
-        node.destroy_node()
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown()
     return status
 
