@@ -12,6 +12,7 @@ import sys
 
 import numpy as np
 import pytest
+from ros_process_client import node_process
 
 from vsa_ros.core.joint_learner import JointLearner
 from vsa_ros.core.training_patterns import training_sequence
@@ -155,4 +156,22 @@ def test_out_of_range_options_are_usage_errors(tmp_path, capsys, option, value):
     assert relearn.main([str(tmp_path / 'bag'), '--model', str(model), '-q', option,
                          value]) == relearn.EXIT_USAGE
     assert option in capsys.readouterr().err
+    assert model.read_bytes() == before
+
+
+def test_sigint_while_learning_leaves_the_model_and_prints_no_traceback(tmp_path, qbmove1_bag):
+    # Ctrl-C during a relearn: before, a KeyboardInterrupt traceback.
+    model = tmp_path / 'qbmove1.lwpr'
+    JointLearner().model.save(model)
+    before = model.read_bytes()
+    command = [sys.executable, '-m', 'vsa_ros.tools.relearn', str(qbmove1_bag), '--model',
+               str(model), '--passes', '1000']
+    with node_process(command, dict(os.environ, PYTHONPATH=str(ROOT))) as process:
+        # Learning: the observing pass's progress bar is complete (1000 passes take minutes).
+        assert process.wait_for_output('observing', timeout=60.0), process.output
+        assert process.alive(), process.output
+        returncode = process.interrupt()
+    assert returncode == 130, process.output    # 128 + SIGINT, as a shell reports it
+    assert 'Traceback' not in process.output, process.output
+    assert 'vsa_relearn: interrupted' in process.output, process.output
     assert model.read_bytes() == before

@@ -30,7 +30,7 @@ into this joint's model), and the summary names the joint used.
 
 Exit codes: 0 model updated; 2 usage; 3 bag unreadable, topic missing, corrupt messages or the
 joint not in the bag; 4 model or observer file missing, corrupt or beyond the size limits;
-5 not enough usable data in the bag.
+5 not enough usable data in the bag; 130 interrupted (SIGINT), the model left unchanged.
 """
 
 from __future__ import annotations
@@ -56,6 +56,8 @@ from vsa_ros.io.bags import bag_topics, BagError, deserialize, make_typestore, r
 
 JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
 EXIT_OK, EXIT_USAGE, EXIT_BAG, EXIT_MODEL, EXIT_DATA = 0, 2, 3, 4, 5
+#: Interrupted by SIGINT (128 + 2, as a shell reports a program that SIGINT ended).
+EXIT_INTERRUPTED = 130
 #: Bound of --passes (each pass is a full sweep over the samples).
 MAX_PASSES = 1000
 
@@ -443,6 +445,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as error:  # configuration refused by the core (e.g. bin memory)
         print(f'vsa_relearn: {error}; {args.model} left unchanged', file=sys.stderr)
         return EXIT_USAGE
+    except KeyboardInterrupt:  # Ctrl-C: the model is written only at the end, atomically
+        print(f'vsa_relearn: interrupted; {args.model} left unchanged', file=sys.stderr)
+        return EXIT_INTERRUPTED
     print(format_summary(summary))
     return EXIT_OK
 
