@@ -304,8 +304,6 @@ class StiffnessObserver:
         self._mean_current = np.zeros(shape)
         # n_samples_ when each bin last took a sample (fading by a neighbour does not count).
         self._updated = np.zeros(shape)
-        # n_samples_ when each bin's running mean began (its first sample, or a restart).
-        self._started = np.zeros(shape)
         # Per-sample state on floats (update runs every sample: numpy on 2-3 elements costs
         # more than the arithmetic); (q1, q2, x) order.
         self._last: tuple[float, tuple[float, float, float]] | None = None
@@ -389,13 +387,6 @@ class StiffnessObserver:
             low = max(bins[spring] - self._radius_bins, 0)
             high = min(bins[spring] + self._radius_bins + 1, self._n_bins)
             own = self._weight[key]
-            if self._change_mark is not None and self._started[key] < self._change_mark:
-                # The springs changed since this bin began: its mean holds the old curve, so
-                # it starts again with this sample (with 40 samples of memory a refreshed bin
-                # still held about half the old spring after a pass of the patterns).
-                own = 0.0
-            if own == 0.0:
-                self._started[key] = self.n_samples_
             self._weight[spring, table, low:high] *= decay
             self._weight[key] = own
             weight = min(self._weight[key] + 1.0, float(cfg.bin_memory))
@@ -540,10 +531,9 @@ class StiffnessObserver:
         From the next fit on, bins last updated before it are tested against the fresh bins as
         stale ones are, however recently: what a worn spring left where the data have not
         returned yet is dropped as soon as the fresh data contradict it, not ``stale_after``
-        samples later. A bin begun before it restarts with its next sample, so where the data
-        return they replace the old curve instead of averaging with it. `ObservedJoint`'s
-        drift test calls this, and ``vsa_relearn`` with the count before its bag, so that the
-        bag's data overrule the tables, however short the bag.
+        samples later. `ObservedJoint`'s drift test calls this, and ``vsa_relearn`` with the
+        count before its bag, so that the bag's data overrule the tables wherever they
+        disagree, however short the bag.
 
         """
         self._change_mark = int(since)
@@ -612,7 +602,7 @@ class StiffnessObserver:
         pairs = np.asarray(self._pairs, dtype=np.float64).reshape(-1, 2)
         return {'weight': self._weight.copy(), 'mean_deflection': self._mean_deflection.copy(),
                 'mean_current': self._mean_current.copy(), 'updated': self._updated.copy(),
-                'started': self._started.copy(), 'pairs': pairs,
+                'pairs': pairs,
                 'torque_constant_ratio': np.array(self._ratio),
                 'n_samples': np.array(float(self.n_samples_))}
 
@@ -656,11 +646,6 @@ class StiffnessObserver:
                              f'{updated.shape}')
         # Tables saved before bins were stamped count as fresh when loaded.
         self._updated = updated
-        started = np.array(state.get('started', np.zeros(shape)), dtype=np.float64)
-        if started.shape != shape or not np.all(np.isfinite(started)):
-            raise ValueError(f"state['started'] must be finite with shape {shape}, got "
-                             f'{started.shape}')
-        self._started = started
         self.fit()
 
     # -- output ----------------------------------------------------------------------------------

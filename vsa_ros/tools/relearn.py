@@ -258,9 +258,7 @@ def relearn(bag: str, model_path: str, output: str | None = None, joint: str | N
     finite = np.all(np.isfinite(samples), axis=1)
 
     # Pass 1: gate every sample and let the observer identify the springs from all of them.
-    # The bag's data overrule the tables: a bin the bag reaches restarts with its first sample,
-    # and what the springs were before stays only where the bag agrees with it.
-    observer.mark_change(observer.n_samples_)
+    samples_before = observer.n_samples_
     path = ObservedJoint(learner, observer, require_identified=require_identified,
                          equilibrium_from_torque=equilibrium_from_torque)
     quasi = np.zeros(len(samples), dtype=bool)
@@ -279,7 +277,9 @@ def relearn(bag: str, model_path: str, output: str | None = None, joint: str | N
                             quasi_static=bool(quasi[i]))
             last_t = t
         directions[i] = observer.motion_direction
-    # With every sample of the bag, not the last periodic refit.
+    # With every sample of the bag, not the last periodic refit; what the springs were before
+    # the bag stays only where the bag agrees with it.
+    observer.mark_change(samples_before)
     observer.fit()
     springs, identified = observer.model()
     if require_identified and not identified:
