@@ -386,3 +386,28 @@ def test_the_physics_waits_between_boards_while_a_request_is_served():
         time.sleep(0.3)
         free = bus.cycles - start
     assert held <= 80 and free >= 200, (held, free)
+
+
+def test_the_readers_own_time_to_a_reply_is_measured():
+    # Issue 13: a late reply is either the reader's own doing (work, GIL waits) or the
+    # machine's (its wake-up); the stats time the first part.
+    with PtyBus([boards(1, 2)]) as bus, open_port(bus.ports[0].path) as ser:
+        port = bus.ports[0]
+        assert request(ser, qp.encode_ping(1), 6) == qp.encode_ping(1)
+        # (Not asserted under 1 ms: on a loaded machine the reader can be preempted mid-way.)
+        assert port.stats.max_serve_time > 0
+        slow = port.stats.slow_serves
+        board = port.board(2)
+        receive = board.receive_placed
+
+        def slow_receive(data):
+            time.sleep(0.003)           # a board that needs 3 ms for a request
+            return receive(data)
+        board.receive_placed = slow_receive
+        assert request(ser, qp.encode_ping(2), 6) == qp.encode_ping(2)
+        assert port.stats.max_serve_time >= 0.003 and port.stats.slow_serves == slow + 1
+        # A deliberate delay is not the reader's slowness.
+        board.receive_placed = receive
+        port.faults.latency = 0.005
+        assert request(ser, qp.encode_ping(1), 6) == qp.encode_ping(1)
+        assert port.stats.slow_serves == slow + 1

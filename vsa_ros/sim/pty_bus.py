@@ -134,6 +134,10 @@ class PortStats:
     (``bytes_collided`` the garbled bytes); ``cycles_skipped`` the 1 ms cycles of this port's
     boards given up because the physics fell too far behind wall time, and ``max_lag`` [s] the
     largest lag of simulated behind wall time seen (both also on ``PtyBus``).
+    ``max_serve_time`` [s] is the longest time the reader took from taking up bytes it was
+    woken for to writing the first reply they caused (its own work, GIL waits included, the
+    wake-up before it not), ``slow_serves`` how many took over 1 ms (issue 13's budget for a
+    reply); neither counts on a paced port or with injected latency (deliberate delays).
     """
 
     bytes_in: int = 0
@@ -150,6 +154,8 @@ class PortStats:
     clients_closed: int = 0
     output_discards: int = 0
     bytes_wrong_speed: int = 0
+    max_serve_time: float = 0.0
+    slow_serves: int = 0
     errors: int = 0
 
 
@@ -389,6 +395,7 @@ class PtyPort:
                     self.serving.set()
 
     def _read_and_serve(self) -> None:
+        t_woken = time.perf_counter()
         if self._inotify is not None:
             # A client's open precedes its first request: see it first, so its
             # discard of stale output cannot come after the reply to that request.
@@ -404,7 +411,7 @@ class PtyPort:
             raise
         if data:
             try:
-                self._serve(data, time.perf_counter())
+                self._serve(data, time.perf_counter(), t_woken)
             except Exception as exc:    # noqa: B902 - a bug must not kill the port
                 self.stats.errors += 1
                 self.last_error = exc
@@ -474,7 +481,7 @@ class PtyPort:
         except termios.error:
             return 0
 
-    def _serve(self, data: bytes, t_arrival: float) -> None:
+    def _serve(self, data: bytes, t_arrival: float, t_woken: float) -> None:
         self.stats.bytes_in += len(data)
         # A UART at another speed than the client's sees framing errors, not frames: the
         # boards that do not match stay silent (qbadmin -P at 460800 finds no 2 Mbaud board).
@@ -497,6 +504,7 @@ class PtyPort:
         # In the order the requests came, the bus order among replies to the same request.
         placed.sort()
         replies = self._transmissions(placed)
+        timed = not self.pace and self.faults.latency <= 0
         for reply in replies:
             self.stats.replies += 1
             if self.faults.drop_rate > 0 and self._rng.random() < self.faults.drop_rate:
@@ -514,7 +522,13 @@ class PtyPort:
                 tx_done = self._rx_free + len(reply) * byte_time
                 self._rx_free = tx_done     # half duplex: RS-485 carries one direction at once
                 _sleep_until(tx_done)
-            self._send(self._corrupt(reply, inbound=False))
+            reply = self._corrupt(reply, inbound=False)
+            if timed:
+                timed = False       # the first reply of these bytes only
+                serve_time = time.perf_counter() - t_woken
+                self.stats.max_serve_time = max(self.stats.max_serve_time, serve_time)
+                self.stats.slow_serves += serve_time > _SLOW_SERVE
+            self._send(reply)
 
     def _transmissions(self, placed: list[tuple[int, int, bytes]]) -> list[bytes]:
         # Boards that answer the same request (broadcast ID 0, ``? CR LF`` to a chain) start
@@ -574,6 +588,9 @@ class PtyPort:
                     self.stats.errors += 1
                     self.last_error = exc
 
+
+# A reader's own time [s] to the first reply beyond which it counts a slow serve (issue 13).
+_SLOW_SERVE = 1.0e-3
 
 # Longest wait [s] of the physics for a reader serving a request, per board cycle.
 _YIELD_LIMIT = 0.002
