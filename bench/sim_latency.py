@@ -11,16 +11,23 @@ clients: the simulator (``PtyBus``, four boards on one pty) and a minimal respon
 finds GET_MEASUREMENTS frames and writes a canned reply, the best a Python pty peer can do on
 this machine.  The client is test/support/qbapi_client.py (drain, write, busy-poll FIONREAD for
 4 ms for the header, then for the rest).  The requests (GET_MEASUREMENTS to IDs 1..4 in turn)
-go to the two peers in alternating blocks of 500, so both see the same load.
+go to the peers in alternating blocks of 20: the machine is shared, and a burst of other work
+lasting a few hundred requests (a compile, another agent's tests) would otherwise land on one
+peer's block only.
 
 Printed per load and peer: latency percentiles from the end of the write to the 4 header bytes
 [ms], replies late (not complete within 4 + 4 ms) or bad (a late reply read as the next one's),
-and for the simulator the cycles its physics skipped and its largest lag behind wall time.
+and for the simulator the cycles its physics skipped and its largest lag behind wall time,
+and how often its reader's own time from reading a request to writing its reply exceeded 1 ms
+(``PortStats.slow_serves``; the longest so far): a late reply with a quick serve was late
+before the reader ran (the machine's scheduling); per load the 1-minute load average before and
+after (other users of the machine).
 
 Usage: ``.venv/bin/python bench/sim_latency.py [--requests 10000] [--loads idle,hogs]``
 """
 
 import argparse
+import contextlib
 import multiprocessing
 import os
 from pathlib import Path
@@ -37,7 +44,7 @@ sys.path.insert(0, str(ROOT / 'test' / 'support'))
 from qbapi_client import QbApiClient  # noqa: E402
 from sim_process import bus_process, minimal_responder  # noqa: E402
 
-BLOCK = 500
+BLOCK = 20
 PERCENTILES = (50, 90, 99, 99.9, 100)
 
 
@@ -90,10 +97,15 @@ def main() -> None:
     context = multiprocessing.get_context('spawn')
     boards = [[{'device_id': i, 'watchdog_period': 0, 'seed': i} for i in (1, 2, 3, 4)]]
     columns = ' '.join(f'{"p" + format(p, "g"):>7}' for p in PERCENTILES)
-    header = f'{"load":6} {"peer":18} {columns} {"late":>5} {"bad":>4}  simulator physics'
+    header = f'{"load":6} {"peer":19} {columns} {"late":>5} {"bad":>4}  simulator physics'
     rows = []
-    with bus_process(boards) as sim, minimal_responder() as minimal:
-        co_contract(sim.paths[0])
+    simulators = {'simulator (4 brd)': {}}
+    with contextlib.ExitStack() as stack:
+        sims = {name: stack.enter_context(bus_process(boards, **options))
+                for name, options in simulators.items()}
+        minimal = stack.enter_context(minimal_responder())
+        for sim in sims.values():
+            co_contract(sim.paths[0])
         for load in args.loads.split(','):
             hogs = []
             if load == 'hogs':
@@ -103,24 +115,34 @@ def main() -> None:
                 time.sleep(0.5)
             elif load != 'idle':
                 raise SystemExit(f'unknown load {load!r}: idle or hogs')
-            before = sim.stats()
+            before = {name: sim.stats() for name, sim in sims.items()}
+            load_before = os.getloadavg()[0]
             try:
-                figures = run_load({'simulator (4 brd)': sim.paths[0],
-                                    'minimal responder': minimal.paths[0]}, args.requests)
+                paths = {name: sim.paths[0] for name, sim in sims.items()}
+                figures = run_load({**paths, 'minimal responder': minimal.paths[0]},
+                                   args.requests)
             finally:
                 for process in hogs:
                     process.kill()
                     process.join()
-            after = sim.stats()
-            skipped = after['skipped_cycles'] - before['skipped_cycles']
-            physics = (f'{skipped} cycles skipped, max lag {after["max_lag"] * 1e3:.1f} ms, '
-                       f'{after["cycles"] - before["cycles"]} cycles run')
+            rows.append(f'{load}: load average {load_before:.2f} before, '
+                        f'{os.getloadavg()[0]:.2f} after')
             for name, f in figures.items():
+                physics = ''
+                if name in sims:
+                    after = sims[name].stats()
+                    skipped = after['skipped_cycles'] - before[name]['skipped_cycles']
+                    slow = (after['ports'][0]['slow_serves']
+                            - before[name]['ports'][0]['slow_serves'])
+                    physics = (f'  {skipped} cycles skipped, max lag '
+                               f'{after["max_lag"] * 1e3:.1f} ms, '
+                               f'{after["cycles"] - before[name]["cycles"]} cycles run; '
+                               f'reader over 1 ms {slow}, longest '
+                               f'{after["ports"][0]["max_serve_time"] * 1e3:.2f} ms')
                 values = np.percentile(f['latencies'], PERCENTILES) if len(
                     f['latencies']) else [float('nan')] * len(PERCENTILES)
-                rows.append(f'{load:6} {name:18} ' + ' '.join(f'{v:7.3f}' for v in values)
-                            + f' {f["late"]:5d} {f["bad"]:4d}'
-                            + (f'  {physics}' if name.startswith('simulator') else ''))
+                rows.append(f'{load:6} {name:19} ' + ' '.join(f'{v:7.3f}' for v in values)
+                            + f' {f["late"]:5d} {f["bad"]:4d}' + physics)
     print('latency from the end of the request to the reply header [ms]')
     print(header)
     for row in rows:

@@ -115,8 +115,9 @@ def test_four_boards_answer_each_command_and_only_their_own_ids():
         assert stats['ports'][0]['collisions'] == 0 and stats['ports'][0]['errors'] == 0
 
 
-def late_replies(paths, requests, block=200):
-    # The peers in turn, in blocks, so both see the same load from the rest of the machine.
+def late_replies(paths, requests, block=20):
+    # The peers in turn, in blocks, so both see the same load from the rest of the machine:
+    # short ones, as a burst of other work lasts a few hundred requests.
     clients = [QbApiClient(path) for path in paths]
     try:
         for start in range(0, requests, block):
