@@ -152,7 +152,8 @@ def test_late_replies_at_maximum_co_contraction_are_as_rare_as_a_minimal_respond
         stats = peer.stats()
     print(f'late or bad replies in {requests}: simulator {simulated}, minimal responder '
           f'{baseline}; physics skipped {stats["skipped_cycles"]} cycles, max lag '
-          f'{stats["max_lag"] * 1e3:.1f} ms')
+          f'{stats["max_lag"] * 1e3:.1f} ms; reader over 1 ms {stats["ports"][0]["slow_serves"]} '
+          f'times, longest {stats["ports"][0]["max_serve_time"] * 1e3:.1f} ms')
     # Generous: on a machine shared with other loads a Python peer with more to do per
     # request (and a second thread) loses more replies to preemption than the minimal one.
     assert simulated <= 3 * baseline + 0.03 * requests
