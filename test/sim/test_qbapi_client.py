@@ -115,8 +115,9 @@ def test_four_boards_answer_each_command_and_only_their_own_ids():
         assert stats['ports'][0]['collisions'] == 0 and stats['ports'][0]['errors'] == 0
 
 
-def late_replies(paths, requests, block=200):
-    # The peers in turn, in blocks, so both see the same load from the rest of the machine.
+def late_replies(paths, requests, block=20):
+    # The peers in turn, in blocks, so both see the same load from the rest of the machine:
+    # short ones, as a burst of other work lasts a few hundred requests.
     clients = [QbApiClient(path) for path in paths]
     try:
         for start in range(0, requests, block):
@@ -151,7 +152,8 @@ def test_late_replies_at_maximum_co_contraction_are_as_rare_as_a_minimal_respond
         stats = peer.stats()
     print(f'late or bad replies in {requests}: simulator {simulated}, minimal responder '
           f'{baseline}; physics skipped {stats["skipped_cycles"]} cycles, max lag '
-          f'{stats["max_lag"] * 1e3:.1f} ms')
+          f'{stats["max_lag"] * 1e3:.1f} ms; reader over 1 ms {stats["ports"][0]["slow_serves"]} '
+          f'times, longest {stats["ports"][0]["max_serve_time"] * 1e3:.1f} ms')
     # Generous: on a machine shared with other loads a Python peer with more to do per
     # request (and a second thread) loses more replies to preemption than the minimal one.
     assert simulated <= 3 * baseline + 0.03 * requests
