@@ -23,6 +23,16 @@ from vsa_ros.tools import relearn
 PATTERNS = {'step_duration': 0.4, 'step_deg': 10.0}
 
 
+def relearn_from_a_bag(rig, rows, model, bag):
+    """Record ``rows`` as a bag, run vsa_relearn on ``model``, load the result into ``rig``."""
+    write_samples_bag(bag, rows, joint='j1')
+    assert relearn.main([str(bag), '--model', str(model), '--quiet']) == 0
+    # What the controller does at start: load the model and the observer tables beside it.
+    rig.joint.learner.replace_model(LWPR.load(model))
+    assert load_observer_state(model, rig.joint.observer)
+    rig.joint.refresh_prior()
+
+
 @pytest.fixture(scope='module')
 def trained():
     """Return a rig after two passes of the training patterns with online learning."""
@@ -95,11 +105,7 @@ def test_relearning_a_recorded_pass_keeps_the_friction_out_on_the_5_degree_rig(
     rig.change_spring(1, 0.7)
     rows = []
     rig.train(step_deg=5.0, step_duration=0.4, learn=False, record=rows)
-    write_samples_bag(tmp_path / 'after_change', rows, joint='j1')
-    assert relearn.main([str(tmp_path / 'after_change'), '--model', str(model), '--quiet']) == 0
-    rig.joint.learner.replace_model(LWPR.load(model))
-    assert load_observer_state(model, rig.joint.observer)
-    rig.joint.refresh_prior()
+    relearn_from_a_bag(rig, rows, model, tmp_path / 'after_change')
     relearned = rig.track(rig.joint.learner).position_rms
     print(f'\n5 deg rig: position RMS before the change {before * 1e3:.2f}, relearned after it '
           f'{relearned * 1e3:.2f} mrad')
@@ -145,12 +151,7 @@ def test_bag_replay_relearn_recovers_after_a_spring_changes(trained, tmp_path):
         rig.train(**PATTERNS, learn=False, record=rows)
     changed = rig.track(rig.joint.learner).stiffness_rms
     bag = tmp_path / 'after_change'
-    write_samples_bag(bag, rows, joint='j1')
-    assert relearn.main([str(bag), '--model', str(model), '--quiet']) == 0
-    # What the controller does at start: load the model and the observer tables beside it.
-    rig.joint.learner.replace_model(LWPR.load(model))
-    assert load_observer_state(model, rig.joint.observer)
-    rig.joint.refresh_prior()
+    relearn_from_a_bag(rig, rows, model, bag)
     relearned = rig.track(rig.joint.learner).stiffness_rms
     print(f'\nbag replay: stiffness RMS before {before:.3f}, after the change {changed:.3f}, '
           f'after vsa_relearn {relearned:.3f} N*m/rad')
