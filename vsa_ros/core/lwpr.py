@@ -88,6 +88,9 @@ _predict_jacobian = _entry_point(_kern.predict_jacobian)
 _NDARRAY = np.ndarray
 _F64 = np.dtype(np.float64)
 _INF = math.inf
+_BAD_X = _kern.BAD_X
+_BAD_Y = _kern.BAD_Y
+_FLOATS = frozenset((float, np.float64))
 
 _KERNELS = {'gaussian': 'Gaussian', 'bisquare': 'BiSquare'}
 
@@ -554,36 +557,52 @@ class LWPR:
             If x or y has the wrong shape or is not finite; the model is then unchanged.
 
         """
-        # The common case inline (a microsecond matters here): a float64 array of the right
+        # The common cases inline (a microsecond matters here): a float64 array of the right
         # shape goes to the kernel's entry point as it is; the checks convert the others.
         if type(x) is not _NDARRAY or x.dtype is not _F64 or x.shape != self._x_shape:
             x = self._check_x(x)
-        if type(y) is not _NDARRAY or y.dtype is not _F64 or y.shape != self._y_shape:
-            # A list of floats (the usual target) in one conversion.
-            y = np.asarray(y, dtype=np.float64)
-            if y.shape != self._y_shape:
-                y = self._check_y(y)
         out = np.empty(self._n_out)
+        if type(y) is not _NDARRAY or y.dtype is not _F64 or y.shape != self._y_shape:
+            # A list of one or two floats (the usual target) is written into ``out``, which the
+            # kernel reads as y before it writes the fit there (lwpr_kernels.update): a quarter
+            # of the cost of an array of its own.  Anything else goes through the checks.
+            n_out = self._n_out
+            if (type(y) is list and len(y) == n_out <= 2 and type(y[0]) in _FLOATS
+                    and type(y[-1]) in _FLOATS):
+                out[0] = y[0]
+                out[-1] = y[-1]          # y[0] again for one output
+                y = out
+            else:
+                y = self._check_y(y)
         lock = self._lock
         lock.acquire()          # (a with statement costs twice as much: ~0.3 us here)
         try:
             code = _update(self._rf, self._meta, x, y, out)
-            if code and code != _kern.BAD_X and code != _kern.BAD_Y:
-                # An output has no free row for the RF this sample may add: grow, and learn
-                # the sample now (NO_ROOM) or it was learned and the next one may need one
-                # (FULL).
-                self._grow()
-                if code == _kern.NO_ROOM:
-                    code = _update(self._rf, self._meta, x, y, out)
-                    if code == _kern.FULL:
-                        self._grow()
+            if code:
+                code = self._update_again(code, x, y, out)
         finally:
             lock.release()
-        if code == _kern.BAD_X:
-            raise ValueError('x must be finite (no NaN or infinity)')
-        if code == _kern.BAD_Y:
-            raise ValueError('y must be finite (no NaN or infinity)')
+        if code:
+            raise ValueError(f'{"x" if code == _BAD_X else "y"} must be finite '
+                             f'(no NaN or infinity)')
         return out
+
+    def _update_again(self, code: int, x: FloatArray, y: FloatArray, out: FloatArray) -> int:
+        """
+        Grow the RF storage after an update that returned ``code``; return the final code.
+
+        Called with the lock held.  An output had no free row for the RF this sample may add:
+        grow, and learn the sample now (NO_ROOM; ``y`` may be ``out``, untouched then) or it
+        was learned and the next one may need one (FULL).  Returns 0, BAD_X or BAD_Y.
+        """
+        if code == _BAD_X or code == _BAD_Y:
+            return code
+        self._grow()
+        if code == _kern.NO_ROOM:
+            code = _update(self._rf, self._meta, x, y, out)
+            if code == _kern.FULL:
+                self._grow()
+        return 0
 
     # ------------------------------------------------------------------ prediction
 

@@ -27,6 +27,8 @@ thread that learns does not hold up the executor's other threads.
 import math
 
 from numba import njit, prange
+from numba.core import ir
+from numba.core.ir_utils import get_definition, guard
 import numpy as np
 
 #: Fields of an RF in the order of their rows (lwpr.py ``_layout`` gives their sizes).
@@ -46,6 +48,7 @@ PARAMS = ('w_gen', 'w_prune', 'init_lambda', 'tau_lambda', 'lambda_c', 'init_S2'
  P_Q_SKIP) = range(len(PARAMS))
 N_PARAMS = len(PARAMS)
 
+_EXPONENT = 0x7FF0000000000000     # exponent bits of a float64
 W_UPDATE = 0.001        # activation needed to update an RF (§2.10)
 INIT_SMALL = 1e-10      # initial sum_w and n_data of a projection (§2.2)
 
@@ -60,6 +63,30 @@ _IN = 'Array(float64, 1, "A", readonly=True)'
 _KERNEL = {'cache': True, 'nogil': True}
 # Small helpers called once per RF are inlined (numba IR): a call costs more than they do.
 _INLINE = {'cache': True, 'nogil': True, 'inline': 'always'}
+
+#: The kernels run a copy of their code specialised for this many inputs (the cross, the
+#: controller's and the actuator models): see :func:`_n_is_constant`.
+SPECIALISED_N = 2
+
+
+def _n_is_constant(call, caller_ir, callee_ir):
+    """
+    Inline (numba IR) a call whose argument ``n`` is a constant in the caller.
+
+    numba's cost model for the large helpers (``inline=`` of :func:`numba.njit`).  A kernel
+    calls them with n = SPECIALISED_N as a literal, and the copy inlined there has a constant
+    n: LLVM then knows every field offset and unrolls the loops over inputs and projections
+    (the update of the cross model in ~2/3 of the time, same arithmetic, same bits).  With any
+    other n the call stays a call of the one general compiled function.
+    """
+    names = callee_ir.arg_names
+    if 'n' not in names or len(call.args) <= names.index('n'):
+        return False
+    value = guard(get_definition, caller_ir, call.args[names.index('n')])
+    return isinstance(value, (ir.Const, ir.Global, ir.FreeVar)) and isinstance(value.value, int)
+
+
+_SPECIALISE = {'cache': True, 'nogil': True, 'inline': _n_is_constant}
 
 
 @njit(**_INLINE)
@@ -197,7 +224,7 @@ def _idbd(st, rb, ra, rh, j, djdm, ddjdmdm, big_t, meta_rate):
     st[j, rh] = st[j, rh] * aux - alpha * big_t * djdm
 
 
-@njit(**_KERNEL)
+@njit(**_SPECIALISE)
 def _update_distance_metric(st, j, lay, par, n, n_reg, xn, w, dwdq, ddwdqdq, e_cv, e, wk):
     """
     Take the gradient step on M of RF j (lwpr_aux_update_distance_metric, §2.5).
@@ -362,7 +389,7 @@ def _update_distance_metric(st, j, lay, par, n, n_reg, xn, w, dwdq, ddwdqdq, e_c
             st[j, rrr + r] = lam * st[j, rrr + r] + (w * w * e_cv2 / omh) * s_r * s_r * big_t
 
 
-@njit(**_KERNEL)
+@njit(**_SPECIALISE)
 def _update_rf(st, j, lay, par, n, xn, yn, w, dwdq, ddwdqdq, wk):
     """
     Update RF j with the sample (xn, yn) at activation w; return its fit yp_k (§2.3-2.6).
@@ -529,7 +556,7 @@ def _update_rf(st, j, lay, par, n, xn, yn, w, dwdq, ddwdqdq, wk):
     return ypk
 
 
-@njit(**_KERNEL)
+@njit(**_SPECIALISE)
 def _init_projections(st, j, lay, par, n, n_reg):
     """Projection statistics and IDBD log-rates of a new RF j (lwpr_aux_init_rf, §2.2)."""
     for i in range(n_reg):
@@ -544,7 +571,7 @@ def _init_projections(st, j, lay, par, n, n_reg):
             st[j, lay[F_B] + a * n + b] = math.log(st[j, lay[F_ALPHA] + a * n + b] + 1e-10)
 
 
-@njit(**_KERNEL)
+@njit(**_SPECIALISE)
 def _add_or_prune(st, counts, d, lay, par, n, n_rows, xn, yn, w_max, i_max, w_sec, i_sec):
     """
     Add an RF at xn if no activation exceeds w_gen, else maybe prune one (§2.7).
@@ -605,23 +632,12 @@ def _split(meta, n, n_out):
     return meta[0:c0], meta[c0:p0], meta[p0:]
 
 
-@njit('int64(' + _ST + ', float64[::1], ' + _IN + ', ' + _IN + ', float64[::1])', **_KERNEL)
-def update(st, meta, x, y, out):
-    """
-    Learn one sample (x, y) in raw units; write the fit of every output into ``out`` (§2.3).
-
-    Returns OK; NO_ROOM (nothing done: grow the capacity and call again) when an output has no
-    free row for a new RF; FULL (done) when one has none left after this sample; BAD_X /
-    BAD_Y (nothing changed) for a non-finite input.
-    The fit is the reference's: the weighted yp_k of the trustworthy RFs *after* they absorbed
-    the sample, 0 where none is trustworthy.  An RF whose update is not finite (an overflowing
-    target, or 1 - h = 0 in §2.5) keeps its previous state and does not count (not in the
-    reference, which carries inf/NaN on).
-    """
-    n = x.shape[0]
+@njit(**_SPECIALISE)
+def _update_all(st, meta, x, y, out, n):
+    """Learn one sample: :func:`update` for n inputs."""
     n_out = y.shape[0]
-    n_rows = st.shape[2]
     lay = _offsets(n)
+    n_rows = lay[F_TRUST] + 1         # st.shape[2] (lwpr.py allocates it), constant with n
     stats, counts, par = _split(meta, n, n_out)
     for i in range(n):
         if not math.isfinite(x[i]):
@@ -651,6 +667,7 @@ def update(st, meta, x, y, out):
     diag_q = par[P_DIAG_Q] != 0.0
     meta_on = par[P_META] != 0.0
     q_skip_update = par[P_Q_SKIP]
+    bits = st.view(np.int64)             # the same memory, for the finiteness test
     for d in range(n_out):
         sd = st[d]
         yn = y[d] / par[N_PARAMS + n + d]
@@ -686,22 +703,12 @@ def update(st, meta, x, y, out):
             for row in range(n_rows):
                 backup[row] = sd[j, row]
             ypk = _update_rf(sd, j, lay, par, n, xn, yn, w, dwdq, ddwdqdq, rf_wk)
-            # x - x is 0 for a finite x, NaN for inf or NaN; four sums run in parallel.
-            t0 = ypk - ypk
-            t1 = 0.0
-            t2 = 0.0
-            t3 = 0.0
-            row = 0
-            while row + 4 <= n_rows:
-                t0 += sd[j, row] - sd[j, row]
-                t1 += sd[j, row + 1] - sd[j, row + 1]
-                t2 += sd[j, row + 2] - sd[j, row + 2]
-                t3 += sd[j, row + 3] - sd[j, row + 3]
-                row += 4
-            while row < n_rows:
-                t0 += sd[j, row] - sd[j, row]
-                row += 1
-            if not (t0 + t1) + (t2 + t3) == 0.0:
+            # Not finite: all exponent bits set (an integer test over the row, which the
+            # compiler vectorises; a float test would run one addition after another).
+            bad = not math.isfinite(ypk)
+            for row in range(n_rows):
+                bad |= (bits[d, j, row] & _EXPONENT) == _EXPONENT
+            if bad:
                 for row in range(n_rows):
                     sd[j, row] = backup[row]
                 continue
@@ -716,6 +723,26 @@ def update(st, meta, x, y, out):
         if counts[d] >= st.shape[1]:
             return FULL
     return OK
+
+
+@njit('int64(' + _ST + ', float64[::1], ' + _IN + ', ' + _IN + ', float64[::1])', **_KERNEL)
+def update(st, meta, x, y, out):
+    """
+    Learn one sample (x, y) in raw units; write the fit of every output into ``out`` (§2.3).
+
+    Returns OK; NO_ROOM (nothing done: grow the capacity and call again) when an output has no
+    free row for a new RF; FULL (done) when one has none left after this sample; BAD_X /
+    BAD_Y (nothing changed) for a non-finite input.
+    The fit is the reference's: the weighted yp_k of the trustworthy RFs *after* they absorbed
+    the sample, 0 where none is trustworthy.  An RF whose update is not finite (an overflowing
+    target, or 1 - h = 0 in §2.5) keeps its previous state and does not count (not in the
+    reference, which carries inf/NaN on).  ``y`` may be ``out``: y[d] is read before out[d] is
+    written, and nothing is written to out unless the return is OK or FULL.
+    """
+    n = x.shape[0]
+    if n == SPECIALISED_N:
+        return _update_all(st, meta, x, y, out, SPECIALISED_N)
+    return _update_all(st, meta, x, y, out, n)
 
 
 @njit(**_INLINE)
@@ -750,8 +777,8 @@ def _local_prediction(sd, j, lay, n, n_eff, xn, z, s):
     return yk
 
 
-@njit(**_KERNEL)
-def _predict(st, meta, x, cutoff, out, conf, with_conf):
+@njit(**_SPECIALISE)
+def _predict(st, meta, x, cutoff, out, conf, with_conf, n):
     """
     Predict every output at the raw input x into ``out``, their confidence into ``conf``.
 
@@ -759,7 +786,6 @@ def _predict(st, meta, x, cutoff, out, conf, with_conf):
     (lwpr_aux_predict_one_T / predict_conf_one_T, §2.8); 0 and confidence 1e20 where none
     contributes.  Returns BAD_X for a non-finite x, else OK.
     """
-    n = x.shape[0]
     lay = _offsets(n)
     _, counts, par = _split(meta, n, out.shape[0])
     for i in range(n):
@@ -818,14 +844,18 @@ def _predict(st, meta, x, cutoff, out, conf, with_conf):
 @njit('int64(' + _ST + ', float64[::1], ' + _IN + ', float64, float64[::1])', **_KERNEL)
 def predict(st, meta, x, cutoff, out):
     """Predict every output at the raw input x into ``out`` (see :func:`_predict`)."""
-    return _predict(st, meta, x, cutoff, out, out, False)
+    if x.shape[0] == SPECIALISED_N:
+        return _predict(st, meta, x, cutoff, out, out, False, SPECIALISED_N)
+    return _predict(st, meta, x, cutoff, out, out, False, x.shape[0])
 
 
 @njit('int64(' + _ST + ', float64[::1], ' + _IN + ', float64, float64[::1], float64[::1])',
       **_KERNEL)
 def predict_conf(st, meta, x, cutoff, out, conf):
     """Predict every output at x into ``out`` and its confidence into ``conf`` (§2.8)."""
-    return _predict(st, meta, x, cutoff, out, conf, True)
+    if x.shape[0] == SPECIALISED_N:
+        return _predict(st, meta, x, cutoff, out, conf, True, SPECIALISED_N)
+    return _predict(st, meta, x, cutoff, out, conf, True, x.shape[0])
 
 
 @njit(**_INLINE)
@@ -995,9 +1025,8 @@ def _output_bounds(tab, n_out):
 
 
 @njit(**_INLINE)
-def _batch_query(tab, bounds, par, xn, i, cutoff, q_skip, out):
-    """Predict query i of the normalised inputs xn from the linear models ``tab`` into out[i]."""
-    n = xn.shape[1]
+def _batch_query(tab, bounds, par, xn, i, cutoff, q_skip, out, n):
+    """Predict query i of the normalised inputs xn (n columns) from ``tab`` into out[i]."""
     gauss = par[P_GAUSS] != 0.0
     diag_q = par[P_DIAG_Q] != 0.0
     for d in range(out.shape[1]):
@@ -1036,8 +1065,12 @@ def _batch_query(tab, bounds, par, xn, i, cutoff, q_skip, out):
 def predict_batch(tab, par, xn, cutoff, q_skip, out):
     """Predict the normalised queries xn (n_queries, n_in) into out (n_queries, n_out)."""
     bounds = _output_bounds(tab, out.shape[1])
-    for i in range(xn.shape[0]):
-        _batch_query(tab, bounds, par, xn, i, cutoff, q_skip, out)
+    if xn.shape[1] == SPECIALISED_N:
+        for i in range(xn.shape[0]):
+            _batch_query(tab, bounds, par, xn, i, cutoff, q_skip, out, SPECIALISED_N)
+    else:
+        for i in range(xn.shape[0]):
+            _batch_query(tab, bounds, par, xn, i, cutoff, q_skip, out, xn.shape[1])
 
 
 @njit('void(float64[:, ::1], float64[::1], float64[:, ::1], float64, float64, '
@@ -1045,5 +1078,10 @@ def predict_batch(tab, par, xn, cutoff, q_skip, out):
 def predict_batch_parallel(tab, par, xn, cutoff, q_skip, out):
     """:func:`predict_batch` with the queries split over numba's threads (prange)."""
     bounds = _output_bounds(tab, out.shape[1])
-    for i in prange(xn.shape[0]):
-        _batch_query(tab, bounds, par, xn, i, cutoff, q_skip, out)
+    n = xn.shape[1]
+    if n == SPECIALISED_N:
+        for i in prange(xn.shape[0]):
+            _batch_query(tab, bounds, par, xn, i, cutoff, q_skip, out, SPECIALISED_N)
+    else:
+        for i in prange(xn.shape[0]):
+            _batch_query(tab, bounds, par, xn, i, cutoff, q_skip, out, n)
