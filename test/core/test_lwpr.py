@@ -10,6 +10,7 @@ import copy
 import json
 import math
 import os
+import pickle
 
 import numpy as np
 import pytest
@@ -359,6 +360,25 @@ def test_every_input_form_gives_the_values_of_a_float64_vector(trained):
         copy.deepcopy(model).update(np.zeros((2, 2)), [0.0])
 
 
+def test_list_targets_of_two_outputs_learn_as_their_arrays():
+    # update writes a list of one or two floats into the array it returns, and the kernel reads
+    # the target from there before it writes the fit (lwpr.py update): the fits and the state
+    # must be those of the target as an array, with NaN refused and nothing changed.
+    rng = np.random.default_rng(8)
+    from_arrays = LWPR(2, 2, init_D=20.0, w_gen=0.2)
+    from_lists = copy.deepcopy(from_arrays)
+    for x in rng.uniform(-1.0, 1.0, size=(300, 2)):
+        target = [np.float64(math.sin(3.0 * x[0])), float(x[1] * x[0])]
+        fit = from_lists.update(x, target)
+        np.testing.assert_array_equal(fit, from_arrays.update(x, np.array(target)))
+    assert from_lists.num_rfs[0] > 16          # the storage grew (a retried sample) on the way
+    _assert_same_state(_snapshot(from_arrays), _snapshot(from_lists))
+    before = _snapshot(from_lists)
+    with pytest.raises(ValueError, match='y must be finite'):
+        from_lists.update([0.1, 0.2], [1.0, math.nan])
+    _assert_same_state(before, _snapshot(from_lists))
+
+
 def test_bad_batch_and_cutoff_raise(trained):
     model = trained['P1']
     with pytest.raises(ValueError):
@@ -496,6 +516,25 @@ def test_corrupt_files_raise_value_error(trained, tmp_path):
         LWPR.load(tmp_path / 'shape.npz')
     # The caller's model is untouched by all of this.
     _assert_same_state(before, _snapshot(model))
+
+
+def test_copies_and_pickles_count_their_own_rfs_and_save_them(trained, tmp_path):
+    # RF counts, input statistics and parameters are views of the vector the kernels keep them
+    # in.  A deep copy or a pickle copied the views as arrays of their own: the copy went on
+    # learning RFs that num_rfs did not count and save did not write.
+    original = trained['P1']
+    rng = np.random.default_rng(9)
+    far = rng.uniform(3.0, 5.0, size=(40, 2))       # outside the cross: new RFs
+    for clone in (copy.deepcopy(original), pickle.loads(pickle.dumps(original))):
+        k, n_data = clone.num_rfs[0], clone.n_data
+        for x in far:
+            clone.update(x, [0.5])
+        assert clone.num_rfs[0] > k and clone.n_data == n_data + len(far)
+        assert original.num_rfs[0] == k
+        clone.save(tmp_path / 'clone.npz')
+        loaded = LWPR.load(tmp_path / 'clone.npz')
+        assert loaded.num_rfs == clone.num_rfs
+        np.testing.assert_array_equal(loaded.predict_batch(far), clone.predict_batch(far))
 
 
 def test_wrong_version_raises(tmp_path):

@@ -269,6 +269,9 @@ class LWPR:
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         self._lock = threading.Lock()
+        # A deep copy or a pickle copies the views of _meta as arrays of their own: the kernels
+        # would go on counting RFs in _meta while num_rfs and save read the stale copies.
+        self._view_meta()
 
     # ------------------------------------------------------------------ parameters
 
@@ -468,19 +471,23 @@ class LWPR:
         head = np.array([float(scalars[name]) for name in _kern.PARAMS])
         par = np.concatenate([head, p['norm_in'], p['norm_out'], p['init_D'].ravel(),
                               p['init_M'].ravel(), p['init_alpha'].ravel()])
-        c0 = 1 + 2 * n
-        p0 = c0 + 2 * self._n_out
         if self._meta is None:
-            self._meta = np.zeros(p0 + par.size)
-            self._stats = self._meta[:c0]
-            self._k = self._meta[c0:c0 + self._n_out]           # RFs per output
-            self._n_pruned = self._meta[c0 + self._n_out:p0]    # RFs pruned per output
-            self._par = self._meta[p0:]
+            self._meta = np.zeros(1 + 2 * n + 2 * self._n_out + par.size)
+            self._view_meta()
         self._par[:] = par
         self._norm_in = p['norm_in']
         self._x_shape = (n,)
         self._y_shape = (self._n_out,)
         self._row = {k: a for k, (a, b, _) in self._layout.items()}
+
+    def _view_meta(self) -> None:
+        """Set _stats, _k, _n_pruned and _par: views of the parts of ``_meta``."""
+        c0 = 1 + 2 * self._n_in
+        p0 = c0 + 2 * self._n_out
+        self._stats = self._meta[:c0]
+        self._k = self._meta[c0:c0 + self._n_out]           # RFs per output
+        self._n_pruned = self._meta[c0 + self._n_out:p0]    # RFs pruned per output
+        self._par = self._meta[p0:]
 
     @property
     def _state(self) -> FloatArray:
