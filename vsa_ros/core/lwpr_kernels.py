@@ -22,6 +22,12 @@ writes it to ``__pycache__`` beside this file, or to NUMBA_CACHE_DIR / the user'
 directory when that is not writable) loads them; scripts/setup_venv.sh imports it once after
 installing, so that a node does not compile at its start.  The kernels release the GIL: a
 thread that learns does not hold up the executor's other threads.
+
+For two inputs (:data:`SPECIALISED_N`: the cross, the controller's and the actuators' models)
+the update and the predictions run a copy of the same code in which n is a constant
+(:func:`_n_is_constant`): the compiler knows every field offset and unrolls the short loops.
+Same arithmetic in the same order, so the same results to the bit; it doubles the one-off
+compile time (bench/lwpr_bench.py prints it).
 """
 
 import math
