@@ -60,7 +60,7 @@ fi
 # (ament index marker, package.xml, config). A few seconds, so always refreshed.
 "${pip[@]}" install --no-build-isolation --no-deps --force-reinstall . >/dev/null
 rm -rf build vsa_ros.egg-info
-# Compile LWPR's numba kernels into their cache now (20-30 s when they changed, else about a
+# Compile LWPR's numba kernels into their cache now (45-75 s when they changed, else about a
 # second), so that no node pauses to compile them at its start. numba writes the cache beside
 # the installed module (site-packages/vsa_ros/core/__pycache__); where that is not writable it
 # uses NUMBA_CACHE_DIR or the user's cache directory, which this also fills. numba (0.68) keys
