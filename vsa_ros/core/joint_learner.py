@@ -648,8 +648,9 @@ class ObservedJoint:
     """
     A joint's learner fed through its stiffness observer: the one path from measurements to LWPR.
 
-    The node and ``vsa_relearn`` both call :meth:`step` with each measured sample, so online and
-    offline learning see identical gating and observed stiffness. The observer's identified
+    The node calls :meth:`step` with each measured sample. ``vsa_relearn`` runs the same gate
+    and observer over a whole bag first, then learns its rests with the springs identified at
+    the end, shifted by the same :meth:`equilibrium_shift`. The observer's identified
     springs are re-read at most every ``model_refresh_period`` seconds (its fit is a least-squares
     search too costly for every cycle); between refreshes the observed stiffness is eq. (5) with
     the cached springs at the measured deflections, which is what the observer computes.
