@@ -115,6 +115,34 @@ def test_sigint_does_not_raise_inside_a_callback(ros_env):
     assert 'Traceback' not in node.output, node.output
 
 
+# A node with a service and no timer: nothing but the SIGINT wakes its executor's wait.
+IDLE_SCRIPT = """
+from rclpy.node import Node
+from std_srvs.srv import Trigger
+from vsa_ros.nodes.runner import spin_node
+
+
+class Idle(Node):
+    def __init__(self):
+        super().__init__('idle_probe')
+        self.create_service(Trigger, 'probe', lambda request, response: response)
+        print('ready', flush=True)
+
+
+spin_node(Idle)
+"""
+
+
+def test_a_node_without_timers_exits_on_every_sigint(ros_env):
+    # rclpy's signal thread can wake the wait before it shuts the context down; executor.spin()
+    # then waited for ever (stiffness_shaper: 1 SIGINT in 12 hung; a CI run failed on it).
+    for attempt in range(10):
+        with node_process([sys.executable, '-c', IDLE_SCRIPT], ros_env) as node:
+            assert node.wait_for_output('ready'), node.output
+            returncode = node.interrupt(timeout=5.0)
+        assert returncode == 0, (attempt, node.output)
+
+
 @pytest.mark.parametrize('name, arguments, service', [
     ('qbmove_driver', ['-p', 'port:=/nonexistent/ttyUSB9', '-p', 'autostart:=true'],
      '/qbmove_driver/get_info'),

@@ -36,6 +36,10 @@ from rclpy.node import Node
 from rclpy.signals import get_current_signal_handlers_options, SignalHandlerOptions
 
 
+#: Longest wait [s] of the spin loop before it checks whether the context was shut down.
+SHUTDOWN_POLL = 0.1
+
+
 @contextlib.contextmanager
 def sigint_ends_spin_only() -> Iterator[None]:
     """
@@ -91,7 +95,11 @@ def _spin(make_node: Callable[[], Node], args: list[str] | None,
         executor.add_node(node)
         if on_start is not None:
             on_start(node)
-        executor.spin()
+        # Not executor.spin(): rclpy's signal thread can wake the wait (its guard condition)
+        # before it shuts the context down, and a node with no timer then waits for ever
+        # (stiffness_shaper, 1 SIGINT in 12). The bounded wait re-checks the context.
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=SHUTDOWN_POLL)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, ParameterException) as error:
