@@ -46,6 +46,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from vsa_ros.core import qbmove_protocol as qp  # noqa: E402
+from vsa_ros.io.driver_config import DriverConfig  # noqa: E402
 from vsa_ros.io.qbmove_bus import BusWorker, QbmoveBus  # noqa: E402
 from vsa_ros.sim.pty_bus import BYTE_TIME_2MBAUD, PtyBus  # noqa: E402
 from vsa_ros.sim.qbmove_board import BoardConfig  # noqa: E402
@@ -189,7 +190,9 @@ def run(mode, duration, rate, n_boards, timeout, pace, in_process, switch_interv
     else:
         sim = ChildProcessSim(n_boards, pace, switch_interval, pin)
     try:
-        bus = QbmoveBus(sim.path, ids, timeout=timeout, combined_read=combined)
+        bus = QbmoveBus(DriverConfig(port=sim.path, device_ids=tuple(ids), rate=rate,
+                                     timeout=timeout, combined_read=combined,
+                                     cpu_affinity=() if pin is None else (pin,)))
         bus.open()
         for device_id in ids:
             if not bus.activate(device_id, True):
@@ -214,8 +217,7 @@ def run(mode, duration, rate, n_boards, timeout, pace, in_process, switch_interv
             durations.append(result.duration)
             oks.append(bool(result.ok.all()))
 
-        worker = BusWorker(bus, rate, on_cycle=on_cycle,
-                           cpu_affinity=() if pin is None else (pin,))
+        worker = BusWorker(bus, on_cycle=on_cycle)
         assert worker.set_motors(True) == {}
         # A slow sine on every motor, so SET_INPUTS carries changing references.
         worker.start()

@@ -19,6 +19,7 @@ from vsa_test_support import wait_for
 
 from vsa_ros.core import qbmove_protocol as qp
 from vsa_ros.core.qbmove_protocol import DeviceTimeoutError
+from vsa_ros.io.driver_config import DriverConfig
 from vsa_ros.io.qbmove_bus import QbmoveBus
 from vsa_ros.io.serial_transport import SerialTransport
 from vsa_ros.sim.pty_bus import PtyBus
@@ -74,7 +75,7 @@ def test_a_correct_length_reply_from_another_id_is_not_taken(pty):
     assert len(wrong) == 12
     responder = Responder(master, lambda request: wrong)
     responder.start()
-    bus = QbmoveBus(path, [1], timeout=0.02, retries=1)
+    bus = QbmoveBus(DriverConfig(port=path, timeout=0.02, retries=1))
     bus.open()
     try:
         with pytest.raises(DeviceTimeoutError):
@@ -95,7 +96,7 @@ def test_the_right_reply_after_a_stranger_is_taken(pty):
         reply_frame(1, qp.Command.GET_MEASUREMENTS, ticks)
     responder = Responder(master, lambda request: replies)
     responder.start()
-    bus = QbmoveBus(path, [1], timeout=0.05, retries=0)
+    bus = QbmoveBus(DriverConfig(port=path, timeout=0.05, retries=0))
     bus.open()
     try:
         positions = bus.get_measurements(1)
@@ -148,7 +149,8 @@ def test_the_bus_clamps_motor_references_itself():
     # reaches this clamp).
     with PtyBus([[BoardConfig(device_id=1)]]) as sim:
         port = sim.port()
-        bus = QbmoveBus(port.path, [1], timeout=0.03, motor_limits=(-0.5, 0.4))
+        bus = QbmoveBus(DriverConfig(port=port.path, timeout=0.03,
+                                     motor_limits=(-0.5, 0.4)))
         bus.open()
         try:
             bus.read_board_config(1)

@@ -20,6 +20,7 @@ from vsa_test_support import wait_for
 
 from vsa_ros.core import qbmove_protocol as qp
 from vsa_ros.core.qbmove_protocol import DeviceTimeoutError
+from vsa_ros.io.driver_config import DriverConfig
 from vsa_ros.io.qbmove_bus import BusWorker, QbmoveBus
 from vsa_ros.io.serial_transport import SerialTransport, TransportError
 from vsa_ros.sim.pty_bus import PtyBus
@@ -52,7 +53,7 @@ def sim4():
 
 def make_bus(port, ids, **kwargs):
     kwargs.setdefault('timeout', 0.03)   # generous on a loaded 2-core machine
-    bus = QbmoveBus(port.path, ids, **kwargs)
+    bus = QbmoveBus(DriverConfig(port=port.path, device_ids=tuple(ids), **kwargs))
     bus.open()
     return bus
 
@@ -118,11 +119,11 @@ def test_activate_and_deactivate_are_verified_on_the_board(sim):
 def test_activation_refused_beyond_the_lost_rotation_limit():
     # 2.6 rad = 149 deg > 26000/65536 turn = 142.8 deg (§2 notes): the firmware forces it off.
     with PtyBus([[BoardConfig(device_id=1, motor_positions=(2.6, 0.0))]]) as sim:
-        bus = make_bus(sim.port(), [1])
+        bus = make_bus(sim.port(), [1], rate=50.0)
         try:
             assert not bus.activate(1, True)
             assert not sim.port().board(1).motors_on
-            worker = BusWorker(bus, rate=50.0)
+            worker = BusWorker(bus)
             failures = worker.set_motors(True)
             assert failures[0].refused and '142.8' in failures[0].text
             assert not worker.motors_wanted()[0]
@@ -320,7 +321,7 @@ def test_a_board_that_stops_answering_times_out_is_counted_and_probed_rarely(sim
         assert not bus.boards[2].responding
         # Now it is only probed once per reconnect period: the other board's cycles are fast.
         durations = [bus.cycle().duration for _ in range(5)]
-        assert min(durations) < bus.timeout
+        assert min(durations) < bus.config.timeout
         assert bus.boards[1].responding
         with port.lock:
             port.boards.append(silent)
@@ -355,7 +356,7 @@ def test_worker_holds_position_on_activation_and_reactivates_after_replug(sim):
     with port.lock:
         # Motors parked away from zero: activation must hold them there, not jump to 0.
         board.physics.set_motor_positions(-0.3, -0.1)    # internal frame (ADV: negated)
-    worker = BusWorker(bus, rate=100.0)
+    worker = BusWorker(bus)
     worker.start()
     try:
         assert wait_for(lambda: worker.latest() is not None and worker.latest().ok.all())
@@ -388,12 +389,11 @@ def test_worker_holds_position_on_activation_and_reactivates_after_replug(sim):
         bus.close()
 
 
-def seen_by_the_worker_thread(sim, probe, **worker_kwargs):
+def seen_by_the_worker_thread(sim, probe, **config):
     """Return what ``probe()`` gave inside the worker thread over its first cycles."""
     seen = []
-    bus = make_bus(sim.port(), [1])
-    worker = BusWorker(bus, rate=200.0, on_cycle=lambda _: seen.append(probe()),
-                       **worker_kwargs)
+    bus = make_bus(sim.port(), [1], rate=200.0, **config)
+    worker = BusWorker(bus, on_cycle=lambda _: seen.append(probe()))
     worker.start()
     try:
         assert wait_for(lambda: len(seen) >= 3)
@@ -418,17 +418,6 @@ def test_the_worker_thread_alone_is_pinned_to_its_cpu_affinity(sim):
     seen = seen_by_the_worker_thread(sim, lambda: os.sched_getaffinity(0), cpu_affinity=[cpu])
     assert all(cpus == {cpu} for cpus in seen)
     assert os.sched_getaffinity(0) == before
-
-
-def test_a_cpu_the_process_may_not_use_is_refused(sim):
-    bus = make_bus(sim.port(), [1])
-    try:
-        with pytest.raises(ValueError, match=r'CPU\(s\) \[4096\].*allowed: \['):
-            BusWorker(bus, rate=100.0, cpu_affinity=[0, 4096])
-        with pytest.raises(ValueError, match='ints'):
-            BusWorker(bus, rate=100.0, cpu_affinity=[0.5])
-    finally:
-        bus.close()
 
 
 def test_a_swallowing_receiver_is_resynchronised_after_one_timeout(sim):
@@ -480,7 +469,7 @@ def test_transport_reports_a_vanished_pty_and_the_bus_reopens_later():
         transport.reset_input_buffer()
     assert not transport.is_open
     os.close(slave)
-    bus = QbmoveBus('/nonexistent/qbmove-port', [1], reconnect_period=0.2)
+    bus = QbmoveBus(DriverConfig(port='/nonexistent/qbmove-port', reconnect_period=0.2))
     with pytest.raises(TransportError):
         bus.open()
     assert not bus.ensure_open()
@@ -523,7 +512,7 @@ def test_a_foreign_device_at_the_port_path_after_an_unplug_gets_no_motor_referen
     bus = make_bus(port, [1, 2], reconnect_period=0.05)
     for device_id in (1, 2):
         bus.read_board_config(device_id)
-    worker = BusWorker(bus, rate=100.0)
+    worker = BusWorker(bus)
     worker.start()
     master = slave = -1
     try:
@@ -567,7 +556,7 @@ def test_a_different_board_behind_the_port_after_a_replug_stays_off(sim):
     port = sim.port()
     bus = make_bus(port, [1], reconnect_period=0.05)
     bus.read_board_config(1)
-    worker = BusWorker(bus, rate=100.0)
+    worker = BusWorker(bus)
     worker.start()
     try:
         assert worker.set_motors(True) == {}
@@ -603,7 +592,7 @@ def test_a_board_going_silent_is_reported_once_and_its_return_once_rate_limited(
         bus.read_board_config(device_id)
     bus.forget_recovered()
     events = []
-    worker = BusWorker(bus, rate=100.0, on_event=lambda level, text: events.append(text))
+    worker = BusWorker(bus, on_event=lambda level, text: events.append(text))
     worker.start()
     silent = port.board(2)
 

@@ -29,8 +29,9 @@ import numpy.typing as npt
 
 from vsa_ros.core import qbmove_protocol as qp
 from vsa_ros.core.qbmove_protocol import DeviceTimeoutError, Frame, ProtocolError
+from vsa_ros.io.driver_config import DriverConfig
 from vsa_ros.io.serial_transport import SerialTransport, TransportError
-from vsa_ros.io.thread_timing import check_cpu_affinity, pin_current_thread, reduce_timer_slack
+from vsa_ros.io.thread_timing import pin_current_thread, reduce_timer_slack
 
 __all__ = [
     'ACTIVATION_LIMIT', 'BoardCounters', 'BoardStatus', 'BusWorker', 'CycleResult', 'MotorFailure',
@@ -207,26 +208,15 @@ class QbmoveBus:
 
     Parameters
     ----------
-    port : str or SerialTransport
-        Port path/URL (a ``SerialTransport`` is made for it) or a ready transport.
-    device_ids : sequence of int
-        Board IDs on this port, in cycle order.
-    baudrate : int
-        Line speed [baud], when ``port`` is a path.
-    timeout : float
-        Per-attempt reply timeout [s] (§10: 5-20 ms).
-    retries : int
-        Extra attempts after a failed one (2 = three attempts, §3.9).
-    read_currents : bool
-        ``cycle`` also reads the motor currents.
-    combined_read : bool
-        ``cycle`` reads currents and positions with CMD 134 instead of CMD 133 + 132 (§8.1).
-    use_ack : bool
-        ``cycle`` and ``set_inputs`` send CMD_SET_INPUTS_ACK and wait for its reply.
-    motor_limits : (float, float)
-        Safety clip of every motor reference [rad] (the node clamps and warns before this).
-    reconnect_period : float
-        Seconds between reopen attempts and between probes of an unresponsive board.
+    config : DriverConfig
+        The port, its boards (in cycle order) and how to talk to them: ``baudrate``,
+        ``timeout`` per attempt, ``attempts`` (1 + ``retries``, §3.9), ``read_currents``,
+        ``combined_read`` (CMD 134 instead of CMD 133 + 132, §8.1), ``use_ack``
+        (CMD_SET_INPUTS_ACK), ``motor_limits`` (a safety clip of every motor reference [rad];
+        the node clamps and warns before this), ``reconnect_period`` (between reopen attempts
+        and probes of an unresponsive board), ``watchdog``.
+    transport : SerialTransport, optional
+        A ready transport; by default one is made for ``config.port``.
     unresponsive_after : int
         Consecutive failed requests after which a board counts as unresponsive; it is then
         probed once per ``reconnect_period`` with a single attempt, so a dead board costs the
@@ -236,34 +226,16 @@ class QbmoveBus:
 
     """
 
-    def __init__(self, port: str | SerialTransport, device_ids: Sequence[int], *,
-                 baudrate: int = 2_000_000, timeout: float = 0.01, retries: int = 2,
-                 read_currents: bool = True, combined_read: bool = False,
-                 use_ack: bool = False,
-                 motor_limits: tuple[float, float] = (-2.876, 2.876),
-                 reconnect_period: float = 0.5, unresponsive_after: int = 3,
+    def __init__(self, config: DriverConfig, *, transport: SerialTransport | None = None,
+                 unresponsive_after: int = 3,
                  clock: Callable[[], float] = time.monotonic) -> None:
-        ids = [int(i) for i in device_ids]
-        if not ids:
-            raise ValueError('device_ids must list at least one board ID')
-        if len(set(ids)) != len(ids) or not all(1 <= i <= 255 for i in ids):
-            raise ValueError(f'device_ids must be unique IDs in 1..255, got {ids}')
-        if timeout <= 0:
-            raise ValueError(f'timeout must be positive, got {timeout}')
-        if retries < 0:
-            raise ValueError(f'retries must be >= 0, got {retries}')
-        if isinstance(port, SerialTransport):
-            self.transport = port
-        else:
-            self.transport = SerialTransport(port, baudrate=baudrate, timeout=timeout)
-        self.device_ids = tuple(ids)
-        self.timeout = float(timeout)
-        self.attempts = 1 + int(retries)
-        self.read_currents = bool(read_currents)
-        self.combined_read = bool(combined_read)
-        self.use_ack = bool(use_ack)
-        self.motor_limits = (float(motor_limits[0]), float(motor_limits[1]))
-        self.reconnect_period = float(reconnect_period)
+        if not isinstance(config, DriverConfig):
+            raise TypeError(f'config must be a DriverConfig, got {type(config).__name__}')
+        self.config = config
+        self.transport = transport if transport is not None else SerialTransport(
+            config.port, baudrate=config.baudrate, timeout=config.timeout)
+        ids = config.device_ids
+        self.device_ids = ids
         self.unresponsive_after = max(1, int(unresponsive_after))
         self.clock = clock
         self.lock = threading.RLock()
@@ -282,7 +254,7 @@ class QbmoveBus:
         self._ever_open = False
         # Inter-byte gap after which a partial or corrupted reply is given up (it costs a retry,
         # not a whole timeout).  At 2 Mbaud a byte takes 5 us; 2 ms tolerates scheduling noise.
-        self._gap = min(self.timeout, 0.002)
+        self._gap = min(self.config.timeout, 0.002)
         self._req_meas = [qp.encode_get_measurements(i) for i in ids]
         self._req_curr = [qp.encode_get_currents(i) for i in ids]
         self._req_both = [qp.encode_get_curr_and_meas(i) for i in ids]
@@ -314,7 +286,7 @@ class QbmoveBus:
             now = self.clock()
             if now < self._next_reopen:
                 return False
-            self._next_reopen = now + self.reconnect_period
+            self._next_reopen = now + self.config.reconnect_period
             try:
                 self.transport.open()
             except TransportError as error:
@@ -338,7 +310,7 @@ class QbmoveBus:
     def _lost(self, error: TransportError) -> None:
         self.disconnects += 1
         self.transport.close()
-        self._next_reopen = self.clock() + self.reconnect_period
+        self._next_reopen = self.clock() + self.config.reconnect_period
         for board in self.boards.values():
             board.responding = False
             board.verified = False
@@ -372,7 +344,7 @@ class QbmoveBus:
         """Send ``request`` and return the board's valid reply to ``command``."""
         counters = board.counters
         counters.requests += 1
-        attempts = self.attempts if attempts is None else attempts
+        attempts = self.config.attempts if attempts is None else attempts
         try:
             for attempt in range(attempts):
                 if attempt:
@@ -411,13 +383,13 @@ class QbmoveBus:
         if counters.consecutive_failures >= self.unresponsive_after:
             board.responding = False
             board.silent = True
-            board.next_probe = self.clock() + self.reconnect_period
+            board.next_probe = self.clock() + self.config.reconnect_period
 
     def _read_reply(self, board: BoardStatus, command: int, reply_len: int) -> Frame | None:
         device_id = board.device_id
         counters = board.counters
-        deadline = self.clock() + self.timeout
-        data = self.transport.read(reply_len, self.timeout)
+        deadline = self.clock() + self.config.timeout
+        data = self.transport.read(reply_len, self.config.timeout)
         n = len(data)
         # Fast path: exactly the expected frame (the common case, no allocation beyond it).
         if (n == reply_len and data[0] == 0x3A and data[1] == 0x3A and data[2] == device_id
@@ -561,8 +533,8 @@ class QbmoveBus:
             # built from the previous cycle's data (§2 notes): poll, resending the command now
             # and then.  The official driver waits 0.5 s before it checks (§3.9); a board that
             # is merely slow (or a loaded host) gets up to max(0.2 s, 20 timeouts).
-            deadline = self.clock() + max(0.2, 20 * self.timeout)
-            resend_every = max(0.02, 2 * self.timeout)
+            deadline = self.clock() + max(0.2, 20 * self.config.timeout)
+            resend_every = max(0.02, 2 * self.config.timeout)
             last_sent = -math.inf
             while True:
                 now = self.clock()
@@ -598,11 +570,11 @@ class QbmoveBus:
             if not board.verified:
                 raise ProtocolError(f'board {device_id}: no motor references before its '
                                     'identity is verified after the port was reopened')
-            low, high = self.motor_limits
+            low, high = self.config.motor_limits
             res = board.resolutions
             t1 = int(qp.rad_to_ticks(min(max(float(motor1), low), high), res[0]))
             t2 = int(qp.rad_to_ticks(min(max(float(motor2), low), high), res[1]))
-            if self.use_ack:
+            if self.config.use_ack:
                 self._transact(board, qp.encode_set_inputs_ack(device_id, t1, t2),
                                qp.Command.SET_INPUTS_ACK, _LEN_SET_INPUTS_ACK)
             else:
@@ -646,20 +618,20 @@ class QbmoveBus:
             board.counters.malformed += 1
             raise
 
-    def set_watchdog(self, device_id: int, seconds: float) -> None:
+    def set_watchdog(self, device_id: int) -> None:
         """
-        Set the firmware watchdog [s], 0..5, 0 disables it (CMD_SET_WATCHDOG, §3.7; no reply).
+        Set the board's firmware watchdog to ``config.watchdog`` (CMD_SET_WATCHDOG, §3.7).
 
         The firmware switches the motors off when no byte arrives for that long, so a crashed
-        host leaves no motor powered.
+        host leaves no motor powered; 0 disables it.  Unanswered, so a silent board is sent it
+        too; the worker re-sends it whenever the board answers again (a late or power-cycled
+        board).
         """
-        if not 0.0 <= seconds <= 5.0:
-            raise ValueError(f'seconds must be in [0, 5], got {seconds}')
         with self.lock:
             board = self._board(device_id)
             self._write_unanswered(qp.encode_set_watchdog(device_id,
-                                                          2 * round(seconds * 50.0)))
-            board.watchdog = seconds
+                                                          self.config.watchdog_centiseconds))
+            board.watchdog = self.config.watchdog
 
     def _read_unframed(self, request: bytes) -> bytes:
         # Long replies (get-info text, §1.5/§4.3; the parameter list with its wrong LEN byte)
@@ -667,7 +639,8 @@ class QbmoveBus:
         self._write_unanswered(request)
         try:
             data = self.transport.read_until_silence(
-                silence=max(0.02, 2 * self.timeout), first_timeout=max(0.2, 10 * self.timeout))
+                silence=max(0.02, 2 * self.config.timeout),
+                first_timeout=max(0.2, 10 * self.config.timeout))
         except TransportError as error:
             self._lost(error)
             raise
@@ -687,7 +660,7 @@ class QbmoveBus:
         with self.lock:
             board = self._board(device_id)
             board.counters.requests += 1
-            for attempt in range(self.attempts):
+            for attempt in range(self.config.attempts):
                 if attempt:
                     board.counters.retries += 1
                 data = self._read_unframed(qp.encode_get_info(device_id))
@@ -715,7 +688,7 @@ class QbmoveBus:
         with self.lock:
             board = self._board(device_id)
             board.counters.requests += 1
-            for attempt in range(self.attempts):
+            for attempt in range(self.config.attempts):
                 if attempt:
                     board.counters.retries += 1
                 data = self._read_unframed(qp.encode_get_param_list(device_id))
@@ -810,20 +783,20 @@ class QbmoveBus:
                 return self._result(t0, pos_ticks, cur_ma, False)
             try:
                 rows = self._encode_commands(commands)
-                batch = b''.join(rows) if rows and not self.use_ack else b''
+                batch = b''.join(rows) if rows and not self.config.use_ack else b''
                 for k, device_id in enumerate(self.device_ids):
                     board = self.boards[device_id]
                     attempts = None
                     if board.silent:
                         if t0 < board.next_probe:
                             continue
-                        board.next_probe = t0 + self.reconnect_period
+                        board.next_probe = t0 + self.config.reconnect_period
                         attempts = 1
                     try:
-                        if self.use_ack and rows and rows[k]:
+                        if self.config.use_ack and rows and rows[k]:
                             self._transact(board, rows[k], qp.Command.SET_INPUTS_ACK,
                                            _LEN_SET_INPUTS_ACK, attempts)
-                        if self.combined_read:
+                        if self.config.combined_read:
                             frame = self._transact(board, self._req_both[k],
                                                    qp.Command.GET_CURR_AND_MEAS,
                                                    _LEN_CURR_AND_MEAS, attempts)
@@ -836,7 +809,7 @@ class QbmoveBus:
                                                    qp.Command.GET_MEASUREMENTS,
                                                    _LEN_MEASUREMENTS, attempts)
                             pos_ticks[k] = self._decode(board, qp.decode_measurements, frame)
-                            if self.read_currents:
+                            if self.config.read_currents:
                                 frame = self._transact(board, self._req_curr[k],
                                                        qp.Command.GET_CURRENTS,
                                                        _LEN_CURRENTS, attempts)
@@ -856,8 +829,8 @@ class QbmoveBus:
         refs = commands.tolist() if isinstance(commands, np.ndarray) else commands
         if len(refs) != n or any(len(row) != 2 for row in refs):
             raise ValueError(f'commands must have shape ({n}, 2), got {np.shape(commands)}')
-        low, high = self.motor_limits
-        encode = qp.encode_set_inputs_ack if self.use_ack else qp.encode_set_inputs
+        low, high = self.config.motor_limits
+        encode = qp.encode_set_inputs_ack if self.config.use_ack else qp.encode_set_inputs
         rows = []
         # Scalar codec calls: for a few boards they are several times cheaper than numpy's
         # per-call overhead on (n, 2) arrays, and this runs every cycle.
@@ -928,29 +901,22 @@ class BusWorker:
     Parameters
     ----------
     bus : QbmoveBus
-        The bus (opened or not; the cycle opens it).
-    rate : float
-        Cycle rate [Hz].
+        The bus (opened or not; the cycle opens it).  Its ``config`` gives the cycle period
+        (1 / ``rate``) and ``cpu_affinity``, the CPUs the worker thread is pinned to (empty:
+        wherever the kernel puts it).
     on_cycle : callable, optional
         Called in the worker thread after every cycle with the ``CycleResult``.
     on_event : callable, optional
         Called in the worker thread with (level, text) for things worth logging
         ('info', 'warn', 'error').
-    cpu_affinity : sequence of int
-        CPUs the worker thread is pinned to (empty: wherever the kernel puts it).  Raises
-        ValueError for a CPU this process may not use.
 
     """
 
-    def __init__(self, bus: QbmoveBus, rate: float,
+    def __init__(self, bus: QbmoveBus,
                  on_cycle: Callable[[CycleResult], None] | None = None,
-                 on_event: Callable[[str, str], None] | None = None,
-                 cpu_affinity: Sequence[int] = ()) -> None:
-        if not rate > 0:
-            raise ValueError(f'rate must be positive, got {rate}')
-        self.cpu_affinity = check_cpu_affinity(cpu_affinity)
+                 on_event: Callable[[str, str], None] | None = None) -> None:
         self.bus = bus
-        self.period = 1.0 / float(rate)
+        self.config = bus.config
         self.on_cycle = on_cycle
         self.on_event = on_event
         n = len(bus.device_ids)
@@ -964,7 +930,8 @@ class BusWorker:
         self.cycles = 0
         self.missed = 0
         self.incomplete = 0
-        self._ends: collections.deque[float] = collections.deque(maxlen=max(8, int(rate * 2)))
+        self._ends: collections.deque[float] = collections.deque(
+            maxlen=max(8, int(self.config.rate * 2)))
         self.last_duration = 0.0
         self.max_duration = 0.0
         # Per board: answering at the last cycle, and the rate limit of its silent/answers
@@ -1091,7 +1058,7 @@ class BusWorker:
         hold = positions[:2]
         bus.set_inputs(device_id, float(hold[0]), float(hold[1]))
         with self._lock:
-            self._commands[k] = np.clip(hold, *bus.motor_limits)
+            self._commands[k] = np.clip(hold, *bus.config.motor_limits)
         if not bus.activate(device_id, True):
             return (f'board {device_id} refused activation (check the motor positions: '
                     f'the firmware refuses beyond {math.degrees(ACTIVATION_LIMIT):.1f} deg)')
@@ -1129,7 +1096,7 @@ class BusWorker:
                     more = (f' ({self._unreported[k]} more times since the last report)'
                             if self._unreported[k] else '')
                     self._event('warn', f'board {device_id} stopped answering; probing it '
-                                f'every {bus.reconnect_period:g} s{more}')
+                                f'every {bus.config.reconnect_period:g} s{more}')
                     self._unreported[k] = 0
                     self._next_report[k] = now + self.REPORT_INTERVAL
                     self._silence_reported[k] = True
@@ -1144,10 +1111,10 @@ class BusWorker:
 
     def _run(self) -> None:
         reduce_timer_slack()         # each cycle starts on a timed wait
-        pin_current_thread(self.cpu_affinity)
+        pin_current_thread(self.config.cpu_affinity)
         bus = self.bus
         clock = bus.clock
-        period = self.period
+        period = self.config.period
         next_start = clock()
         was_open = None
         while not self._stop.is_set():
@@ -1166,7 +1133,7 @@ class BusWorker:
                         self._event('info', f'port {bus.transport.port} open')
                     elif was_open is not None:
                         self._event('warn', f'port {bus.transport.port} lost; reopening every '
-                                    f'{bus.reconnect_period:g} s')
+                                    f'{bus.config.reconnect_period:g} s')
                     was_open = result.port_open
                 if result.recovered or result.port_open:
                     self._recover(result)
@@ -1225,13 +1192,14 @@ class BusWorker:
             # First contact with a board that was silent at configure (its resolutions are
             # needed before any tick is converted, §3.1), or after a reopen: whatever answers
             # at the port path must be the board configure read before it gets references.
-            board.next_verify = self.bus.clock() + self.bus.reconnect_period
+            board.next_verify = self.bus.clock() + self.bus.config.reconnect_period
             try:
                 self.bus.read_board_config(device_id)
             except (DeviceTimeoutError, ProtocolError, TransportError) as error:
                 self._event('warn', f'board {device_id} answers but its configuration could '
                             f'not be read ({error}); retrying every '
-                            f'{self.bus.reconnect_period:g} s, no motor references until then')
+                            f'{self.bus.config.reconnect_period:g} s, no motor references '
+                            'until then')
                 return
             if board.identity_error is not None:
                 self._event('error', board.identity_error)
@@ -1239,7 +1207,7 @@ class BusWorker:
         if board.watchdog is not None:
             # A board silent at configure never got it; a power-cycled one lost it.
             try:
-                self.bus.set_watchdog(device_id, board.watchdog)
+                self.bus.set_watchdog(device_id)
             except TransportError as error:
                 self._event('warn', f'board {device_id}: watchdog not set: {error}')
         if not wanted:

@@ -22,9 +22,10 @@ Callbacks only hand commands to the thread under a lock, so the executor never w
 except inside the two services, which are bounded by the request timeouts.
 
 Decisions
-- Default ``rate`` 100 Hz: a cycle is SET_INPUTS + CMD 132 + CMD 133 per board, and through an
-  FTDI adapter every request/reply costs about 1 ms (latency timer, qbmove-protocol.md §3.10),
-  so four boards need ~8 ms; 100 Hz is also what the official joint_state_controller publishes.
+- The default ``rate`` (``DriverConfig.rate``, with every other parameter's default, unit and
+  range): a cycle is SET_INPUTS + CMD 132 + CMD 133 per board, and through an FTDI adapter every
+  request/reply costs about 1 ms (latency timer, qbmove-protocol.md §3.10), so four boards need
+  ~8 ms; the default is also what the official joint_state_controller publishes.
 - Shaft effort is NaN (not measured): the official mean of the two motor currents (§3.3) is a
   current, not a torque.  Velocities are empty (the v6 firmware never computes them, §8.2).
 - ``joint_states`` is stamped with the start of the bus cycle that read it, and not published
@@ -40,19 +41,16 @@ Decisions
 
 from __future__ import annotations
 
-import math
 import threading
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from lifecycle_msgs.srv import ChangeState
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
-from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
 from rclpy.service import Service
 from rclpy.subscription import Subscription
@@ -63,9 +61,10 @@ from std_srvs.srv import SetBool
 from vsa_interfaces.srv import GetInfo
 
 from vsa_ros.core.qbmove_protocol import DeviceTimeoutError, ProtocolError
-from vsa_ros.io.driver_config import DEFAULT_MOTOR_LIMIT, DriverConfig, MAX_WATCHDOG
+from vsa_ros.io.driver_config import DriverConfig
 from vsa_ros.io.qbmove_bus import BusWorker, CycleResult, QbmoveBus, TransportError
 from vsa_ros.nodes import conversions
+from vsa_ros.nodes.parameters import declare_settings, read_settings
 from vsa_ros.nodes.runner import spin_node
 from vsa_ros.nodes.sim_time import refuse_sim_time_changes
 
@@ -73,78 +72,6 @@ __all__ = ['QbmoveDriverNode', 'main']
 
 _SUCCESS = TransitionCallbackReturn.SUCCESS
 _FAILURE = TransitionCallbackReturn.FAILURE
-
-
-def _float_range(low: float, high: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
-
-
-def _int_range(low: int, high: int) -> list[IntegerRange]:
-    return [IntegerRange(from_value=low, to_value=high, step=1)]
-
-
-# name -> (default or Parameter.Type when there is no default, descriptor).  All read-only: they
-# are read once at configure into a DriverConfig, which validates them together.
-_PARAMETERS = {
-    'port': (Parameter.Type.STRING, ParameterDescriptor(
-        description='Serial port path or pyserial URL of the bus (e.g. /dev/ttyUSB0, a '
-                    'simulator pty). Required: no default.', read_only=True)),
-    'baudrate': (2_000_000, ParameterDescriptor(
-        description='Line speed [baud]; v6 boards run at 2000000 (qbmove-protocol.md §3.8).',
-        integer_range=_int_range(9600, 12_000_000), read_only=True)),
-    'device_ids': ([1], ParameterDescriptor(
-        description='Board IDs on the bus (1..255, unique), in cycle order.', read_only=True)),
-    'joint_names': (Parameter.Type.STRING_ARRAY, ParameterDescriptor(
-        description='One name per board; joints are <name>_motor1, <name>_motor2, '
-                    '<name>_shaft. Unset or empty: qbmove<ID>.', read_only=True)),
-    'joint_naming': ('vsa_ros', ParameterDescriptor(
-        description="Joint names: 'vsa_ros' (<name>_motor1, ...) or 'qbrobotics' "
-                    '(<name>_motor_1_joint, <name>_motor_2_joint, <name>_shaft_joint, as '
-                    "qbrobotics' driver). motor_commands are accepted in both.",
-        read_only=True)),
-    'rate': (100.0, ParameterDescriptor(
-        description='Bus cycle and joint_states rate [Hz].',
-        floating_point_range=_float_range(0.1, 2000.0), read_only=True)),
-    'timeout': (0.01, ParameterDescriptor(
-        description='Reply timeout per request attempt [s] (§10: 5-20 ms for v6 boards).',
-        floating_point_range=_float_range(0.0005, 1.0), read_only=True)),
-    'retries': (2, ParameterDescriptor(
-        description='Extra attempts after a failed request (2 = 3 attempts, as API7).',
-        integer_range=_int_range(0, 10), read_only=True)),
-    'motor_limits': ([-DEFAULT_MOTOR_LIMIT, DEFAULT_MOTOR_LIMIT], ParameterDescriptor(
-        description='[low, high] motor reference limits [rad]; commands are clamped to them '
-                    '(firmware default +-2.876 rad, §3.2).',
-        floating_point_range=_float_range(-math.pi, math.pi), read_only=True)),
-    'read_currents': (True, ParameterDescriptor(
-        description='Read motor currents every cycle (published as motor effort [A]).',
-        read_only=True)),
-    'combined_read': (False, ParameterDescriptor(
-        description='Read currents and positions with one CMD 134 instead of CMD 133 + 132; '
-                    'NMMI v6 firmware lays CMD 134 out wrongly (§8.1).', read_only=True)),
-    'power_on_activate': (True, ParameterDescriptor(
-        description='Power the motors on lifecycle activate (they go off on deactivate); '
-                    'false: only ~/activate powers them.', read_only=True)),
-    'watchdog': (0.5, ParameterDescriptor(
-        description='Firmware watchdog [s]: motors switch off after this long without traffic; '
-                    '0 disables (§3.7).',
-        floating_point_range=_float_range(0.0, MAX_WATCHDOG), read_only=True)),
-    'use_ack': (False, ParameterDescriptor(
-        description='Send CMD_SET_INPUTS_ACK and wait for its reply (firmware >= 6.2 only).',
-        read_only=True)),
-    'reconnect_period': (0.5, ParameterDescriptor(
-        description='Seconds between attempts to reopen a lost port or to probe a silent '
-                    'board.', floating_point_range=_float_range(0.01, 60.0), read_only=True)),
-    'diagnostics_period': (1.0, ParameterDescriptor(
-        description='Seconds between /diagnostics messages.',
-        floating_point_range=_float_range(0.05, 60.0), read_only=True)),
-    'cpu_affinity': (Parameter.Type.INTEGER_ARRAY, ParameterDescriptor(
-        description='CPUs to pin the bus thread to (e.g. [3], an isolated core). Unset or '
-                    'empty: not pinned.', read_only=True)),
-    'autostart': (False, ParameterDescriptor(
-        description='Configure and activate at start without a lifecycle manager, retrying '
-                    'configure every reconnect_period until the port and a board answer.',
-        read_only=True)),
-}
 
 
 class QbmoveDriverNode(LifecycleNode):
@@ -162,8 +89,8 @@ class QbmoveDriverNode(LifecycleNode):
 
     def __init__(self, node_name: str = 'qbmove_driver', **kwargs) -> None:
         super().__init__(node_name, **kwargs)
-        for name, (default, descriptor) in _PARAMETERS.items():
-            self.declare_parameter(name, default, descriptor)
+        # All read-only: read once at configure into a DriverConfig, which validates them.
+        declare_settings(self, DriverConfig)
         self.config: DriverConfig | None = None
         self.bus: QbmoveBus | None = None
         self.worker: BusWorker | None = None
@@ -219,43 +146,15 @@ class QbmoveDriverNode(LifecycleNode):
 
     # ------------------------------------------------------------------- parameters
 
-    def _read_config(self) -> DriverConfig:
-        values = {}
-        for name in _PARAMETERS:
-            try:
-                values[name] = self.get_parameter(name).value
-            except ParameterUninitializedException:
-                values[name] = None
-        if values['port'] is None:
-            raise ValueError("parameter 'port' is required: give the serial port path, e.g. "
-                             "--ros-args -p port:=/dev/ttyUSB0 (or a simulator's pty path)")
-        return DriverConfig(
-            port=values['port'], baudrate=values['baudrate'],
-            device_ids=tuple(values['device_ids']),
-            joint_names=tuple(values['joint_names'] or ()),
-            joint_naming=values['joint_naming'],
-            rate=float(values['rate']), timeout=float(values['timeout']),
-            retries=values['retries'], motor_limits=tuple(values['motor_limits']),
-            read_currents=values['read_currents'], combined_read=values['combined_read'],
-            power_on_activate=values['power_on_activate'],
-            watchdog=float(values['watchdog']), use_ack=values['use_ack'],
-            reconnect_period=float(values['reconnect_period']),
-            diagnostics_period=float(values['diagnostics_period']),
-            cpu_affinity=tuple(values['cpu_affinity'] or ()))
-
     # -------------------------------------------------------------------- lifecycle
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         try:
-            config = self._read_config()
+            config = read_settings(self, DriverConfig)
         except (ValueError, TypeError) as error:
             self.get_logger().error(f'cannot configure: {error}')
             return _FAILURE
-        bus = QbmoveBus(config.port, config.device_ids, baudrate=config.baudrate,
-                        timeout=config.timeout, retries=config.retries,
-                        read_currents=config.read_currents, combined_read=config.combined_read,
-                        use_ack=config.use_ack, motor_limits=config.motor_limits,
-                        reconnect_period=config.reconnect_period)
+        bus = QbmoveBus(config)
         try:
             bus.open()
         except TransportError as error:
@@ -268,7 +167,7 @@ class QbmoveDriverNode(LifecycleNode):
             for device_id in config.device_ids:
                 # Unanswered, so a silent board is sent it too; the bus re-sends it whenever a
                 # board answers again (a late or power-cycled board).
-                bus.set_watchdog(device_id, config.watchdog)
+                bus.set_watchdog(device_id)
                 try:
                     bus.read_board_config(device_id)
                     bus.activate(device_id, False, verify=False)
@@ -300,9 +199,7 @@ class QbmoveDriverNode(LifecycleNode):
         self._command_index = conversions.motor_command_index(config.joint_names)
         self._msg = None
         self._create_entities(config)
-        self.worker = BusWorker(bus, config.rate, on_cycle=self._on_cycle,
-                                on_event=self._on_worker_event,
-                                cpu_affinity=config.cpu_affinity)
+        self.worker = BusWorker(bus, on_cycle=self._on_cycle, on_event=self._on_worker_event)
         self.worker.start()
         self.get_logger().info(f'configured: {len(config.device_ids)} boards on '
                                f'{config.port} at {config.rate:g} Hz')
