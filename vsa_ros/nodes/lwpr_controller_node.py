@@ -47,6 +47,7 @@ Saves and ``set_learning`` wait for the sample being learned.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import queue
@@ -55,9 +56,7 @@ import threading
 from typing import Any
 
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
@@ -69,6 +68,7 @@ from vsa_ros.core.joint_learner import (
     save_joint)
 from vsa_ros.core.lwpr import LWPR
 from vsa_ros.core.names import check_identifier
+from vsa_ros.core.parameter_spec import check_settings, setting
 from vsa_ros.core.qbmove_model import QbmoveModel, SpringParameters
 from vsa_ros.core.stiffness_observer import StiffnessObserver, StiffnessObserverConfig
 from vsa_ros.core.timebase import RelativeTime
@@ -82,6 +82,7 @@ from vsa_ros.nodes.conversions import (
     motor_commands_to_joint_state,
     stamp_to_nanoseconds,
 )
+from vsa_ros.nodes.parameters import declare_and_read_settings
 from vsa_ros.nodes.runner import spin_node
 from vsa_ros.nodes.sim_time import refuse_sim_time_changes
 
@@ -91,8 +92,79 @@ MODEL_SUFFIX = '.lwpr'
 _MAX_QUEUED = 1000
 
 
-def _float_range(low: float, high: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+@dataclasses.dataclass(frozen=True)
+class LwprControllerConfig:
+    """The controller's parameters (all read-only), validated together."""
+
+    joint_names: tuple[str, ...] = setting(
+        description='Joint (board) names, as the driver names them.', kind='string_array',
+        required='the boards this controller drives')
+    torque_constant: float = setting(
+        description='Spring-side torque constant of motor 1 for the stiffness observer.',
+        kind='double', unit='N*m/A', bounds=(1e-6, 1e3),
+        required='spring-side N*m/A of motor 1')
+    torque_constant_ratio: float = setting(
+        1.0, 'Motor 2 / motor 1 torque constant.', bounds=(1e-3, 1e3))
+    estimate_torque_ratio: bool = setting(
+        False, 'Identify the torque constant ratio from the unloaded torque balance.')
+    observer_bin_memory: int = setting(
+        StiffnessObserverConfig.bin_memory,
+        'Samples a deflection bin of the stiffness observer averages over (forgetting).')
+    model_path: str = setting(
+        '', 'Directory of <joint>.lwpr model files, or the file of a single joint; empty: models '
+            'are not loaded or saved.')
+    save_period: float = setting(
+        60.0, 'Time between periodic saves (only after learning); 0 off.', unit='s',
+        bounds=(0.0, 86400.0))
+    learning: bool = setting(True, 'Learn online from joint_states at start.')
+    require_identified: bool = setting(
+        True, 'Learn only once the observer has identified both springs.')
+    follow_observer: bool = setting(
+        True, "The observer's identified springs become the static prior (false: prior_k, "
+              'prior_a throughout).')
+    equilibrium_from_torque: bool = setting(
+        True, "Learn each rest at the springs' equilibrium from the currents' measured torque "
+              '(removes shaft friction and load offsets; false: where the shaft stopped).')
+    max_shaft_speed: float = setting(
+        0.05, 'Quasi-static gate: largest shaft speed.', unit='rad/s', bounds=(1e-6, 100.0))
+    max_motor_speed: float = setting(
+        0.05, 'Quasi-static gate: largest motor speed.', unit='rad/s', bounds=(1e-6, 100.0))
+    min_duration: float = setting(
+        0.1, 'Quasi-static gate: time at rest before learning.', unit='s', bounds=(0.0, 100.0))
+    velocity_window: float = setting(
+        0.1, 'Quasi-static gate: span speeds are estimated over.', unit='s',
+        bounds=(1e-4, 10.0))
+    prior_k: float = setting(
+        0.0223, 'Static prior: spring torque scale k of eq. 5.', unit='N*m',
+        bounds=(1e-6, 10.0))
+    prior_a: float = setting(
+        6.8465, 'Static prior: spring exponent a of eq. 5.', unit='1/rad', bounds=(1e-3, 100.0))
+    max_preset: float = setting(
+        0.65, 'Largest co-contraction (q1 - q2) / 2 commanded.', unit='rad', bounds=(1e-3, 1.5))
+    command_period: float = setting(
+        0.1, 'Time between re-sent motor commands of the current references; 0 off.', unit='s',
+        bounds=(0.0, 3600.0))
+    trajectory_period: float = setting(
+        0.02, 'Time between references sampled from a joint_trajectory.', unit='s',
+        bounds=(1e-3, 1.0))
+    queue_depth: int = setting(100, 'joint_states subscription depth.')
+    warning_period: float = setting(
+        5.0, 'Throttle of per-cycle warnings.', unit='s', bounds=(0.0, 3600.0))
+
+    def __post_init__(self) -> None:
+        names = tuple(self.joint_names)
+        object.__setattr__(self, 'joint_names', names)
+        if not names:
+            raise ValueError('joint_names is required (the boards this controller drives)')
+        if len(set(names)) != len(names) or not all(names):
+            raise ValueError(f'joint_names must be unique and non-empty, got {list(names)[:20]}')
+        for name in names:  # they become file names: <model_path>/<name>.lwpr
+            check_identifier(name, 'joint_names entries')
+        check_settings(self)
+        if self.observer_bin_memory < 1:
+            raise ValueError(f'observer_bin_memory must be >= 1, got {self.observer_bin_memory}')
+        if self.queue_depth < 1:
+            raise ValueError(f'queue_depth must be >= 1, got {self.queue_depth}')
 
 
 def model_files(model_path: str, joint_names: list[str]) -> dict[str, str]:
@@ -147,31 +219,30 @@ class LwprControllerNode(Node):
             raise
 
     def _setup(self) -> None:
-        p = self._declare_parameters()
-        self._params = p
-        self.joint_names: list[str] = list(p['joint_names'])
-        self._files = model_files(p['model_path'], self.joint_names)
-        prior = QbmoveModel(SpringParameters(k=p['prior_k'], a=p['prior_a']),
-                            SpringParameters(k=p['prior_k'], a=p['prior_a']),
-                            max_preset=p['max_preset'])
-        gate = GateConfig(max_shaft_speed=p['max_shaft_speed'],
-                          max_motor_speed=p['max_motor_speed'], min_duration=p['min_duration'],
-                          velocity_window=p['velocity_window'])
+        p = declare_and_read_settings(self, LwprControllerConfig)
+        self.config = p
+        self.joint_names: list[str] = list(p.joint_names)
+        self._files = model_files(p.model_path, self.joint_names)
+        prior = QbmoveModel(SpringParameters(k=p.prior_k, a=p.prior_a),
+                            SpringParameters(k=p.prior_k, a=p.prior_a),
+                            max_preset=p.max_preset)
+        gate = GateConfig(max_shaft_speed=p.max_shaft_speed,
+                          max_motor_speed=p.max_motor_speed, min_duration=p.min_duration,
+                          velocity_window=p.velocity_window)
         self.joints: dict[str, ObservedJoint] = {}
         for name in self.joint_names:
             observer = StiffnessObserver(StiffnessObserverConfig(
-                torque_constant=p['torque_constant'],
-                torque_constant_ratio=p['torque_constant_ratio'],
-                estimate_torque_ratio=p['estimate_torque_ratio'], prior=prior,
-                bin_memory=p['observer_bin_memory']))
+                torque_constant=p.torque_constant,
+                torque_constant_ratio=p.torque_constant_ratio,
+                estimate_torque_ratio=p.estimate_torque_ratio, prior=prior,
+                bin_memory=p.observer_bin_memory))
             learner = JointLearner(prior=prior, model=self._load_model(name), gate=gate)
             self._load_observer(name, observer)
             self.joints[name] = ObservedJoint(learner, observer,
-                                              require_identified=p['require_identified'],
-                                              follow_observer=p['follow_observer'],
-                                              equilibrium_from_torque=p[
-                                                  'equilibrium_from_torque'])
-        self.learning = bool(p['learning'])
+                                              require_identified=p.require_identified,
+                                              follow_observer=p.follow_observer,
+                                              equilibrium_from_torque=p.equilibrium_from_torque)
+        self.learning = bool(p.learning)
         for joint in self.joints.values():
             joint.learner.learning_enabled = self.learning
         n = len(self.joint_names)
@@ -191,15 +262,15 @@ class LwprControllerNode(Node):
         self._trajectory: ReferenceTrajectory | None = None
         self._trajectory_start = 0
         self.create_subscription(JointTrajectory, 'joint_trajectory', self._on_trajectory, 10)
-        self.create_timer(p['trajectory_period'], self._on_trajectory_timer)
+        self.create_timer(p.trajectory_period, self._on_trajectory_timer)
         self.create_subscription(JointState, 'joint_states', self._on_joint_states,
-                                 p['queue_depth'])
+                                 p.queue_depth)
         self.create_service(Trigger, '~/save_model', self._on_save_model)
         self.create_service(SetBool, '~/set_learning', self._on_set_learning)
-        if p['command_period'] > 0.0:
-            self.create_timer(p['command_period'], self._publish_commands)
-        if p['save_period'] > 0.0 and self._files:
-            self.create_timer(p['save_period'], self._on_save_timer)
+        if p.command_period > 0.0:
+            self.create_timer(p.command_period, self._publish_commands)
+        if p.save_period > 0.0 and self._files:
+            self.create_timer(p.save_period, self._on_save_timer)
         # A clock switched to /clock at runtime would stop both timers (re-send and saves).
         refuse_sim_time_changes(self)
         # Learning: samples queue here (at most _MAX_QUEUED; newer ones are dropped and
@@ -214,89 +285,6 @@ class LwprControllerNode(Node):
             f'controlling {self.joint_names}; models '
             f'{self._files if self._files else "not saved (model_path empty)"}; '
             f'learning {"on" if self.learning else "off"}')
-
-    # -- parameters -------------------------------------------------------------------------
-
-    def _declare_parameters(self) -> dict[str, Any]:
-        specs: list[tuple[str, Any, str, dict[str, Any]]] = [
-            ('joint_names', Parameter.Type.STRING_ARRAY,
-             'joint (board) names, as the driver names them; required', {}),
-            ('torque_constant', Parameter.Type.DOUBLE,
-             'spring-side torque constant of motor 1 for the stiffness observer [N*m/A]; '
-             'required', {'floating_point_range': _float_range(1e-6, 1e3)}),
-            ('torque_constant_ratio', 1.0, 'motor 2 / motor 1 torque constant',
-             {'floating_point_range': _float_range(1e-3, 1e3)}),
-            ('estimate_torque_ratio', False,
-             'identify the torque constant ratio from the unloaded torque balance', {}),
-            ('observer_bin_memory', StiffnessObserverConfig.bin_memory,
-             'samples a deflection bin of the stiffness observer averages over (forgetting)',
-             {}),
-            ('model_path', '', 'directory of <joint>.lwpr model files, or the file of a single '
-             'joint; empty: models are not loaded or saved', {}),
-            ('save_period', 60.0, 'seconds between periodic saves (only after learning); 0 off',
-             {'floating_point_range': _float_range(0.0, 86400.0)}),
-            ('learning', True, 'learn online from joint_states at start', {}),
-            ('require_identified', True,
-             'learn only once the observer has identified both springs', {}),
-            ('follow_observer', True,
-             "the observer's identified springs become the static prior (false: prior_k, "
-             'prior_a throughout)', {}),
-            ('equilibrium_from_torque', True,
-             "learn each rest at the springs' equilibrium from the currents' measured torque "
-             '(removes shaft friction and load offsets; false: where the shaft stopped)', {}),
-            ('max_shaft_speed', 0.05, 'quasi-static gate: largest shaft speed [rad/s]',
-             {'floating_point_range': _float_range(1e-6, 100.0)}),
-            ('max_motor_speed', 0.05, 'quasi-static gate: largest motor speed [rad/s]',
-             {'floating_point_range': _float_range(1e-6, 100.0)}),
-            ('min_duration', 0.1, 'quasi-static gate: time at rest before learning [s]',
-             {'floating_point_range': _float_range(0.0, 100.0)}),
-            ('velocity_window', 0.1, 'quasi-static gate: span speeds are estimated over [s]',
-             {'floating_point_range': _float_range(1e-4, 10.0)}),
-            ('prior_k', 0.0223, 'static prior: spring torque scale k of eq. 5 [N*m]',
-             {'floating_point_range': _float_range(1e-6, 10.0)}),
-            ('prior_a', 6.8465, 'static prior: spring exponent a of eq. 5 [1/rad]',
-             {'floating_point_range': _float_range(1e-3, 100.0)}),
-            ('max_preset', 0.65, 'largest co-contraction (q1 - q2) / 2 commanded [rad]',
-             {'floating_point_range': _float_range(1e-3, 1.5)}),
-            ('command_period', 0.1,
-             'seconds between re-sent motor commands of the current references; 0 off',
-             {'floating_point_range': _float_range(0.0, 3600.0)}),
-            ('trajectory_period', 0.02,
-             'seconds between references sampled from a joint_trajectory',
-             {'floating_point_range': _float_range(1e-3, 1.0)}),
-            ('queue_depth', 100, 'joint_states subscription depth', {}),
-            ('warning_period', 5.0, 'throttle of per-cycle warnings [s]',
-             {'floating_point_range': _float_range(0.0, 3600.0)}),
-        ]
-        values: dict[str, Any] = {}
-        for name, default, description, extra in specs:
-            descriptor = ParameterDescriptor(description=description, read_only=True, **extra)
-            if isinstance(default, Parameter.Type):
-                descriptor.type = default.value
-            elif isinstance(default, bool):
-                descriptor.type = ParameterType.PARAMETER_BOOL
-            elif isinstance(default, float):
-                descriptor.type = ParameterType.PARAMETER_DOUBLE
-            elif isinstance(default, int):
-                descriptor.type = ParameterType.PARAMETER_INTEGER
-            else:
-                descriptor.type = ParameterType.PARAMETER_STRING
-            values[name] = self.declare_parameter(name, default, descriptor).value
-        names = values['joint_names']
-        if not names:
-            raise ValueError('joint_names is required (the boards this controller drives)')
-        if len(set(names)) != len(names) or not all(names):
-            raise ValueError(f'joint_names must be unique and non-empty, got {list(names)[:20]}')
-        for name in names:  # they become file names: <model_path>/<name>.lwpr
-            check_identifier(name, 'joint_names entries')
-        if values['torque_constant'] is None:
-            raise ValueError('torque_constant is required (spring-side N*m/A of motor 1)')
-        if values['observer_bin_memory'] < 1:
-            raise ValueError(f'observer_bin_memory must be >= 1, got '
-                             f'{values["observer_bin_memory"]}')
-        if values['queue_depth'] < 1:
-            raise ValueError(f'queue_depth must be >= 1, got {values["queue_depth"]}')
-        return values
 
     # -- model files ------------------------------------------------------------------------
 
@@ -418,7 +406,7 @@ class LwprControllerNode(Node):
         except (JointReferenceError, ValueError) as error:
             self.refused += 1
             self.get_logger().warning(f'refused joint_trajectory: {error}',
-                                      throttle_duration_sec=self._params['warning_period'])
+                                      throttle_duration_sec=self.config.warning_period)
             return
         self._trajectory = trajectory
         self._trajectory_start = self.get_clock().now().nanoseconds
@@ -442,7 +430,7 @@ class LwprControllerNode(Node):
         except JointReferenceError as error:
             self.refused += 1
             self.get_logger().warning(f'refused joint_references: {error}',
-                                      throttle_duration_sec=self._params['warning_period'])
+                                      throttle_duration_sec=self.config.warning_period)
             return
         self._trajectory = None  # the newest command wins
         given = np.isfinite(positions)
@@ -464,7 +452,7 @@ class LwprControllerNode(Node):
                     f'model of {name} predicts a non-finite residual at '
                     f'({command.position:.3f} rad, {command.stiffness:.3f} N*m/rad); '
                     f'commanding the static model there',
-                    throttle_duration_sec=self._params['warning_period'])
+                    throttle_duration_sec=self.config.warning_period)
             if command.clamped:
                 clamped_names.append(
                     f'{name} ({self._position_ref[i]:.3f} rad, {self._stiffness_ref[i]:.3f} '
@@ -473,7 +461,7 @@ class LwprControllerNode(Node):
             self.clamp_count += 1
             self.get_logger().warning(
                 f'references outside the reachable range, clamped: {", ".join(clamped_names)}',
-                throttle_duration_sec=self._params['warning_period'])
+                throttle_duration_sec=self.config.warning_period)
         if np.any(np.isfinite(self._commands)):
             self._command_pub.publish(motor_commands_to_joint_state(
                 self.joint_names, self._commands, self.get_clock().now().to_msg()))
@@ -494,7 +482,7 @@ class LwprControllerNode(Node):
             self.dropped += 1
             self.get_logger().warning(
                 f'learning is {_MAX_QUEUED} joint_states behind: dropped {self.dropped} so far',
-                throttle_duration_sec=self._params['warning_period'])
+                throttle_duration_sec=self.config.warning_period)
             return
         self._samples.put((msg.header.stamp, t, measurements))
 

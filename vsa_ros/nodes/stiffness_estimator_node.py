@@ -53,25 +53,20 @@ older than the stream's and are dropped.
 from __future__ import annotations
 
 from collections import deque
+import dataclasses
 import math
 from typing import Any
 
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 import numpy as np
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    ParameterType,
-)
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker
 from vsa_interfaces.msg import CartesianStiffness
 
 from vsa_ros.core.estimation import ellipse, OnlineStiffnessEstimator, orientation_error
+from vsa_ros.core.parameter_spec import check_settings, setting
 from vsa_ros.core.timebase import RelativeTime
 from vsa_ros.nodes.conversions import (
     ellipse_marker,
@@ -81,6 +76,7 @@ from vsa_ros.nodes.conversions import (
     stiffness_matrix,
     wrench_force_xy,
 )
+from vsa_ros.nodes.parameters import declare_and_read_settings
 from vsa_ros.nodes.runner import spin_node
 
 DROP_REASONS = ('nan', 'future', 'stale', 'out_of_order', 'unpaired')
@@ -98,8 +94,61 @@ _ESTIMATED_COLOR = (0.1, 0.4, 1.0, 0.6)
 _COMMANDED_COLOR = (1.0, 0.5, 0.0, 0.4)
 
 
-def _float_range(low: float, high: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+@dataclasses.dataclass(frozen=True)
+class StiffnessEstimatorConfig:
+    """The estimator's parameters (all read-only), validated together."""
+
+    frame_id: str = setting('base_link', 'Frame of the published stiffness and markers.')
+    pairing_tolerance: float = setting(
+        0.002, 'Largest stamp difference of a paired wrench and pose.', unit='s',
+        bounds=(0.0, 1.0))
+    stale_timeout: float = setting(
+        1.0, 'Drop messages whose stamp is more than this older than the newest stamp received '
+             '(either topic) or ahead of the node clock.', unit='s', bounds=(1e-3, 3600.0))
+    window: int = setting(
+        1000, 'Newest samples kept for the estimate; 0 for no count limit.', bounds=(0, 100000))
+    forgetting: float = setting(
+        1.0, 'Exponential forgetting per sample, (0, 1]; 1 for none.', bounds=(0.0, 1.0))
+    max_age: float = setting(
+        0.0, "Drop samples older than this before the newest sample's stamp; 0 for no age "
+             'limit.', unit='s', bounds=(0.0, 3600.0))
+    min_samples: int = setting(
+        50, 'Samples needed before an estimate is published.', bounds=(3, 100000))
+    loss: str = setting(
+        'huber', "Least-squares loss: 'linear' (eq. 18), or robust 'huber', 'soft_l1', "
+                 "'cauchy' (outlying force samples weigh less).")
+    max_condition_number: float = setting(
+        100.0, 'Estimates with a larger condition number (one direction barely excited) are '
+               'not published.', bounds=(1.0, 1e12))
+    fit_bias: bool = setting(
+        True, 'Fit a constant force offset (F/T bias and unknown equilibrium).')
+    equilibrium: tuple[float, ...] = setting(
+        (), 'Known equilibrium (x, y); unset or empty for unknown (fitted with the bias).',
+        kind='double_array', unit='m', unset=True)
+    reaction_wrench: bool = setting(
+        False, "The wrench is the end effector's reaction on the sensor: negate it.")
+    queue_depth: int = setting(
+        1000, 'Subscription queue depth of wrench and pose.', bounds=(1, 100000))
+    publish_rate: float = setting(
+        5.0, 'Estimate and publish rate.', unit='Hz', bounds=(0.01, 1000.0))
+    marker_scale: float = setting(
+        5.0e-4, 'Ellipse drawing scale.', unit='m per N/m', bounds=(1e-9, 1.0))
+    marker_thickness: float = setting(
+        0.002, 'Ellipse marker height.', unit='m', bounds=(1e-6, 1.0))
+
+    def __post_init__(self) -> None:
+        check_settings(self)
+        if self.forgetting <= 0.0:
+            raise ValueError(f'forgetting must be in (0, 1], got {self.forgetting}')
+        equilibrium = tuple(self.equilibrium)
+        object.__setattr__(self, 'equilibrium', equilibrium)
+        if equilibrium and (len(equilibrium) != 2
+                            or not all(math.isfinite(v) for v in equilibrium)):
+            raise ValueError(
+                f'equilibrium must be empty or a finite (x, y) [m], got {list(equilibrium)}')
+        if self.window and self.min_samples > self.window:
+            raise ValueError(f'min_samples ({self.min_samples}) must be <= window '
+                             f'({self.window})')
 
 
 class StiffnessEstimatorNode(Node):
@@ -120,20 +169,20 @@ class StiffnessEstimatorNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('stiffness_estimator', **kwargs)
-        p = self._declare_parameters()
+        p = declare_and_read_settings(self, StiffnessEstimatorConfig)
         try:
             self._estimator = OnlineStiffnessEstimator(
-                window=p['window'] or None,
-                forgetting=p['forgetting'],
-                max_age=p['max_age'] or None,
-                equilibrium=p['equilibrium'] if p['equilibrium'] else None,
-                loss=p['loss'],
-                fit_bias=p['fit_bias'])
+                window=p.window or None,
+                forgetting=p.forgetting,
+                max_age=p.max_age or None,
+                equilibrium=p.equilibrium if p.equilibrium else None,
+                loss=p.loss,
+                fit_bias=p.fit_bias)
         except (TypeError, ValueError) as exc:
             raise ValueError(f'invalid estimator parameter (window, forgetting, max_age, '
                              f'equilibrium, loss, fit_bias): {exc}') from exc
-        self._params = p
-        self._force_sign = -1.0 if p['reaction_wrench'] else 1.0
+        self.config = p
+        self._force_sign = -1.0 if p.reaction_wrench else 1.0
         self._commanded: np.ndarray | None = None
         self.dropped = dict.fromkeys(DROP_REASONS, 0)
         self.n_paired = 0
@@ -149,7 +198,7 @@ class StiffnessEstimatorNode(Node):
         # Deep queues: a burst (a bag replay, a stalled executor) must not silently lose samples.
         # Best effort, as the sensor-data profile: F/T and mocap drivers mostly publish best
         # effort, which a reliable subscription never matches; reliable publishers match too.
-        qos = QoSProfile(depth=p['queue_depth'], reliability=ReliabilityPolicy.BEST_EFFORT)
+        qos = QoSProfile(depth=p.queue_depth, reliability=ReliabilityPolicy.BEST_EFFORT)
         self.create_subscription(WrenchStamped, 'wrench', self._on_wrench, qos)
         self.create_subscription(PoseStamped, 'pose', self._on_pose, qos)
         self.create_subscription(CartesianStiffness, 'commanded_stiffness',
@@ -160,76 +209,7 @@ class StiffnessEstimatorNode(Node):
         self._marker_pub = self.create_publisher(Marker, 'estimated_stiffness_marker',
                                                  MARKER_QOS)
         self.create_service(Trigger, '~/reset', self._on_reset)
-        self.create_timer(1.0 / p['publish_rate'], self._on_timer)
-
-    # -- parameters -------------------------------------------------------------------------
-
-    def _declare_parameters(self) -> dict[str, Any]:
-        double, integer = ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_INTEGER
-        specs: list[tuple[str, Any, str, dict[str, Any]]] = [
-            ('frame_id', 'base_link', 'frame of the published stiffness and markers', {}),
-            ('pairing_tolerance', 0.002,
-             'largest stamp difference of a paired wrench and pose [s]',
-             {'floating_point_range': _float_range(0.0, 1.0)}),
-            ('stale_timeout', 1.0,
-             'drop messages whose stamp is more than this older than the newest stamp received '
-             '(either topic) or ahead of the node clock [s]',
-             {'floating_point_range': _float_range(1e-3, 3600.0)}),
-            ('window', 1000, 'newest samples kept for the estimate; 0 for no count limit',
-             {'integer_range': [IntegerRange(from_value=0, to_value=100000, step=1)]}),
-            ('forgetting', 1.0, 'exponential forgetting per sample, (0, 1]; 1 for none',
-             {'floating_point_range': _float_range(0.0, 1.0)}),
-            ('max_age', 0.0,
-             "drop samples older than this before the newest sample's stamp [s]; 0 for no age "
-             'limit',
-             {'floating_point_range': _float_range(0.0, 3600.0)}),
-            ('min_samples', 50, 'samples needed before an estimate is published',
-             {'integer_range': [IntegerRange(from_value=3, to_value=100000, step=1)]}),
-            ('loss', 'huber', "least-squares loss: 'linear' (eq. 18), or robust 'huber', "
-             "'soft_l1', 'cauchy' (outlying force samples weigh less)", {}),
-            ('max_condition_number', 100.0,
-             'estimates with a larger condition number (one direction barely excited) are not '
-             'published', {'floating_point_range': _float_range(1.0, 1e12)}),
-            ('fit_bias', True, 'fit a constant force offset (F/T bias and unknown equilibrium)',
-             {}),
-            ('equilibrium', Parameter.Type.DOUBLE_ARRAY,
-             'known equilibrium (x, y) [m]; unset or empty for unknown (fitted with the bias)',
-             {'type': ParameterType.PARAMETER_DOUBLE_ARRAY}),
-            ('reaction_wrench', False,
-             "the wrench is the end effector's reaction on the sensor: negate it", {}),
-            ('queue_depth', 1000, 'subscription queue depth of wrench and pose',
-             {'integer_range': [IntegerRange(from_value=1, to_value=100000, step=1)]}),
-            ('publish_rate', 5.0, 'estimate and publish rate [Hz]',
-             {'floating_point_range': _float_range(0.01, 1000.0)}),
-            ('marker_scale', 5.0e-4, 'ellipse drawing scale [m per N/m]',
-             {'floating_point_range': _float_range(1e-9, 1.0)}),
-            ('marker_thickness', 0.002, 'ellipse marker height [m]',
-             {'floating_point_range': _float_range(1e-6, 1.0)}),
-        ]
-        values: dict[str, Any] = {}
-        for name, default, description, extra in specs:
-            descriptor = ParameterDescriptor(description=description, read_only=True, **extra)
-            if isinstance(default, float):
-                descriptor.type = double
-            elif isinstance(default, bool):
-                descriptor.type = ParameterType.PARAMETER_BOOL
-            elif isinstance(default, int):
-                descriptor.type = integer
-            elif isinstance(default, str):
-                descriptor.type = ParameterType.PARAMETER_STRING
-            values[name] = self.declare_parameter(name, default, descriptor).value
-        if values['forgetting'] <= 0.0:
-            raise ValueError(f'forgetting must be in (0, 1], got {values["forgetting"]}')
-        equilibrium = list(values['equilibrium'] or [])
-        values['equilibrium'] = equilibrium
-        if equilibrium and (len(equilibrium) != 2
-                            or not all(math.isfinite(v) for v in equilibrium)):
-            raise ValueError(
-                f'equilibrium must be empty or a finite (x, y) [m], got {equilibrium}')
-        if values['window'] and values['min_samples'] > values['window']:
-            raise ValueError(f'min_samples ({values["min_samples"]}) must be <= window '
-                             f'({values["window"]})')
-        return values
+        self.create_timer(1.0 / p.publish_rate, self._on_timer)
 
     # -- message handling -------------------------------------------------------------------
 
@@ -251,7 +231,7 @@ class StiffnessEstimatorNode(Node):
         if not np.all(np.isfinite(value)):
             self._drop('nan', topic, 'NaN or inf value')
             return False
-        timeout = self._params['stale_timeout']
+        timeout = self.config.stale_timeout
         now_ns = self.get_clock().now().nanoseconds
         # A node clock of 0 is sim time before the first /clock message: nothing to compare.
         if now_ns > 0 and stamp > self._time.seconds(now_ns) + timeout:
@@ -322,7 +302,7 @@ class StiffnessEstimatorNode(Node):
     def _pair(self, topic: str, stamp: float, value: np.ndarray,
               own: deque[tuple[float, np.ndarray]],
               other: deque[tuple[float, np.ndarray]]) -> None:
-        tolerance = self._params['pairing_tolerance']
+        tolerance = self.config.pairing_tolerance
         # Partners older than this message by more than the tolerance can no longer pair
         # (both streams are in order): expire them.
         while other and other[0][0] < stamp - tolerance:
@@ -368,8 +348,8 @@ class StiffnessEstimatorNode(Node):
     def _on_timer(self) -> None:
         now = self.get_clock().now()
         stamp = now.to_msg()
-        frame = self._params['frame_id']
-        if self._estimator.n_samples >= self._params['min_samples']:
+        frame = self.config.frame_id
+        if self._estimator.n_samples >= self.config.min_samples:
             try:
                 # max_age counts from the newest sample (now=None), not from the clock.
                 estimate = self._estimator.estimate()
@@ -409,7 +389,7 @@ class StiffnessEstimatorNode(Node):
                     f'{k[1, 1]:.4g} N/m, R^2 {estimate.r_squared:.3f}): no spring gives this; '
                     'check the wrench sign (reaction_wrench) and that the samples come from one '
                     'equilibrium')
-        limit = self._params['max_condition_number']
+        limit = self.config.max_condition_number
         if not estimate.condition_number <= limit:
             return (f'ill-conditioned: condition number {estimate.condition_number:.3g} > '
                     f'max_condition_number {limit:g}; perturb the end effector in both '
@@ -425,8 +405,8 @@ class StiffnessEstimatorNode(Node):
                                       throttle_duration_sec=5.0)
             return
         self._marker_pub.publish(ellipse_marker(
-            stamp, self._params['frame_id'], namespace, marker_id, centre, semi_axes, angle,
-            self._params['marker_scale'], self._params['marker_thickness'], color))
+            stamp, self.config.frame_id, namespace, marker_id, centre, semi_axes, angle,
+            self.config.marker_scale, self.config.marker_thickness, color))
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response
                   ) -> Trigger.Response:

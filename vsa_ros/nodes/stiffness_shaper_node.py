@@ -19,11 +19,11 @@ time budget (``solve_time_budget``) after which it answers with the best solutio
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
@@ -34,9 +34,11 @@ from vsa_interfaces.srv import ShapeStiffness
 from vsa_ros.core.estimation import ellipse
 from vsa_ros.core.joint_naming import board_joints, check_scheme
 from vsa_ros.core.kinematics import PlanarArm
+from vsa_ros.core.parameter_spec import check_settings, setting
 from vsa_ros.core.shaping import shape_stiffness, STATUS_TIME_BUDGET
 from vsa_ros.core.urdf import planar_arm_urdf
 from vsa_ros.nodes.conversions import ellipse_marker, make_cartesian_stiffness
+from vsa_ros.nodes.parameters import declare_and_read_settings
 from vsa_ros.nodes.runner import spin_node
 
 #: Upper bound of n_starts, as parameter and in a request.
@@ -47,16 +49,62 @@ LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
-def _descriptor(description: str, *, read_only: bool = True, float_range=None,
-                integer_range=None) -> ParameterDescriptor:
-    descriptor = ParameterDescriptor(description=description, read_only=read_only)
-    if float_range is not None:
-        descriptor.floating_point_range = [FloatingPointRange(
-            from_value=float(float_range[0]), to_value=float(float_range[1]), step=0.0)]
-    if integer_range is not None:
-        descriptor.integer_range = [IntegerRange(
-            from_value=int(integer_range[0]), to_value=int(integer_range[1]), step=1)]
-    return descriptor
+@dataclasses.dataclass(frozen=True)
+class StiffnessShaperConfig:
+    """
+    The shaper's parameters, validated together.
+
+    The fields that are not read-only (``n_starts``, ``solve_time_budget``,
+    ``position_tolerance``, ``objective_tolerance``, ``marker_scale``) hold their start values:
+    they may change at run time within their ranges, so the node reads their live parameter
+    for every request.
+    """
+
+    link_lengths: tuple[float, ...] = setting(
+        (0.1, 0.1, 0.1, 0.1), 'Link lengths from the base to the end effector.', unit='m')
+    joint_names: tuple[str, ...] = setting(
+        ('qbmove1', 'qbmove2', 'qbmove3', 'qbmove4'),
+        'Joint names, base first, as the controller knows them; one per link.')
+    joint_position_limits: tuple[float, ...] = setting(
+        (-math.pi, math.pi), 'Joint position limits: (low, high) for all joints, or 2 values '
+                             'per joint.', unit='rad')
+    joint_stiffness_limits: tuple[float, ...] = setting(
+        (0.5, 13.0), 'Joint stiffness limits: (low, high) for all joints, or 2 per joint.',
+        unit='N*m/rad')
+    initial_stiffness: float = setting(
+        5.0, 'Joint stiffness the first solve starts from.', unit='N*m/rad',
+        bounds=(0.01, 1e4))
+    initial_positions: tuple[float, ...] = setting(
+        (0.5, 0.5, 0.5, 0.5), 'Joint positions the first solve starts from when a request '
+                              'gives none.', unit='rad')
+    n_starts: int = setting(
+        10, 'Local solves per request when the request asks for the default (n_starts = 0); 1 '
+            'is a single local solve from the start configuration. Also the bound of a '
+            "request's own n_starts.", bounds=(1, MAX_STARTS), read_only=False)
+    solve_time_budget: float = setting(
+        5.0, 'Wall time a request may take; then it is answered with the best solution found '
+             "and status 'time_budget'.", unit='s', bounds=(0.01, 600.0), read_only=False)
+    position_tolerance: float = setting(
+        1e-6, 'Position error accepted as success.', unit='m', bounds=(1e-12, 0.01),
+        read_only=False)
+    objective_tolerance: float = setting(
+        1e-6, 'Eq. 13 norm accepted as success.', unit='N/m', bounds=(1e-12, 1e3),
+        read_only=False)
+    frame_id: str = setting(
+        'base_link', 'Frame of the arm base, for the published stiffness and marker.')
+    marker_scale: float = setting(
+        0.0005, 'Ellipse marker size per unit of stiffness.', unit='m per N/m',
+        bounds=(1e-9, 1.0), read_only=False)
+    joint_naming: str = setting(
+        'vsa_ros', "Shaft joint names of robot_description, as the driver's joint_naming: "
+                   "'vsa_ros' (<name>_shaft) or 'qbrobotics' (<name>_shaft_joint).")
+
+    def __post_init__(self) -> None:
+        for name in ('link_lengths', 'joint_names', 'joint_position_limits',
+                     'joint_stiffness_limits', 'initial_positions'):
+            object.__setattr__(self, name, tuple(getattr(self, name)))
+        check_settings(self)
+        check_scheme(self.joint_naming)
 
 
 class StiffnessShaperNode(Node):
@@ -64,52 +112,18 @@ class StiffnessShaperNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('stiffness_shaper', **kwargs)
-        self.declare_parameter('link_lengths', [0.1, 0.1, 0.1, 0.1], _descriptor(
-            'Link lengths from the base to the end effector [m].'))
-        self.declare_parameter('joint_names', ['qbmove1', 'qbmove2', 'qbmove3', 'qbmove4'],
-                               _descriptor('Joint names, base first, as the controller knows '
-                                           'them; one per link.'))
-        self.declare_parameter('joint_position_limits', [-math.pi, math.pi], _descriptor(
-            'Joint position limits [rad]: (low, high) for all joints, or 2 values per joint.'))
-        self.declare_parameter('joint_stiffness_limits', [0.5, 13.0], _descriptor(
-            'Joint stiffness limits [N*m/rad]: (low, high) for all joints, or 2 per joint.'))
-        self.declare_parameter('initial_stiffness', 5.0, _descriptor(
-            'Joint stiffness the first solve starts from [N*m/rad].', float_range=(0.01, 1e4)))
-        self.declare_parameter('initial_positions', [0.5, 0.5, 0.5, 0.5], _descriptor(
-            'Joint positions the first solve starts from when a request gives none [rad].'))
-        self.declare_parameter('n_starts', 10, _descriptor(
-            'Local solves per request when the request asks for the default (n_starts = 0); 1 '
-            'is a single local solve from the start configuration. Also the bound of a '
-            "request's own n_starts.", read_only=False,
-            integer_range=(1, MAX_STARTS)))
-        self.declare_parameter('solve_time_budget', 5.0, _descriptor(
-            'Wall time a request may take [s]; then it is answered with the best solution '
-            "found and status 'time_budget'.", read_only=False, float_range=(0.01, 600.0)))
-        self.declare_parameter('position_tolerance', 1e-6, _descriptor(
-            'Position error accepted as success [m].', read_only=False,
-            float_range=(1e-12, 0.01)))
-        self.declare_parameter('objective_tolerance', 1e-6, _descriptor(
-            'Eq. 13 norm accepted as success [N/m].', read_only=False, float_range=(1e-12, 1e3)))
-        self.declare_parameter('frame_id', 'base_link', _descriptor(
-            'Frame of the arm base, for the published stiffness and marker.'))
-        self.declare_parameter('marker_scale', 0.0005, _descriptor(
-            'Ellipse marker size per unit of stiffness [m per N/m].', read_only=False,
-            float_range=(1e-9, 1.0)))
-        self.declare_parameter('joint_naming', 'vsa_ros', _descriptor(
-            "Shaft joint names of robot_description, as the driver's joint_naming: 'vsa_ros' "
-            "(<name>_shaft) or 'qbrobotics' (<name>_shaft_joint)."))
-
+        self.config = declare_and_read_settings(self, StiffnessShaperConfig)
         self._arm = self._arm_from_parameters()
-        self._joint_names = list(self.get_parameter('joint_names').value)
+        self._joint_names = list(self.config.joint_names)
         if len(self._joint_names) != self._arm.n_joints:
             raise ValueError(f'joint_names has {len(self._joint_names)} names for '
                              f'{self._arm.n_joints} links')
-        self._frame_id = str(self.get_parameter('frame_id').value)
-        initial = np.asarray(self.get_parameter('initial_positions').value, dtype=float)
+        self._frame_id = self.config.frame_id
+        initial = np.asarray(self.config.initial_positions, dtype=float)
         if initial.shape != (self._arm.n_joints,) or not self._within_joint_limits(initial):
             raise ValueError(f'initial_positions must be {self._arm.n_joints} values within '
                              f'joint_position_limits [rad], got {initial.tolist()[:8]}')
-        stiffness0 = float(self.get_parameter('initial_stiffness').value)
+        stiffness0 = self.config.initial_stiffness
         # The warm start: the last solution, so consecutive targets move the arm continuously.
         self._lock = threading.Lock()
         self._q_last = np.clip(initial, self._arm.joint_limits[:, 0], self._arm.joint_limits[:, 1])
@@ -122,7 +136,7 @@ class StiffnessShaperNode(Node):
                                                  LATCHED_QOS)
         self._service = self.create_service(ShapeStiffness, '~/shape_stiffness', self._on_shape)
         # The arm for robot_state_publisher and RViz, latched like ros2's robot_description.
-        naming = check_scheme(str(self.get_parameter('joint_naming').value))
+        naming = self.config.joint_naming
         self.robot_description = planar_arm_urdf(
             self._arm.link_lengths.tolist(),
             [board_joints(name, naming).shaft for name in self._joint_names],
@@ -141,11 +155,11 @@ class StiffnessShaperNode(Node):
                     and np.all(q <= limits[:, 1]))
 
     def _arm_from_parameters(self) -> PlanarArm:
-        links = np.asarray(self.get_parameter('link_lengths').value, dtype=float)
+        links = np.asarray(self.config.link_lengths, dtype=float)
         n_joints = links.size
 
         def limits(name: str) -> np.ndarray:
-            values = np.asarray(self.get_parameter(name).value, dtype=float)
+            values = np.asarray(getattr(self.config, name), dtype=float)
             if values.size == 2:
                 return np.tile(values, (n_joints, 1))
             if values.size == 2 * n_joints:
