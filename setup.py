@@ -30,7 +30,7 @@ setup(
             'lwpr_controller = vsa_ros.nodes.lwpr_controller_node:main',
             'stiffness_shaper = vsa_ros.nodes.stiffness_shaper_node:main',
             'stiffness_estimator = vsa_ros.nodes.stiffness_estimator_node:main',
-            'vsa_sim = vsa_ros.sim.vsa_sim_node:main',
+            'vsa_sim = vsa_ros.nodes.vsa_sim_node:main',
             'vsa_demo = vsa_ros.tools.demo:main',
             'vsa_relearn = vsa_ros.tools.relearn:main',
             'vsa_bag_record = vsa_ros.tools.bag_record:main',

@@ -27,7 +27,7 @@ from vsa_test_support import prepend_to_pythonpath, spinning, wait_for
 
 from vsa_ros.core import qbmove_protocol as proto
 from vsa_ros.nodes.stiffness_estimator_node import StiffnessEstimatorNode
-from vsa_ros.sim.vsa_sim_node import VsaSimNode
+from vsa_ros.nodes.vsa_sim_node import VsaSimNode
 
 # The article's initial configuration of case T2-4 (method.md, Table 2) [rad]; its EE is at the
 # case's desired point (0.2125, 0.2198) m.
@@ -270,7 +270,7 @@ def test_executable_prints_ports_and_exits_cleanly_on_sigint(tmp_path):
     env = dict(os.environ, PYTHONPATH=prepend_to_pythonpath(root),
                ROS_DOMAIN_ID=str(int(os.environ['VSA_TEST_DOMAIN_BASE']) + 9))
     process = subprocess.Popen(
-        [sys.executable, '-m', 'vsa_ros.sim.vsa_sim_node', '--ros-args',
+        [sys.executable, '-m', 'vsa_ros.nodes.vsa_sim_node', '--ros-args',
          '-p', 'n_boards:=2', '-p', f'ports_file:={ports_file}',
          '-p', 'perturb_on_start:=true'],
         cwd=root, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -31,9 +31,9 @@ those stiffnesses, K_c = (J K_j^-1 J^T)^-1. Under load the chain's tangent stiff
 geometric term proportional to the force, which eq. 10 (and the article) leaves out; it vanishes
 at the unloaded equilibrium, the point the perturbation experiment estimates K_c at.
 
-Threads: when the boards are also served on ptys (vsa_ros/sim/vsa_sim_node.py) they are stepped
-only here (board.step runs the firmware's 1 kHz cycle and the physics), under ``locks`` (the pty
-ports' locks, taken in order), so the serial side always sees a consistent state.
+Threads: when the boards are also served on ptys (vsa_ros/nodes/vsa_sim_node.py) they are
+stepped only here (board.step runs the firmware's 1 kHz cycle and the physics), under ``locks``
+(the pty ports' locks, taken in order), so the serial side always sees a consistent state.
 """
 
 from __future__ import annotations

@@ -51,23 +51,18 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 import numpy as np
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    ParameterType,
-)
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from std_srvs.srv import SetBool
 from vsa_interfaces.msg import CartesianStiffness, VsaJointState
 
 from vsa_ros.core.atomic_file import write_text_atomically
 from vsa_ros.core.kinematics import SingularConfigurationError
+from vsa_ros.core.parameter_spec import check_settings, setting
 from vsa_ros.io.driver_config import default_joint_names
 from vsa_ros.nodes.conversions import (
     make_cartesian_stiffness, make_pose, make_vsa_joint_state, make_wrench)
+from vsa_ros.nodes.parameters import declare_and_read_settings
 from vsa_ros.nodes.runner import spin_node
 from vsa_ros.sim.arm import (
     asymmetric_springs,
@@ -95,13 +90,108 @@ DEFAULT_STIFFNESS = 5.0
 LAG_WARNING = 0.01
 
 
-def _range(low: float, high: float) -> dict[str, Any]:
-    return {'floating_point_range': [FloatingPointRange(from_value=low, to_value=high,
-                                                        step=0.0)]}
+@dataclasses.dataclass(frozen=True)
+class VsaSimConfig:
+    """
+    The simulator's parameters (all read-only), validated together.
 
+    The per-board arrays left unset (empty) are filled in: ``board_ids`` 1..n_boards,
+    ``asymmetry`` 0, ``initial_positions`` the article's T2-4 start for 4 joints (else 0.3 rad),
+    ``initial_stiffness`` the article's 5 N*m/rad.
+    """
 
-def _int_range(low: int, high: int) -> dict[str, Any]:
-    return {'integer_range': [IntegerRange(from_value=low, to_value=high, step=1)]}
+    n_boards: int = setting(4, 'Number of boards = arm joints.', bounds=(1, 16))
+    board_ids: tuple[int, ...] = setting(
+        (), 'Device ID of each board, 1..255; unset: 1..n_boards.', kind='integer_array',
+        unset=True)
+    asymmetry: tuple[float, ...] = setting(
+        (), 'Per board, relative spring k difference: k(1 + a), k(1 - a); unset: 0.',
+        kind='double_array', unset=True)
+    seed: int = setting(
+        0, 'Seed of the noise, bias and perturbation.', bounds=(0, 2**31 - 1))
+    flavor: str = setting('ADV', "Board firmware: 'ADV' or 'MMP'.")
+    link_dir: str = setting(
+        '', 'Directory of the pty symlinks qbmove<N>; empty: a private temporary one.')
+    one_bus: bool = setting(
+        False, 'All boards on one pty (an RS-485 chain) instead of one pty per board.')
+    bus_collisions: bool = setting(
+        True, 'Garble the replies of several boards to one request (broadcast ID 0, ?CR LF), '
+              'as on RS-485; false: back to back.')
+    diagnostics_period: float = setting(
+        1.0, 'Time between /diagnostics messages.', unit='s', bounds=(0.05, 60.0))
+    ports_file: str = setting('', 'Write the pty paths to this JSON file; empty: do not.')
+    link_length: float = setting(0.1, 'Length of every link.', unit='m', bounds=(1e-3, 10.0))
+    link_inertia: float = setting(
+        DEFAULT_LINK_INERTIA, 'Inertia lumped on each shaft.', unit='kg*m^2',
+        bounds=(1e-5, 10.0))
+    initial_positions: tuple[float, ...] = setting(
+        (), 'Initial joint angles as the host reads them; unset: the article T2-4 start (4 '
+            'joints) or 0.3.', kind='double_array', unit='rad', unset=True)
+    initial_stiffness: tuple[float, ...] = setting(
+        (), f'Initial joint stiffness per board; unset: {DEFAULT_STIFFNESS:g} (the article).',
+        kind='double_array', unit='N*m/rad', unset=True)
+    frame_id: str = setting('base_link', 'Frame of wrench, pose, stiffness.')
+    publish_rate: float = setting(
+        200.0, 'Wrench and pose rate while perturbing.', unit='Hz', bounds=(1.0, 1000.0))
+    true_stiffness_rate: float = setting(
+        10.0, 'true_stiffness rate.', unit='Hz', bounds=(0.1, 1000.0))
+    true_joint_state_rate: float = setting(
+        10.0, 'true_joint_state rate.', unit='Hz', bounds=(0.1, 1000.0))
+    perturb_on_start: bool = setting(False, 'Start perturbing at once.')
+    perturbation_amplitude: float = setting(
+        0.01, f'Largest excursion each way along X and Y; the article: at most '
+              f'{ARTICLE_AMPLITUDE:g}.', unit='m', bounds=(1e-4, ARTICLE_AMPLITUDE))
+    move_duration: float = setting(
+        0.6, 'Duration of one minimum-jerk move between random waypoints.', unit='s',
+        bounds=(0.01, 100.0))
+    dwell_duration: float = setting(
+        0.2, 'Hold at each waypoint.', unit='s', bounds=(0.0, 100.0))
+    contact_stiffness: float = setting(
+        1.0e4, 'Perturber contact stiffness.', unit='N/m', bounds=(10.0, 1.0e5))
+    contact_damping: float = setting(
+        10.0, 'Perturber contact damping.', unit='N*s/m', bounds=(0.0, 1.0e3))
+    force_noise_std: float = setting(
+        0.05, 'F/T force noise per axis.', unit='N', bounds=(0.0, 10.0))
+    torque_noise_std: float = setting(
+        0.002, 'F/T torque noise per axis.', unit='N*m', bounds=(0.0, 1.0))
+    force_bias: tuple[float, ...] = setting(
+        (), 'F/T force bias (x, y, z); unset: drawn with bias_std.', kind='double_array',
+        unit='N', unset=True)
+    bias_std: float = setting(
+        0.3, 'Standard deviation of a drawn bias.', unit='N', bounds=(0.0, 10.0))
+
+    def __post_init__(self) -> None:
+        check_settings(self)
+        n = self.n_boards
+
+        def per_board(name: str, default: list[Any]) -> tuple[Any, ...]:
+            value = tuple(getattr(self, name))
+            if not value:
+                value = tuple(default)
+            elif len(value) != n:
+                raise ValueError(f'{name} must have n_boards = {n} values, got {len(value)}')
+            object.__setattr__(self, name, value)
+            return value
+
+        ids = per_board('board_ids', list(range(1, n + 1)))
+        if not all(1 <= v <= 255 for v in ids) or len(set(ids)) != n:
+            raise ValueError(f'board_ids must be {n} distinct IDs in 1..255, got {list(ids)}')
+        asymmetry = per_board('asymmetry', [0.0] * n)
+        if not all(math.isfinite(a) and -1.0 < a < 1.0 for a in asymmetry):
+            raise ValueError(f'asymmetry must be in (-1, 1), got {list(asymmetry)}')
+        default_q = list(DEFAULT_POSITIONS_4) if n == 4 else [0.3] * n
+        positions = per_board('initial_positions', default_q)
+        if not all(math.isfinite(v) and abs(v) < math.pi for v in positions):
+            raise ValueError('initial_positions must be finite angles within +-pi [rad]')
+        stiffness = per_board('initial_stiffness', [DEFAULT_STIFFNESS] * n)
+        if not all(math.isfinite(v) and v > 0 for v in stiffness):
+            raise ValueError('initial_stiffness must be positive [N*m/rad]')
+        if self.flavor not in ('ADV', 'MMP'):
+            raise ValueError(f"flavor must be 'ADV' or 'MMP', got {self.flavor!r}")
+        bias = tuple(self.force_bias)
+        if bias and (len(bias) != 3 or not all(math.isfinite(v) for v in bias)):
+            raise ValueError(f'force_bias must be unset or 3 finite forces [N], got {list(bias)}')
+        object.__setattr__(self, 'force_bias', bias)
 
 
 class VsaSimNode(Node):
@@ -124,35 +214,35 @@ class VsaSimNode(Node):
         super().__init__('vsa_sim', **kwargs)
         self._bus: PtyBus | None = None
         self._ports_file = ''
-        p = self._declare_parameters()
-        self._params = p
-        n = p['n_boards']
+        p = declare_and_read_settings(self, VsaSimConfig)
+        self.config = p
+        n = p.n_boards
 
         boards = []
         for i in range(n):
-            springs = asymmetric_springs(p['asymmetry'][i])
-            physics = QbmovePhysicsParams(springs=springs, shaft_inertia=p['link_inertia'])
-            config = BoardConfig(device_id=p['board_ids'][i], flavor=p['flavor'],
-                                 physics=physics, seed=p['seed'] + i)
+            springs = asymmetric_springs(p.asymmetry[i])
+            physics = QbmovePhysicsParams(springs=springs, shaft_inertia=p.link_inertia)
+            config = BoardConfig(device_id=p.board_ids[i], flavor=p.flavor,
+                                 physics=physics, seed=p.seed + i)
             # initial_positions are host-frame joint angles: the motors' internal angles hold
             # the shaft at direction * q (-q on FW-ADV, §3.5).
             direction = -1.0 if config.sign_quirk else 1.0
-            motors = motor_positions_for(springs, direction * p['initial_positions'][i],
-                                         p['initial_stiffness'][i])
+            motors = motor_positions_for(springs, direction * p.initial_positions[i],
+                                         p.initial_stiffness[i])
             boards.append(CoupledBoard(dataclasses.replace(config, motor_positions=motors)))
-        self.arm = SimulatedArm(boards, [p['link_length']] * n)
+        self.arm = SimulatedArm(boards, [p.link_length] * n)
         self._sensor = ForceTorqueSensor(
-            force_noise_std=p['force_noise_std'], torque_noise_std=p['torque_noise_std'],
-            force_bias=p['force_bias'] or None, bias_std=p['bias_std'], seed=p['seed'])
-        self._contact = ContactModel(p['contact_stiffness'], p['contact_damping'])
+            force_noise_std=p.force_noise_std, torque_noise_std=p.torque_noise_std,
+            force_bias=p.force_bias or None, bias_std=p.bias_std, seed=p.seed)
+        self._contact = ContactModel(p.contact_stiffness, p.contact_damping)
         self._perturbation_count = 0
 
-        link_dir = p['link_dir'] or None
+        link_dir = p.link_dir or None
         if link_dir is not None:
             os.makedirs(link_dir, exist_ok=True)
-        self._bus = PtyBus(link_dir=link_dir, collisions=p['bus_collisions'])
+        self._bus = PtyBus(link_dir=link_dir, collisions=p.bus_collisions)
         try:
-            groups = [boards] if p['one_bus'] else [[b] for b in boards]
+            groups = [boards] if p.one_bus else [[b] for b in boards]
             self.ports_info = []
             for index, group in enumerate(groups):
                 port = self._bus.add_port(group, name=f'qbmove{index}')
@@ -161,7 +251,7 @@ class VsaSimNode(Node):
             self.arm.locks = [port.lock for port in self._bus.ports]
             self.arm.attach_to_board_cycles()
             self._bus.start()
-            self._write_ports_file(p['ports_file'])
+            self._write_ports_file(p.ports_file)
         except BaseException:
             # Never leave threads or ptys behind a failed construction.
             self._bus.stop()
@@ -175,127 +265,26 @@ class VsaSimNode(Node):
         self._pose_pub = self.create_publisher(PoseStamped, 'pose', 100)
         self._true_pub = self.create_publisher(CartesianStiffness, 'true_stiffness', 10)
         self._true_joint_pub = self.create_publisher(VsaJointState, 'true_joint_state', 10)
-        self._joint_names = default_joint_names(p['board_ids'])
+        self._joint_names = default_joint_names(p.board_ids)
         self.create_service(SetBool, '~/perturb', self._on_perturb)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._reported_skips = [0] * len(self._bus.ports)
         # Steady time: a lagging simulation must still be reported.  The clock is kept: the
         # timer's wake-ups live in it.
         self._steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(p['diagnostics_period'], self._publish_diagnostics,
+        self.create_timer(p.diagnostics_period, self._publish_diagnostics,
                           clock=self._steady_clock)
-        self.create_timer(1.0 / p['publish_rate'], self._on_sample)
-        self.create_timer(1.0 / p['true_stiffness_rate'], self._on_true_stiffness)
-        self.create_timer(1.0 / p['true_joint_state_rate'], self._on_true_joint_state)
-        if p['perturb_on_start']:
+        self.create_timer(1.0 / p.publish_rate, self._on_sample)
+        self.create_timer(1.0 / p.true_stiffness_rate, self._on_true_stiffness)
+        self.create_timer(1.0 / p.true_joint_state_rate, self._on_true_joint_state)
+        if p.perturb_on_start:
             self.start_perturbation()
-
-    # -- parameters -------------------------------------------------------------------------
-
-    def _declare_parameters(self) -> dict[str, Any]:
-        t = ParameterType
-        specs: list[tuple[str, Any, int, str, dict[str, Any]]] = [
-            ('n_boards', 4, t.PARAMETER_INTEGER, 'number of boards = arm joints',
-             _int_range(1, 16)),
-            ('board_ids', Parameter.Type.INTEGER_ARRAY, t.PARAMETER_INTEGER_ARRAY,
-             'device ID of each board, 1..255; unset: 1..n_boards', {}),
-            ('asymmetry', Parameter.Type.DOUBLE_ARRAY, t.PARAMETER_DOUBLE_ARRAY,
-             'per board, relative spring k difference: k(1 + a), k(1 - a); unset: 0', {}),
-            ('seed', 0, t.PARAMETER_INTEGER, 'seed of the noise, bias and perturbation',
-             _int_range(0, 2**31 - 1)),
-            ('flavor', 'ADV', t.PARAMETER_STRING, "board firmware: 'ADV' or 'MMP'", {}),
-            ('link_dir', '', t.PARAMETER_STRING,
-             'directory of the pty symlinks qbmove<N>; empty: a private temporary one', {}),
-            ('one_bus', False, t.PARAMETER_BOOL,
-             'all boards on one pty (an RS-485 chain) instead of one pty per board', {}),
-            ('bus_collisions', True, t.PARAMETER_BOOL,
-             'garble the replies of several boards to one request (broadcast ID 0, ?CR LF),'
-             ' as on RS-485; false: back to back', {}),
-            ('diagnostics_period', 1.0, t.PARAMETER_DOUBLE,
-             'seconds between /diagnostics messages', _range(0.05, 60.0)),
-            ('ports_file', '', t.PARAMETER_STRING,
-             'write the pty paths to this JSON file; empty: do not', {}),
-            ('link_length', 0.1, t.PARAMETER_DOUBLE, 'length of every link [m]',
-             _range(1e-3, 10.0)),
-            ('link_inertia', DEFAULT_LINK_INERTIA, t.PARAMETER_DOUBLE,
-             'inertia lumped on each shaft [kg*m^2]', _range(1e-5, 10.0)),
-            ('initial_positions', Parameter.Type.DOUBLE_ARRAY, t.PARAMETER_DOUBLE_ARRAY,
-             'initial joint angles as the host reads them [rad]; unset: the article T2-4 start'
-             ' (4 joints) or 0.3', {}),
-            ('initial_stiffness', Parameter.Type.DOUBLE_ARRAY, t.PARAMETER_DOUBLE_ARRAY,
-             'initial joint stiffness per board [N*m/rad]; unset: 5 (the article)', {}),
-            ('frame_id', 'base_link', t.PARAMETER_STRING, 'frame of wrench, pose, stiffness',
-             {}),
-            ('publish_rate', 200.0, t.PARAMETER_DOUBLE,
-             'wrench and pose rate while perturbing [Hz]', _range(1.0, 1000.0)),
-            ('true_stiffness_rate', 10.0, t.PARAMETER_DOUBLE, 'true_stiffness rate [Hz]',
-             _range(0.1, 1000.0)),
-            ('true_joint_state_rate', 10.0, t.PARAMETER_DOUBLE, 'true_joint_state rate [Hz]',
-             _range(0.1, 1000.0)),
-            ('perturb_on_start', False, t.PARAMETER_BOOL, 'start perturbing at once', {}),
-            ('perturbation_amplitude', 0.01, t.PARAMETER_DOUBLE,
-             'largest excursion each way along X and Y [m]; the article: at most 0.015',
-             _range(1e-4, ARTICLE_AMPLITUDE)),
-            ('move_duration', 0.6, t.PARAMETER_DOUBLE,
-             'duration of one minimum-jerk move between random waypoints [s]',
-             _range(0.01, 100.0)),
-            ('dwell_duration', 0.2, t.PARAMETER_DOUBLE, 'hold at each waypoint [s]',
-             _range(0.0, 100.0)),
-            ('contact_stiffness', 1.0e4, t.PARAMETER_DOUBLE,
-             'perturber contact stiffness [N/m]', _range(10.0, 1.0e5)),
-            ('contact_damping', 10.0, t.PARAMETER_DOUBLE, 'perturber contact damping [N*s/m]',
-             _range(0.0, 1.0e3)),
-            ('force_noise_std', 0.05, t.PARAMETER_DOUBLE, 'F/T force noise per axis [N]',
-             _range(0.0, 10.0)),
-            ('torque_noise_std', 0.002, t.PARAMETER_DOUBLE, 'F/T torque noise per axis [N*m]',
-             _range(0.0, 1.0)),
-            ('force_bias', Parameter.Type.DOUBLE_ARRAY, t.PARAMETER_DOUBLE_ARRAY,
-             'F/T force bias (x, y, z) [N]; unset: drawn with bias_std', {}),
-            ('bias_std', 0.3, t.PARAMETER_DOUBLE, 'standard deviation of a drawn bias [N]',
-             _range(0.0, 10.0)),
-        ]
-        values: dict[str, Any] = {}
-        for name, default, type_, description, extra in specs:
-            descriptor = ParameterDescriptor(type=type_, description=description,
-                                             read_only=True, **extra)
-            values[name] = self.declare_parameter(name, default, descriptor).value
-        n = values['n_boards']
-
-        def per_board(name: str, default: list[Any]) -> list[Any]:
-            value = list(values[name] or [])
-            if not value:
-                return default
-            if len(value) != n:
-                raise ValueError(f'{name} must have n_boards = {n} values, got {len(value)}')
-            return value
-
-        values['board_ids'] = [int(v) for v in per_board('board_ids', list(range(1, n + 1)))]
-        ids = values['board_ids']
-        if not all(1 <= v <= 255 for v in ids) or len(set(ids)) != n:
-            raise ValueError(f'board_ids must be {n} distinct IDs in 1..255, got {ids}')
-        values['asymmetry'] = per_board('asymmetry', [0.0] * n)
-        if not all(math.isfinite(a) and -1.0 < a < 1.0 for a in values['asymmetry']):
-            raise ValueError(f'asymmetry must be in (-1, 1), got {values["asymmetry"]}')
-        default_q = list(DEFAULT_POSITIONS_4) if n == 4 else [0.3] * n
-        values['initial_positions'] = per_board('initial_positions', default_q)
-        if not all(math.isfinite(v) and abs(v) < math.pi for v in values['initial_positions']):
-            raise ValueError('initial_positions must be finite angles within +-pi [rad]')
-        values['initial_stiffness'] = per_board('initial_stiffness', [DEFAULT_STIFFNESS] * n)
-        if not all(math.isfinite(v) and v > 0 for v in values['initial_stiffness']):
-            raise ValueError('initial_stiffness must be positive [N*m/rad]')
-        if values['flavor'] not in ('ADV', 'MMP'):
-            raise ValueError(f"flavor must be 'ADV' or 'MMP', got {values['flavor']!r}")
-        bias = list(values['force_bias'] or [])
-        if bias and (len(bias) != 3 or not all(math.isfinite(v) for v in bias)):
-            raise ValueError(f'force_bias must be unset or 3 finite forces [N], got {bias}')
-        values['force_bias'] = bias
-        return values
 
     def _write_ports_file(self, path: str) -> None:
         if not path:
             return
-        content = {'ports': self.ports_info, 'link_lengths': [self._params['link_length']] *
-                   self.arm.n_joints, 'frame_id': self._params['frame_id']}
+        content = {'ports': self.ports_info, 'link_lengths': [self.config.link_length] *
+                   self.arm.n_joints, 'frame_id': self.config.frame_id}
         directory = os.path.dirname(os.path.abspath(path))
         os.makedirs(directory, exist_ok=True)
         # Atomic: a reader polling for the file never sees it half written.
@@ -311,17 +300,17 @@ class VsaSimNode(Node):
 
     def start_perturbation(self) -> None:
         """Bring the perturber into contact, centred on the end effector's present position."""
-        p = self._params
+        p = self.config
         with self.arm.locked():
             centre = self.arm.kinematics.fk(self.arm.joint_positions)
             motion = RandomPerturbation(
-                centre, amplitude=p['perturbation_amplitude'], move_duration=p['move_duration'],
-                dwell_duration=p['dwell_duration'], seed=p['seed'] + self._perturbation_count)
+                centre, amplitude=p.perturbation_amplitude, move_duration=p.move_duration,
+                dwell_duration=p.dwell_duration, seed=p.seed + self._perturbation_count)
             self._perturbation_count += 1
             self.arm.perturber = Perturber(motion, self._contact, self._sensor)
             self.arm.start_perturbation()
         self.get_logger().info(f'perturbing around ({centre[0]:.4f}, {centre[1]:.4f}) m, '
-                               f'+-{p["perturbation_amplitude"]} m')
+                               f'+-{p.perturbation_amplitude} m')
 
     def stop_perturbation(self) -> None:
         """Withdraw the perturber."""
@@ -354,7 +343,7 @@ class VsaSimNode(Node):
         yaw = float(np.sum(q))
         measured_force, measured_torque = self._sensor.measure(force)
         stamp = self.get_clock().now().to_msg()
-        frame = self._params['frame_id']
+        frame = self.config.frame_id
         self._pose_pub.publish(make_pose(stamp, frame, position, yaw))
         self._wrench_pub.publish(make_wrench(stamp, frame, measured_force, measured_torque))
 
@@ -365,7 +354,7 @@ class VsaSimNode(Node):
             self.get_logger().warning(f'no true stiffness: {exc}', throttle_duration_sec=5.0)
             return
         self._true_pub.publish(make_cartesian_stiffness(
-            self.get_clock().now().to_msg(), self._params['frame_id'], matrix, 'true'))
+            self.get_clock().now().to_msg(), self.config.frame_id, matrix, 'true'))
 
     def _on_true_joint_state(self) -> None:
         with self.arm.locked():
