@@ -70,8 +70,12 @@ class Setting:
         return bool(self.required) or self.unset
 
     def ros_description(self) -> str:
-        """Return the descriptor's description: the text, then the unit in brackets."""
-        return f'{self.description} [{self.unit}]' if self.unit else self.description
+        """Return the descriptor's description: the text with the unit in brackets at its end."""
+        if not self.unit:
+            return self.description
+        text = self.description
+        stop = '.' if text.endswith('.') else ''
+        return f'{text[:len(text) - len(stop)]} [{self.unit}]{stop}'
 
 
 def setting(default: Any = dataclasses.MISSING, description: str = '', *, kind: str | None = None,
