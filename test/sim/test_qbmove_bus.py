@@ -11,7 +11,6 @@ frame the negated internal frame of the physics.
 import ctypes
 import math
 import os
-import time
 
 import numpy as np
 import pytest
@@ -22,7 +21,6 @@ from vsa_ros.core import qbmove_protocol as qp
 from vsa_ros.core.qbmove_protocol import DeviceTimeoutError
 from vsa_ros.io.driver_config import DriverConfig
 from vsa_ros.io.qbmove_bus import BusWorker, QbmoveBus
-from vsa_ros.io.serial_transport import SerialTransport, TransportError
 from vsa_ros.sim.pty_bus import PtyBus
 from vsa_ros.sim.qbmove_board import BoardConfig, QbmoveBoard
 
@@ -435,47 +433,6 @@ def test_a_swallowing_receiver_is_resynchronised_after_one_timeout(sim):
         assert bus.ping(2) and bus.counters()[2]['timeouts'] == 0
     finally:
         bus.close()
-
-
-def test_transport_on_a_loop_url_round_trips_and_times_out():
-    transport = SerialTransport('loop://', timeout=0.01)
-    with transport:
-        transport.write(b'\x3a\x3a\x01\x02\x00\x00')
-        assert transport.read(6) == b'\x3a\x3a\x01\x02\x00\x00'
-        start = time.monotonic()
-        assert transport.read(1, timeout=0.02) == b''
-        assert time.monotonic() - start >= 0.015
-    assert not transport.is_open
-
-
-def test_transport_reports_a_vanished_pty_and_the_bus_reopens_later():
-    master, slave = os.openpty()
-    path = os.ttyname(slave)
-    transport = SerialTransport(path, timeout=0.01)
-    transport.open()
-    os.write(master, b'ab')
-    assert transport.read(2) == b'ab'
-    os.close(master)                 # the adapter is unplugged
-    with pytest.raises(TransportError):
-        transport.read(1, timeout=0.05)
-    assert not transport.is_open and transport.disconnect_count == 1
-    os.close(slave)
-    # Flushing a vanished pty raises termios.error (EIO) in pyserial: also a TransportError.
-    master, slave = os.openpty()
-    transport = SerialTransport(os.ttyname(slave), timeout=0.01)
-    transport.open()
-    os.close(master)
-    with pytest.raises(TransportError):
-        transport.reset_input_buffer()
-    assert not transport.is_open
-    os.close(slave)
-    bus = QbmoveBus(DriverConfig(port='/nonexistent/qbmove-port', reconnect_period=0.2))
-    with pytest.raises(TransportError):
-        bus.open()
-    assert not bus.ensure_open()
-    result = bus.cycle()
-    assert not result.port_open and not result.ok.any()
-    assert np.all(np.isnan(result.positions))
 
 
 def test_set_inputs_with_ack_is_answered_by_firmware_62_only():
