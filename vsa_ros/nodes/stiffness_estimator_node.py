@@ -23,7 +23,8 @@ Publishes
 Services
     ``~/reset`` (std_srvs/Trigger): forget all samples and counters.
 
-Wrench and pose messages are paired by header stamp (nearest within ``pairing_tolerance``).
+Wrench and pose messages are paired by header stamp (nearest within ``pairing_tolerance``;
+core/stamp_pairing.py).
 Messages are dropped, counted in ``dropped`` and reported in a throttled warning when
 
 - they contain NaN or inf (``nan``);
@@ -35,7 +36,7 @@ Messages are dropped, counted in ``dropped`` and reported in a throttled warning
   or one topic lagging the other so far that it can never pair);
 - their stamp is older than the previous message's on the same topic or than the last paired
   sample, by less than that (``out_of_order``).  Such messages are held back first: when
-  ``_REANCHOR`` of them in a row are in order among themselves, the stamp they are behind was
+  three of them in a row are in order among themselves, the stamp they are behind was
   the odd one (a single pair stamped ahead of its stream), so the samples stamped after the
   first held message are discarded (counted as ``future``) and the held messages are used;
   a message in order with the stream instead ends the hold and the held ones count as
@@ -52,7 +53,6 @@ older than the stream's and are dropped.
 
 from __future__ import annotations
 
-from collections import deque
 import math
 from typing import Any
 
@@ -72,6 +72,7 @@ from visualization_msgs.msg import Marker
 from vsa_interfaces.msg import CartesianStiffness
 
 from vsa_ros.core.estimation import ellipse, OnlineStiffnessEstimator, orientation_error
+from vsa_ros.core.stamp_pairing import StampSynchroniser
 from vsa_ros.core.timebase import RelativeTime
 from vsa_ros.nodes.conversions import (
     ellipse_marker,
@@ -90,10 +91,6 @@ LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 #: QoS of the ellipse markers: the last estimated and commanded ellipse stay for late RViz.
 MARKER_QOS = QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-_BUFFER = 200  # unpaired messages kept per topic while waiting for a partner
-# Messages in a row, in order among themselves but older than the stream, that show the stream's
-# newest stamp was the wrong one (one pair stamped ahead).
-_REANCHOR = 3
 _ESTIMATED_COLOR = (0.1, 0.4, 1.0, 0.6)
 _COMMANDED_COLOR = (1.0, 0.5, 0.0, 0.4)
 
@@ -136,7 +133,6 @@ class StiffnessEstimatorNode(Node):
         self._force_sign = -1.0 if p['reaction_wrench'] else 1.0
         self._commanded: np.ndarray | None = None
         self.dropped = dict.fromkeys(DROP_REASONS, 0)
-        self.n_paired = 0
         self.received = {'wrench': 0, 'pose': 0}
         # Stamps become seconds since the first one, exactly from integer nanoseconds (epoch-
         # scale float seconds are quantised to 0.24 us; core/timebase.py). Kept across resets.
@@ -144,7 +140,8 @@ class StiffnessEstimatorNode(Node):
         self.last_estimate = None
         #: Estimates not published (not positive definite or ill-conditioned).
         self.refused_estimates = 0
-        self._reset_streams()
+        self._pairing = StampSynchroniser(self._estimator, p['pairing_tolerance'],
+                                          p['stale_timeout'], on_drop=self._drop)
 
         # Deep queues: a burst (a bag replay, a stalled executor) must not silently lose samples.
         # Best effort, as the sensor-data profile: F/T and mocap drivers mostly publish best
@@ -233,128 +230,30 @@ class StiffnessEstimatorNode(Node):
 
     # -- message handling -------------------------------------------------------------------
 
-    def _reset_streams(self) -> None:
-        self._wrenches: deque[tuple[float, np.ndarray]] = deque()
-        self._poses: deque[tuple[float, np.ndarray]] = deque()
-        self._last_stamp = {'wrench': -math.inf, 'pose': -math.inf}
-        self._last_paired = -math.inf
-        # Messages older than the stream's newest stamp, held back (see the module docstring).
-        self._held: dict[str, list[tuple[float, np.ndarray]]] = {'wrench': [], 'pose': []}
-
     def _drop(self, reason: str, topic: str, detail: str) -> None:
         self.dropped[reason] += 1
         self.get_logger().warning(
             f'dropped {topic} message ({reason}): {detail}; dropped so far {self.dropped}',
             throttle_duration_sec=2.0)
 
-    def _admit(self, topic: str, stamp: float, value: np.ndarray) -> bool:
-        if not np.all(np.isfinite(value)):
-            self._drop('nan', topic, 'NaN or inf value')
-            return False
-        timeout = self._params['stale_timeout']
+    @property
+    def n_paired(self) -> int:
+        """Return the number of paired samples held by the estimator."""
+        return self._pairing.n_paired
+
+    def _on_message(self, topic: str, stamp_ns: int, value: np.ndarray) -> None:
+        self.received[topic] += 1
         now_ns = self.get_clock().now().nanoseconds
         # A node clock of 0 is sim time before the first /clock message: nothing to compare.
-        if now_ns > 0 and stamp > self._time.seconds(now_ns) + timeout:
-            ahead = stamp - self._time.seconds(now_ns)
-            self._drop('future', topic, f'stamp is {ahead:.3f} s ahead of the clock')
-            return False
-        # Old relative to the stream, not to the clock: a lagging subscriber keeps its data.
-        newest = max(self._last_stamp['wrench'], self._last_stamp['pose'])
-        if stamp < newest - timeout:
-            self._drop('stale', topic, f'stamp is {newest - stamp:.3f} s older than the newest '
-                       f'received')
-            return False
-        if stamp < self._last_stamp[topic] or stamp < self._last_paired:
-            held = self._held[topic]
-            if held and stamp < held[-1][0]:
-                self._drop('out_of_order', topic,
-                           f'stamp {self._last_stamp[topic] - stamp:.6f} s older than the '
-                           f'last one')
-                return False
-            held.append((stamp, value))
-            if len(held) >= _REANCHOR:
-                self._reanchor(topic)
-            return False
-        for _ in self._held[topic]:   # the stream went on past them: they were late
-            self._drop('out_of_order', topic, 'older than the stream')
-        self._held[topic].clear()
-        self._last_stamp[topic] = stamp
-        return True
-
-    def _reanchor(self, topic: str) -> None:
-        # _REANCHOR messages in a row agree that the stream's newest stamp was wrong: discard
-        # what was stamped after the first of them and use them, and the other topic's held
-        # messages, in stamp order.
-        cut = self._held[topic][0][0]
-        removed = self._estimator.discard_newer_than(cut)
-        self.n_paired -= removed
-        for _ in range(removed):
-            self._drop('future', topic, f'stamped after {cut:.6f} s, the stream it is ahead '
-                       'of went on earlier')
-        for partners in (self._wrenches, self._poses):
-            while partners and partners[-1][0] > cut:
-                partners.pop()
-        held = sorted(((stamp, name, value) for name in self._held
-                       for stamp, value in self._held[name]), key=lambda item: item[0])
-        self._held = {'wrench': [], 'pose': []}
-        self._last_stamp = {'wrench': -math.inf, 'pose': -math.inf}
-        self._last_paired = self._estimator.last_stamp
-        for stamp, name, value in held:
-            if self._admit(name, stamp, value):
-                own, other = ((self._wrenches, self._poses) if name == 'wrench'
-                              else (self._poses, self._wrenches))
-                self._pair(name, stamp, value, own, other)
+        now = self._time.seconds(now_ns) if now_ns > 0 else None
+        self._pairing.offer(topic, self._time.seconds(stamp_ns), value, now)
 
     def _on_wrench(self, msg: WrenchStamped) -> None:
-        self.received['wrench'] += 1
-        stamp = self._time.seconds(stamp_to_nanoseconds(msg.header.stamp))
-        force = self._force_sign * wrench_force_xy(msg)
-        if self._admit('wrench', stamp, force):
-            self._pair('wrench', stamp, force, self._wrenches, self._poses)
+        self._on_message('wrench', stamp_to_nanoseconds(msg.header.stamp),
+                         self._force_sign * wrench_force_xy(msg))
 
     def _on_pose(self, msg: PoseStamped) -> None:
-        self.received['pose'] += 1
-        stamp = self._time.seconds(stamp_to_nanoseconds(msg.header.stamp))
-        position = pose_position_xy(msg)
-        if self._admit('pose', stamp, position):
-            self._pair('pose', stamp, position, self._poses, self._wrenches)
-
-    def _pair(self, topic: str, stamp: float, value: np.ndarray,
-              own: deque[tuple[float, np.ndarray]],
-              other: deque[tuple[float, np.ndarray]]) -> None:
-        tolerance = self._params['pairing_tolerance']
-        # Partners older than this message by more than the tolerance can no longer pair
-        # (both streams are in order): expire them.
-        while other and other[0][0] < stamp - tolerance:
-            other.popleft()
-            self._drop('unpaired', 'wrench' if topic == 'pose' else 'pose',
-                       'no partner within pairing_tolerance')
-        best = None
-        for index, (other_stamp, _) in enumerate(other):
-            if abs(other_stamp - stamp) <= tolerance and (
-                    best is None or abs(other_stamp - stamp) < abs(other[best][0] - stamp)):
-                best = index
-        if best is None:
-            own.append((stamp, value))
-            while len(own) > _BUFFER:
-                own.popleft()
-                self._drop('unpaired', topic, 'partner buffer full')
-            return
-        other_stamp, other_value = other[best]
-        for _ in range(best):
-            other.popleft()
-            self._drop('unpaired', 'wrench' if topic == 'pose' else 'pose',
-                       'a later message paired instead')
-        other.popleft()
-        force, position = (value, other_value) if topic == 'wrench' else (other_value, value)
-        sample_stamp = max(stamp, other_stamp)
-        try:
-            self._estimator.add(position, force, stamp=sample_stamp)
-        except ValueError as exc:
-            self._drop('out_of_order', topic, str(exc))
-            return
-        self._last_paired = sample_stamp
-        self.n_paired += 1
+        self._on_message('pose', stamp_to_nanoseconds(msg.header.stamp), pose_position_xy(msg))
 
     def _on_commanded(self, msg: CartesianStiffness) -> None:
         matrix = stiffness_matrix(msg)
@@ -432,9 +331,8 @@ class StiffnessEstimatorNode(Node):
                   ) -> Trigger.Response:
         discarded = self._estimator.n_samples
         self._estimator.reset()
-        self._reset_streams()
+        self._pairing.reset()
         self.dropped = dict.fromkeys(DROP_REASONS, 0)
-        self.n_paired = 0
         self.received = {'wrench': 0, 'pose': 0}
         self.last_estimate = None
         response.success = True

@@ -54,6 +54,7 @@ import numpy as np
 
 import vsa_ros
 from vsa_ros.core.atomic_file import write_text_atomically
+from vsa_ros.core.stamp_pairing import pair_by_stamp
 
 #: The article's experiment (method.md, "Verification by perturbation"): commanded K_c.
 ARTICLE_TARGET_STIFFNESS = (77.0, 308.0)
@@ -634,32 +635,6 @@ def format_matrix(matrix: np.ndarray | None) -> str:
 
 def stamp_seconds(header: Any) -> float:
     return float(header.stamp.sec) + 1e-9 * float(header.stamp.nanosec)
-
-
-def pair_by_stamp(poses: np.ndarray, wrenches: np.ndarray,
-                  tolerance: float = 0.002) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """
-    Pair pose rows (t, x, y) with wrench rows (t, fx, fy) by nearest stamp.
-
-    Returns
-    -------
-    times : ndarray, shape (n,)
-    positions : ndarray, shape (n, 2)
-    forces : ndarray, shape (n, 2)
-
-    """
-    if len(poses) == 0 or len(wrenches) == 0:
-        return np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2))
-    poses = poses[np.argsort(poses[:, 0])]
-    wrenches = wrenches[np.argsort(wrenches[:, 0])]
-    index = np.clip(np.searchsorted(wrenches[:, 0], poses[:, 0]), 1, len(wrenches) - 1)
-    before = index - 1
-    nearer = np.where(np.abs(wrenches[before, 0] - poses[:, 0])
-                      <= np.abs(wrenches[index, 0] - poses[:, 0]), before, index)
-    if len(wrenches) == 1:
-        nearer = np.zeros(len(poses), dtype=int)
-    keep = np.abs(wrenches[nearer, 0] - poses[:, 0]) <= tolerance
-    return poses[keep, 0], poses[keep, 1:3], wrenches[nearer[keep], 1:3]
 
 
 @dataclass
