@@ -135,6 +135,40 @@ def test_one_axis_shaping_leaves_the_other_axis_free():
     assert ARM.cartesian_stiffness(result.q, result.k)[0, 0] == pytest.approx(40.0, abs=1e-6)
 
 
+def test_a_zero_weight_axis_target_is_ignored_even_zero_or_negative():
+    # The weight-0 rule lives in shape_stiffness: kx = 0 (a message's default) or < 0 with
+    # A = 0 solves exactly as a positive kx does; with A > 0 the same kx is refused.
+    position, q0 = (0.0241, 0.3564), (1.1472, 1.1272, -0.2472, 0.7154)
+    reference = shape_stiffness(ARM, position, (1.0, 235.0), (0, 1), q0=q0, k0=K0, n_starts=1)
+    assert reference.success
+    for kx in (0.0, -50.0):
+        result = shape_stiffness(ARM, position, (kx, 235.0), (0, 1), q0=q0, k0=K0, n_starts=1)
+        np.testing.assert_array_equal(result.q, reference.q)
+        np.testing.assert_array_equal(result.k, reference.k)
+        assert result.norm == reference.norm
+        with pytest.raises(ValueError, match='weight > 0'):
+            shape_stiffness(ARM, position, (kx, 235.0), (1, 1), q0=q0, k0=K0, n_starts=1)
+    with pytest.raises(ValueError, match='target_stiffness must be finite'):
+        shape_stiffness(ARM, position, (float('nan'), 235.0), (0, 1), q0=q0, k0=K0)
+
+
+def test_a_zero_weight_diagonal_of_a_full_target_is_ignored():
+    # Full target with B = 0: ky = 0 is not checked (the matrix is not positive definite, but
+    # only k11 and k12 are shaped, and any k12 is consistent with a free k22).
+    position = (0.1, 0.25)
+    target = [[77.0, 20.0], [20.0, 0.0]]
+    result = shape_stiffness(ARM, position, target, (1.0, 0.0, 1.0), q0=[0.5] * 4)
+    assert result.success, result.message
+    stiffness = ARM.cartesian_stiffness(result.q, result.k)
+    np.testing.assert_allclose([stiffness[0, 0], stiffness[0, 1]], [77.0, 20.0], atol=1e-5)
+    with pytest.raises(ValueError, match='positive'):
+        shape_stiffness(ARM, position, target, (1.0, 1.0, 1.0), q0=[0.5] * 4)
+    trajectory = shape_trajectory(ARM, [position], [[[-5.0, 0.0], [0.0, 300.0]]], (0.0, 1.0))
+    assert trajectory.points[0].target_stiffness[0, 0] == -5.0
+    with pytest.raises(ValueError, match=r'stiffnesses\[0\]'):
+        shape_trajectory(ARM, [position], [[[-5.0, 0.0], [0.0, 300.0]]], (1.0, 1.0))
+
+
 # -- random reachable targets --------------------------------------------------------------
 
 @pytest.mark.slow  # ~4 s of CPU; more on a loaded machine

@@ -223,24 +223,36 @@ def _target_position(value: object) -> FloatArray:
     return _finite_array(value, 'target_position', (2,))
 
 
-def _target_stiffness(value: object) -> tuple[FloatArray, bool]:
-    """Return the target as a 2x2 matrix [N/m] and whether the coupling is shaped."""
-    array = _finite_array(value, 'target_stiffness')
-    if array.shape == (2,):
-        if not np.all(array > 0.0):
-            raise ValueError('target_stiffness (kx, ky) must be positive [N/m]')
-        return np.diag(array), False
-    if array.shape == (2, 2):
-        scale = float(np.max(np.abs(array)))
-        if abs(array[0, 1] - array[1, 0]) > 1e-9 * scale:
-            raise ValueError('target_stiffness as a 2x2 matrix must be symmetric')
-        array = 0.5 * (array + array.T)
-        if not (array[0, 0] > 0.0 and array[1, 1] > 0.0
-                and array[0, 0] * array[1, 1] - array[0, 1] ** 2 > 0.0):
-            raise ValueError('target_stiffness as a 2x2 matrix must be positive definite [N/m]')
-        return array, True
-    raise ValueError('target_stiffness must be (kx, ky), shape (2,), or a 2x2 matrix; '
-                     f'got shape {array.shape}')
+def _target_and_weights(target_value: object, weights_value: object,
+                        name: str = 'target_stiffness') -> tuple[FloatArray, FloatArray]:
+    """
+    Return the target as a 2x2 matrix [N/m] and the weights (A, B, C) of eq. 13.
+
+    An axis whose weight is 0 is not shaped, so its target entry is ignored (any finite value,
+    e.g. a message's default 0); a full target's positive definiteness is then required of
+    the shaped part only, since the ignored diagonal can take whatever value makes K_c
+    positive definite.
+    """
+    array = _finite_array(target_value, name)
+    if array.shape not in ((2,), (2, 2)):
+        raise ValueError(f'{name} must be (kx, ky), shape (2,), or a 2x2 matrix; '
+                         f'got shape {array.shape}')
+    full = array.shape == (2, 2)
+    weights = _weights(weights_value, full)
+    shaped = weights[:2] > 0.0
+    diagonal = np.diag(array) if full else array
+    if not np.all(diagonal[shaped] > 0.0):
+        raise ValueError(f'{name} (kx, ky) must be positive [N/m] on an axis with a weight '
+                         f'> 0, got {diagonal.tolist()} with weights {weights[:2].tolist()}')
+    if not full:
+        return np.diag(array), weights
+    scale = float(np.max(np.abs(array)))
+    if abs(array[0, 1] - array[1, 0]) > 1e-9 * scale:
+        raise ValueError(f'{name} as a 2x2 matrix must be symmetric')
+    array = 0.5 * (array + array.T)
+    if np.all(shaped) and not array[0, 0] * array[1, 1] - array[0, 1] ** 2 > 0.0:
+        raise ValueError(f'{name} as a 2x2 matrix must be positive definite [N/m]')
+    return array, weights
 
 
 def _weights(value: object, full: bool) -> FloatArray:
@@ -743,7 +755,8 @@ def shape_stiffness(arm: PlanarArm, target_position: npt.ArrayLike,
     target_stiffness : array_like, shape (2,) or (2, 2)
         (k_cd_x, k_cd_y) [N/m], both positive, for the article's diagonal objective (eq. 13;
         the coupling k_c12 is left free), or a symmetric positive definite 2x2 K_c [N/m] to
-        shape the coupling too.
+        shape the coupling too. The entry of an axis whose weight is 0 is ignored (any finite
+        value, e.g. 0; a full target is then checked only for its shaped diagonal).
     weights : array_like, shape (2,) or (3,)
         (A, B) of eq. 13, non-negative; A = 0 or B = 0 shapes one axis only. A full target adds
         the term 2 C (k_cd12 - k_c12)^2 (so A = B = C = 1 is the Frobenius norm of the error);
@@ -793,16 +806,15 @@ def shape_stiffness(arm: PlanarArm, target_position: npt.ArrayLike,
     Raises
     ------
     ValueError
-        Malformed input (NaN, wrong shapes, non-positive stiffness target, negative weights,
-        bad options), naming the argument.
+        Malformed input (NaN, wrong shapes, a non-positive stiffness target on a weighted
+        axis, negative weights, bad options), naming the argument.
     TypeError
         `arm` not a PlanarArm, or an unknown option.
 
     """
     arm = _check_arm(arm)
     position = _target_position(target_position)
-    target, full = _target_stiffness(target_stiffness)
-    weight_vec = _weights(weights, full)
+    target, weight_vec = _target_and_weights(target_stiffness, weights)
     opts = _options(options)
     q_start, k_start = _initial(arm, q0, k0)
     problem = _Problem(arm, position, target, weight_vec)
@@ -858,13 +870,13 @@ def shape_trajectory(arm: PlanarArm, positions: npt.ArrayLike, stiffnesses: npt.
         raise ValueError(f'stiffnesses must have shape ({m}, 2) or ({m}, 2, 2); '
                          f'got shape {targets.shape}')
     # Validate every target before solving any, so bad input costs nothing.
+    _weights(weights, targets.ndim == 3)
     problems = []
     for i in range(m):
         try:
-            target, full = _target_stiffness(targets[i])
+            target, weight_vec = _target_and_weights(targets[i], weights)
         except ValueError as exc:
             raise ValueError(f'stiffnesses[{i}]: {exc}') from None
-        weight_vec = _weights(weights, full)
         problems.append((_Problem(arm, points[i], target, weight_vec), weight_vec))
     opts = _options(options)
     clock: Callable[[], float] = opts['clock']

@@ -174,10 +174,9 @@ class StiffnessShaperNode(Node):
     def _shape(self, request: ShapeStiffness.Request,
                response: ShapeStiffness.Response) -> ShapeStiffness.Response:
         target_position = (request.target_x, request.target_y)
-        # An axis with weight 0 is not shaped (one-axis shaping, Table 1), so its target may be
-        # left at the message default 0; the core wants a positive placeholder there.
-        kx = request.target_kx if request.weight_x != 0.0 else (request.target_kx or 1.0)
-        ky = request.target_ky if request.weight_y != 0.0 else (request.target_ky or 1.0)
+        # An axis with weight 0 (one-axis shaping, Table 1) may leave its target at the
+        # message default 0: shape_stiffness ignores it.
+        kx, ky = request.target_kx, request.target_ky
         if request.full_matrix:
             target_stiffness = [[kx, request.target_kxy], [request.target_kxy, ky]]
         else:
