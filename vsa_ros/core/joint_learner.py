@@ -87,6 +87,7 @@ from vsa_ros.core.lwpr import LWPR
 from vsa_ros.core.npz_file import read_npz
 from vsa_ros.core.qbmove_model import QbmoveModel
 from vsa_ros.core.stiffness_observer import StiffnessObserver
+from vsa_ros.core.validators import positive as _positive, real_number as _finite_real
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -112,25 +113,6 @@ DEFAULT_LWPR_PARAMS: dict[str, Any] = {
     'final_lambda': 0.999,
     'penalty': 1e-4,
 }
-
-
-def _finite_real(value: Any, name: str) -> float:
-    if isinstance(value, bool):
-        raise TypeError(f'{name} must be a real number, got bool')
-    try:
-        number = float(value)
-    except (TypeError, ValueError) as error:
-        raise TypeError(f'{name} must be a real number, got {type(value).__name__}') from error
-    if not math.isfinite(number):
-        raise ValueError(f'{name} must be finite, got {number!r}')
-    return number
-
-
-def _positive(value: Any, name: str, allow_zero: bool = False) -> float:
-    number = _finite_real(value, name)
-    if number < 0.0 or (number == 0.0 and not allow_zero):
-        raise ValueError(f'{name} must be {">=" if allow_zero else ">"} 0, got {number!r}')
-    return number
 
 
 @dataclass(frozen=True)

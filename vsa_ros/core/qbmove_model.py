@@ -40,6 +40,8 @@ from typing import Callable, Iterator
 import numpy as np
 import numpy.typing as npt
 
+from vsa_ros.core.validators import finite_array
+
 FloatArray = npt.NDArray[np.float64]
 ArrayLike = npt.ArrayLike
 
@@ -166,16 +168,6 @@ class InverseResult:
         """Yield q1 then q2."""
         yield self.q1
         yield self.q2
-
-
-def _as_array(value: ArrayLike, name: str) -> FloatArray:
-    try:
-        array = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as error:
-        raise TypeError(f'{name} must be a real number or array of them') from error
-    if not np.all(np.isfinite(array)):
-        raise ValueError(f'{name} must be finite (got NaN or inf)')
-    return array
 
 
 def _out(array: npt.NDArray) -> npt.NDArray:
@@ -336,8 +328,8 @@ class QbmoveModel:
             Shaft and motor positions [rad].
 
         """
-        x, q1, q2 = np.broadcast_arrays(_as_array(x, 'x'), _as_array(q1, 'q1'),
-                                        _as_array(q2, 'q2'))
+        x, q1, q2 = np.broadcast_arrays(finite_array(x, 'x'), finite_array(q1, 'q1'),
+                                        finite_array(q2, 'q2'))
         return _out(self.spring1.torque(x - q1)), _out(self.spring2.torque(x - q2))
 
     def torque(self, x: ArrayLike, q1: ArrayLike, q2: ArrayLike) -> FloatArray:
@@ -368,8 +360,8 @@ class QbmoveModel:
             # Three floats (the observer's call every sample): the same sums and ufuncs on
             # scalars, without the broadcast (a tenth of the cost).
             return self.spring1.stiffness(x - q1) + self.spring2.stiffness(x - q2)
-        x, q1, q2 = np.broadcast_arrays(_as_array(x, 'x'), _as_array(q1, 'q1'),
-                                        _as_array(q2, 'q2'))
+        x, q1, q2 = np.broadcast_arrays(finite_array(x, 'x'), finite_array(q1, 'q1'),
+                                        finite_array(q2, 'q2'))
         return _out(self.spring1.stiffness(x - q1) + self.spring2.stiffness(x - q2))
 
     def equilibrium(self, q1: ArrayLike, q2: ArrayLike, tau_ext: ArrayLike = 0.0) -> FloatArray:
@@ -387,8 +379,8 @@ class QbmoveModel:
             External torque on the shaft [N*m] (positive pushes x up).
 
         """
-        q1, q2, tau = np.broadcast_arrays(_as_array(q1, 'q1'), _as_array(q2, 'q2'),
-                                          _as_array(tau_ext, 'tau_ext'))
+        q1, q2, tau = np.broadcast_arrays(finite_array(q1, 'q1'), finite_array(q2, 'q2'),
+                                          finite_array(tau_ext, 'tau_ext'))
         s1, s2 = self.spring1, self.spring2
         if self.symmetric:
             # sinh(A) + sinh(B) = 2 sinh((A + B) / 2) cosh((A - B) / 2).
@@ -480,7 +472,7 @@ class QbmoveModel:
             Shaft position [rad].
 
         """
-        x = np.clip(_as_array(x, 'x'), *self.motor_limits)
+        x = np.clip(finite_array(x, 'x'), *self.motor_limits)
         shape = x.shape
         u_max = self._max_u(x.ravel())
         s_max, _ = self._stiffness_of_u(u_max)
@@ -529,8 +521,8 @@ class QbmoveModel:
         return result
 
     def _inverse(self, position: ArrayLike, stiffness: ArrayLike) -> InverseResult:
-        x_req, s_req = np.broadcast_arrays(_as_array(position, 'position'),
-                                           _as_array(stiffness, 'stiffness'))
+        x_req, s_req = np.broadcast_arrays(finite_array(position, 'position'),
+                                           finite_array(stiffness, 'stiffness'))
         shape = x_req.shape
         x_req, s_req = x_req.ravel(), s_req.ravel()
         x = np.clip(x_req, *self.motor_limits)

@@ -36,6 +36,7 @@ import numpy.typing as npt
 from scipy.optimize import minimize
 
 from vsa_ros.core.kinematics import _eigen_ratio, _forward, PlanarArm
+from vsa_ros.core.validators import finite_array
 
 __all__ = ['ShapingResult', 'TrajectoryResult', 'shape_stiffness', 'shape_trajectory']
 
@@ -207,20 +208,8 @@ class TrajectoryResult:
 
 # -- input validation ------------------------------------------------------------------------
 
-def _finite_array(value: object, name: str, shape: tuple[int, ...] | None = None) -> FloatArray:
-    try:
-        array = np.array(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise TypeError(f'{name} must be numeric') from exc
-    if shape is not None and array.shape != shape:
-        raise ValueError(f'{name} must have shape {shape}; got shape {array.shape}')
-    if not np.all(np.isfinite(array)):
-        raise ValueError(f'{name} must be finite (no NaN or inf)')
-    return array
-
-
 def _target_position(value: object) -> FloatArray:
-    return _finite_array(value, 'target_position', (2,))
+    return finite_array(value, 'target_position', (2,))
 
 
 def _target_and_weights(target_value: object, weights_value: object,
@@ -233,7 +222,7 @@ def _target_and_weights(target_value: object, weights_value: object,
     the shaped part only, since the ignored diagonal can take whatever value makes K_c
     positive definite.
     """
-    array = _finite_array(target_value, name)
+    array = finite_array(target_value, name)
     if array.shape not in ((2,), (2, 2)):
         raise ValueError(f'{name} must be (kx, ky), shape (2,), or a 2x2 matrix; '
                          f'got shape {array.shape}')
@@ -256,7 +245,7 @@ def _target_and_weights(target_value: object, weights_value: object,
 
 
 def _weights(value: object, full: bool) -> FloatArray:
-    array = _finite_array(value, 'weights')
+    array = finite_array(value, 'weights')
     if array.shape not in ((2,), (3,)):
         raise ValueError(f'weights must be (A, B) or (A, B, C); got shape {array.shape}')
     if not np.all(array >= 0.0) or not np.any(array > 0.0):
@@ -307,11 +296,11 @@ def _initial(arm: PlanarArm, q0: object, k0: object) -> tuple[FloatArray, FloatA
     if q0 is None:
         q = np.full(n, DEFAULT_INITIAL_POSITION)
     else:
-        q = _finite_array(q0, 'q0', (n,))
+        q = finite_array(q0, 'q0', (n,))
     if k0 is None:
         k = np.full(n, DEFAULT_INITIAL_STIFFNESS)
     else:
-        k = _finite_array(k0, 'k0', (n,))
+        k = finite_array(k0, 'k0', (n,))
         if not np.all(k > 0.0):
             raise ValueError('k0 must be positive [N*m/rad]')
     # A warm start from the measured configuration may sit a hair outside the limits (sensor
@@ -861,11 +850,11 @@ def shape_trajectory(arm: PlanarArm, positions: npt.ArrayLike, stiffnesses: npt.
 
     """
     arm = _check_arm(arm)
-    points = _finite_array(positions, 'positions')
+    points = finite_array(positions, 'positions')
     if points.ndim != 2 or points.shape[1] != 2 or points.shape[0] < 1:
         raise ValueError(f'positions must have shape (n_points, 2); got shape {points.shape}')
     m = points.shape[0]
-    targets = _finite_array(stiffnesses, 'stiffnesses')
+    targets = finite_array(stiffnesses, 'stiffnesses')
     if targets.shape not in ((m, 2), (m, 2, 2)):
         raise ValueError(f'stiffnesses must have shape ({m}, 2) or ({m}, 2, 2); '
                          f'got shape {targets.shape}')

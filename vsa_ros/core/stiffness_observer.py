@@ -77,27 +77,12 @@ import numpy.typing as npt
 from scipy.optimize import minimize_scalar
 
 from vsa_ros.core.qbmove_model import QbmoveModel, SpringParameters
+from vsa_ros.core.validators import positive as _positive, real_number as _finite
 
 FloatArray = npt.NDArray[np.float64]
 
 _DIRECTIONS = 3  # table index = motion direction + 1
 _EMPTY = 1e-3  # a bin faded below this many samples' weight counts as empty
-
-
-def _finite(value: float, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise TypeError(f'{name} must be a real number, got {type(value).__name__}')
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f'{name} must be finite, got {value!r}')
-    return value
-
-
-def _positive(value: float, name: str) -> float:
-    value = _finite(value, name)
-    if value <= 0.0:
-        raise ValueError(f'{name} must be > 0, got {value!r}')
-    return value
 
 
 @dataclass(frozen=True)

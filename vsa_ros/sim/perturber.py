@@ -38,6 +38,8 @@ import math
 import numpy as np
 import numpy.typing as npt
 
+from vsa_ros.core.validators import finite_array, positive
+
 __all__ = [
     'ContactModel',
     'ForceTorqueSensor',
@@ -76,21 +78,6 @@ def minimum_jerk(s: float) -> tuple[float, float]:
     return blend, rate
 
 
-def _vector2(value: npt.ArrayLike, name: str) -> FloatArray:
-    array = np.asarray(value, dtype=float)
-    if array.shape != (2,) or not np.all(np.isfinite(array)):
-        raise ValueError(f'{name} must be a finite (x, y) pair, shape (2,); got {value!r}')
-    return array.copy()
-
-
-def _positive(value: float, name: str, allow_zero: bool = False) -> float:
-    if not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise TypeError(f'{name} must be a finite number, got {value!r}')
-    if value < 0.0 or (value == 0.0 and not allow_zero):
-        raise ValueError(f'{name} must be {">=" if allow_zero else ">"} 0, got {value!r}')
-    return float(value)
-
-
 class RandomPerturbation:
     """
     Random quasi-static XY motion around a centre (the perturbing robot's target).
@@ -120,13 +107,13 @@ class RandomPerturbation:
     def __init__(self, centre: npt.ArrayLike, amplitude: float = ARTICLE_AMPLITUDE,
                  move_duration: float = 0.6, dwell_duration: float = 0.2,
                  seed: int | None = None, max_amplitude: float = ARTICLE_AMPLITUDE) -> None:
-        self.centre = _vector2(centre, 'centre')
-        self.amplitude = _positive(amplitude, 'amplitude')
+        self.centre = finite_array(centre, 'centre', (2,))
+        self.amplitude = positive(amplitude, 'amplitude')
         if self.amplitude > max_amplitude:
             raise ValueError(f'amplitude must be <= {max_amplitude} m (the article perturbs at '
                              f'most 1.5 cm each way), got {amplitude!r}')
-        self.move_duration = _positive(move_duration, 'move_duration')
-        self.dwell_duration = _positive(dwell_duration, 'dwell_duration', allow_zero=True)
+        self.move_duration = positive(move_duration, 'move_duration')
+        self.dwell_duration = positive(dwell_duration, 'dwell_duration', allow_zero=True)
         self._rng = np.random.default_rng(seed)
         self._waypoints: list[FloatArray] = [self.centre.copy()]
 
@@ -218,8 +205,8 @@ class ContactModel:
     damping: float = 10.0
 
     def __post_init__(self) -> None:
-        _positive(self.stiffness, 'stiffness')
-        _positive(self.damping, 'damping', allow_zero=True)
+        positive(self.stiffness, 'stiffness')
+        positive(self.damping, 'damping', allow_zero=True)
 
     def force(self, target: FloatArray, target_velocity: FloatArray, ee_position: FloatArray,
               ee_velocity: FloatArray) -> FloatArray:
@@ -268,9 +255,9 @@ class ForceTorqueSensor:
                  force_bias: npt.ArrayLike | None = None,
                  torque_bias: npt.ArrayLike | None = None, bias_std: float = 0.3,
                  seed: int | None = None) -> None:
-        self.force_noise_std = _positive(force_noise_std, 'force_noise_std', allow_zero=True)
-        self.torque_noise_std = _positive(torque_noise_std, 'torque_noise_std', allow_zero=True)
-        bias_std = _positive(bias_std, 'bias_std', allow_zero=True)
+        self.force_noise_std = positive(force_noise_std, 'force_noise_std', allow_zero=True)
+        self.torque_noise_std = positive(torque_noise_std, 'torque_noise_std', allow_zero=True)
+        bias_std = positive(bias_std, 'bias_std', allow_zero=True)
         self._rng = np.random.default_rng(seed)
         self.force_bias = self._bias(force_bias, bias_std, 'force_bias')
         self.torque_bias = self._bias(torque_bias, bias_std * 0.1, 'torque_bias')
