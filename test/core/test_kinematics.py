@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from vsa_ros.core.kinematics import PlanarArm, SingularConfigurationError
+from vsa_ros.core.kinematics import forward_kinematics, PlanarArm, SingularConfigurationError
 
 ARTICLE_ARM = [0.1, 0.1, 0.1, 0.1]
 
@@ -247,3 +247,28 @@ def test_non_numeric_input_is_a_type_error():
         arm.fk(['a', 'b', 'c', 'd'])
     with pytest.raises(ValueError, match='position'):
         arm.in_workspace((0.1, float('nan')))
+
+
+# -- public helpers other modules use ---------------------------------------------------------
+
+def test_forward_kinematics_is_fk_and_jacobian_without_checks():
+    arm = PlanarArm(ARTICLE_ARM)
+    q = np.array([0.3, -0.2, 0.9, 0.1])
+    position, jac = forward_kinematics(np.array(ARTICLE_ARM), q)
+    # Closed form of eq. 7: x = sum l cos(phi_i), y = sum l sin(phi_i), phi the joint sums.
+    phi = np.cumsum(q)
+    np.testing.assert_allclose(position, [0.1 * np.cos(phi).sum(), 0.1 * np.sin(phi).sum()],
+                               rtol=1e-14)
+    np.testing.assert_allclose(position, arm.fk(q), rtol=1e-14)
+    np.testing.assert_array_equal(jac, arm.jacobian(q))
+
+
+def test_compliance_ratio_is_the_eigenvalue_ratio_and_zero_when_stretched():
+    arm = PlanarArm(ARTICLE_ARM)
+    for q, k in random_configurations(4, 20, seed=5):
+        eigenvalues = np.linalg.eigvalsh(arm.cartesian_compliance(q, k))
+        assert arm.compliance_ratio(q, k) == pytest.approx(eigenvalues[0] / eigenvalues[1],
+                                                           rel=1e-6, abs=1e-15)
+    assert arm.compliance_ratio(np.zeros(4), np.full(4, 5.0)) == 0.0
+    with pytest.raises(ValueError, match='q'):
+        arm.compliance_ratio([0.0, 0.0], np.full(4, 5.0))

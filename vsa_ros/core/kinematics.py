@@ -27,7 +27,7 @@ from collections.abc import Sequence
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ['DEFAULT_RCOND', 'PlanarArm', 'SingularConfigurationError']
+__all__ = ['DEFAULT_RCOND', 'forward_kinematics', 'PlanarArm', 'SingularConfigurationError']
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -49,9 +49,13 @@ class SingularConfigurationError(ValueError):
     """
 
 
-def _forward(link_lengths: FloatArray, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+def forward_kinematics(link_lengths: FloatArray, q: FloatArray
+                       ) -> tuple[FloatArray, FloatArray]:
     """
     Return the EE position and the position Jacobian (eq. 7-8), unchecked.
+
+    For inner loops that have validated their input once (`PlanarArm.fk` and
+    `PlanarArm.jacobian` check it on every call).
 
     Parameters
     ----------
@@ -325,7 +329,7 @@ class PlanarArm:
             d(x, y)/dq [m/rad].
 
         """
-        return _forward(self._lengths, self._vector(q, 'q'))[1]
+        return forward_kinematics(self._lengths, self._vector(q, 'q'))[1]
 
     def in_workspace(self, position: npt.ArrayLike, tol: float = 0.0) -> bool:
         """
@@ -368,8 +372,28 @@ class PlanarArm:
         """
         q = self._vector(q, 'q')
         k = self._stiffness_vector(k)
-        jac = _forward(self._lengths, q)[1]
+        jac = forward_kinematics(self._lengths, q)[1]
         return _compliance(jac, 1.0 / k, self._iu, self._ju)[0]
+
+    def compliance_ratio(self, q: npt.ArrayLike, k: npt.ArrayLike) -> float:
+        """
+        Return lambda_min / lambda_max of the Cartesian compliance (0 when singular).
+
+        The measure `cartesian_stiffness` compares with ``rcond``, accurate far below machine
+        epsilon.
+
+        Parameters
+        ----------
+        q : array_like, shape (n_joints,)
+            Joint positions [rad].
+        k : array_like, shape (n_joints,)
+            Joint stiffnesses [N*m/rad], positive.
+
+        """
+        q = self._vector(q, 'q')
+        k = self._stiffness_vector(k)
+        jac = forward_kinematics(self._lengths, q)[1]
+        return _eigen_ratio(*_compliance(jac, 1.0 / k, self._iu, self._ju))
 
     def cartesian_stiffness(self, q: npt.ArrayLike, k: npt.ArrayLike,
                             rcond: float = DEFAULT_RCOND) -> FloatArray:
@@ -400,7 +424,7 @@ class PlanarArm:
         """
         q = self._vector(q, 'q')
         k = self._stiffness_vector(k)
-        jac = _forward(self._lengths, q)[1]
+        jac = forward_kinematics(self._lengths, q)[1]
         compliance, det = _compliance(jac, 1.0 / k, self._iu, self._ju)
         ratio = _eigen_ratio(compliance, det)
         if not ratio > rcond:
@@ -434,7 +458,7 @@ class PlanarArm:
         q = self._vector(q, 'q')
         k = self._stiffness_vector(k)
         w = 1.0 / k
-        jac = _forward(self._lengths, q)[1]
+        jac = forward_kinematics(self._lengths, q)[1]
         compliance = (jac * w) @ jac.T
         # dC/dk_j = -w_j^2 J_j J_j^T.
         d_dk = -(w * w)[:, None, None] * jac.T[:, :, None] * jac.T[:, None, :]

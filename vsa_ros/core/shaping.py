@@ -35,7 +35,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.optimize import minimize
 
-from vsa_ros.core.kinematics import _eigen_ratio, _forward, PlanarArm
+from vsa_ros.core.kinematics import forward_kinematics, PlanarArm
 from vsa_ros.core.validators import finite_array
 
 __all__ = ['ShapingResult', 'TrajectoryResult', 'shape_stiffness', 'shape_trajectory']
@@ -517,12 +517,7 @@ def _local_solve(problem: _Problem, x0: FloatArray, bounds: list[tuple[float, fl
 
 def _singular_nudge(arm: PlanarArm, q: FloatArray, k: FloatArray) -> FloatArray:
     """Move a start off a kinematic singularity, where eq. 10 and its gradient are infinite."""
-    jac = _forward(np.asarray(arm.link_lengths), q)[1]
-    comp = (jac / k) @ jac.T
-    iu, ju = np.triu_indices(arm.n_joints, 1)
-    cross = jac[0, iu] * jac[1, ju] - jac[0, ju] * jac[1, iu]
-    det = float(np.dot(1.0 / k[iu] / k[ju], cross * cross))
-    if _eigen_ratio(comp, det) > 1e-8:
+    if arm.compliance_ratio(q, k) > 1e-8:
         return q
     # Bend alternate joints by 0.1 rad towards the inside of their limits.
     nudged = q + 0.1 * np.where(np.arange(arm.n_joints) % 2 == 0, 1.0, -1.0)
@@ -691,7 +686,7 @@ def _inverse_kinematics(arm: PlanarArm, position: FloatArray, q_start: FloatArra
     lengths = np.asarray(arm.link_lengths)
     lower, upper = arm.joint_limits[:, 0], arm.joint_limits[:, 1]
     q = np.clip(np.asarray(q_start, dtype=float), lower, upper)
-    p, jac = _forward(lengths, q)
+    p, jac = forward_kinematics(lengths, q)
     err = position - p
     err_norm = float(np.hypot(*err))
     damping = 1e-3 * arm.max_reach ** 2
@@ -700,7 +695,7 @@ def _inverse_kinematics(arm: PlanarArm, position: FloatArray, q_start: FloatArra
             return q
         step = jac.T @ np.linalg.solve(jac @ jac.T + damping * np.eye(2), err)
         q_new = np.clip(q + step, lower, upper)
-        p_new, jac_new = _forward(lengths, q_new)
+        p_new, jac_new = forward_kinematics(lengths, q_new)
         err_new = position - p_new
         new_norm = float(np.hypot(*err_new))
         if new_norm < err_norm:
