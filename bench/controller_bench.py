@@ -30,11 +30,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from vsa_ros.core.joint_learner import GateConfig, JointLearner, ObservedJoint  # noqa: E402
+from vsa_ros.core.qbmove_model import SpringParameters  # noqa: E402
 from vsa_ros.core.stiffness_observer import (  # noqa: E402
     StiffnessObserver, StiffnessObserverConfig)
 from vsa_ros.core.training_patterns import training_sequence  # noqa: E402
 from vsa_ros.sim.qbmove_physics import (  # noqa: E402
-    QbmovePhysics, QbmovePhysicsParams, SpringParams)
+    QbmovePhysics, QbmovePhysicsParams)
 
 N_JOINTS = 4
 DRIVER_RATE = 100.0  # Hz, qbmove_driver's default
@@ -43,7 +44,7 @@ DRIVER_RATE = 100.0  # Hz, qbmove_driver's default
 def trained_joints():
     """Return four ObservedJoints trained on one pass of the patterns of an asymmetric board."""
     board = QbmovePhysics(QbmovePhysicsParams(
-        springs=(SpringParams(), SpringParams(k=0.0223 * 1.15))), seed=0)
+        springs=(SpringParameters(), SpringParameters().scaled(k_factor=1.15))), seed=0)
     board.motors_enabled = True
     sequence = training_sequence(step_duration=0.4, step_deg=10.0)
     rows = []

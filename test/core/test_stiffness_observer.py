@@ -289,8 +289,10 @@ def _physics_errors(observer, springs):
 
 
 def test_on_the_simulated_board_physics_with_wear():
-    from vsa_ros.sim.qbmove_physics import QbmovePhysics, QbmovePhysicsParams, SpringParams
-    params = QbmovePhysicsParams(springs=(SpringParams(1.15 * K, A), SpringParams(K, A)))
+    from vsa_ros.core.qbmove_model import SpringParameters
+    from vsa_ros.sim.qbmove_physics import QbmovePhysics, QbmovePhysicsParams
+    params = QbmovePhysicsParams(springs=(SpringParameters(1.15 * K, A),
+                                          SpringParameters(K, A)))
     sequence = training_sequence(step_duration=0.3)
     board = QbmovePhysics(params, motor_positions=(sequence.q1[0], sequence.q2[0]), seed=11)
     board.motors_enabled = True

@@ -19,9 +19,10 @@ from vsa_test_support import wait_for
 
 from vsa_ros.core.joint_learner import JointLearner
 from vsa_ros.core.lwpr import LWPR
+from vsa_ros.core.qbmove_model import SpringParameters
 from vsa_ros.nodes.conversions import joint_state_from_measurements, seconds_to_stamp
 from vsa_ros.nodes.lwpr_controller_node import LwprControllerNode
-from vsa_ros.sim.qbmove_physics import QbmovePhysics, QbmovePhysicsParams, SpringParams
+from vsa_ros.sim.qbmove_physics import QbmovePhysics, QbmovePhysicsParams
 
 A = 6.8465
 K = 0.0223
@@ -204,7 +205,8 @@ def test_clamped_reference_is_reported_in_vsa_state(harness_factory):
 def test_learns_from_quasi_static_joint_states_and_set_learning_stops_it(harness_factory):
     harness = harness_factory(require_identified=False)
     board = QbmovePhysics(QbmovePhysicsParams(
-        springs=(SpringParams(), SpringParams(k=0.0223 * 1.15))), motor_positions=(0.4, -0.2))
+        springs=(SpringParameters(), SpringParameters(k=0.0223 * 1.15))),
+        motor_positions=(0.4, -0.2))
     shaft = board.static_equilibrium()
     # Held still: speeds are zero, the gate opens after window + min_duration = 0.2 s.
     for i in range(40):

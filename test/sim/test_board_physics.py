@@ -8,9 +8,10 @@ import pytest
 from scipy import integrate, optimize
 
 from vsa_ros.core import qbmove_protocol as qp
+from vsa_ros.core.qbmove_model import SpringParameters
 from vsa_ros.sim.qbmove_board import BoardConfig, QbmoveBoard
 from vsa_ros.sim.qbmove_physics import (
-    encoder_ticks, QbmovePhysics, QbmovePhysicsParams, SpringParams)
+    encoder_ticks, QbmovePhysics, QbmovePhysicsParams)
 
 A, K = 6.8465, 0.0223
 
@@ -44,21 +45,22 @@ def test_stiffness_formula_and_its_derivative_meaning():
         torque.append(physics.elastic_torque)
     assert -(torque[1] - torque[0]) / (2 * eps) == pytest.approx(expected, rel=1e-6)
     physics.set_shaft_state(x)
+    # Restoring torques on the shaft (core's SpringParameters convention, eq. 5).
     np.testing.assert_allclose(physics.spring_torques,
-                               [K * math.sinh(A * (x - q1)), K * math.sinh(A * (x - q2))])
+                               [-K * math.sinh(A * (x - q1)), -K * math.sinh(A * (x - q2))])
 
 
 def test_preset_table_of_section_7():
     # sigma(p) = 2 a k cosh(a p) for the shaft at the motors' mean.
     for preset, sigma in ((0.0, 0.30), (0.19, 0.58), (0.575, 7.2)):
-        physics = QbmovePhysics(QbmovePhysicsParams(springs=(SpringParams(0.0222, 6.7328),
-                                                             SpringParams(0.0222, 6.7328))),
+        physics = QbmovePhysics(QbmovePhysicsParams(springs=(SpringParameters(0.0222, 6.7328),
+                                                             SpringParameters(0.0222, 6.7328))),
                                 motor_positions=(preset, -preset), shaft_position=0.0)
         assert physics.stiffness == pytest.approx(sigma, rel=0.03)
 
 
 def test_asymmetric_springs_equilibrium():
-    springs = (SpringParams(k=0.03, a=6.0), SpringParams(k=0.02, a=7.5))
+    springs = (SpringParameters(k=0.03, a=6.0), SpringParameters(k=0.02, a=7.5))
     params = QbmovePhysicsParams(springs=springs, shaft_coulomb=0.0)
     physics = QbmovePhysics(params, motor_positions=(0.3, -0.3), seed=2)
     settle(physics, 3.0)
@@ -118,8 +120,9 @@ def test_currents_follow_spring_torque_with_sign_and_noise():
     physics.motors_enabled = True
     settle(physics, 0.5)
     tau = physics.spring_torques
-    # i = c_t * (-tau): motor 1 (above the shaft) pushes up against its spring.
-    np.testing.assert_allclose(physics.motor_currents, -1.5 * tau, rtol=1e-3)
+    # i = c_t * tau, tau the spring's torque on the shaft: motor 1 (above the shaft) pushes up
+    # against its spring.
+    np.testing.assert_allclose(physics.motor_currents, 1.5 * tau, rtol=1e-3)
     assert physics.motor_currents[0] > 0 > physics.motor_currents[1]
     noisy = [QbmovePhysics(motor_positions=(0.4, -0.4), seed=s) for s in (1, 1, 2)]
     for p in noisy:
@@ -279,8 +282,26 @@ def test_invalid_parameters():
     with pytest.raises(ValueError):
         QbmovePhysicsParams(shaft_inertia=0.0)
     with pytest.raises(ValueError):
-        SpringParams(k=math.nan)
+        SpringParameters(k=math.nan)
     with pytest.raises(ValueError):
         QbmovePhysics(motor_positions=(0.0,))
     with pytest.raises(ValueError):
         QbmovePhysics().step(-1.0)
+
+
+def test_the_simulator_uses_cores_spring_type_and_sign():
+    # One spring type: the physics' torques are SpringParameters.torque (restoring torque on
+    # the shaft) at the true deflections, its stiffness SpringParameters.stiffness summed.
+    springs = (SpringParameters(k=0.03, a=6.0), SpringParameters(k=0.02, a=7.5))
+    physics = QbmovePhysics(QbmovePhysicsParams(springs=springs),
+                            motor_positions=(0.3, -0.1), shaft_position=0.05)
+    assert physics.params.springs == springs
+    deflections = [0.05 - 0.3, 0.05 + 0.1]
+    np.testing.assert_allclose(physics.spring_torques,
+                               [s.torque(d) for s, d in zip(springs, deflections)], rtol=1e-15)
+    assert physics.spring_torques[0] > 0.0   # shaft below motor 1: pulled up
+    assert physics.stiffness == pytest.approx(
+        sum(float(s.stiffness(d)) for s, d in zip(springs, deflections)), rel=1e-15)
+    assert QbmovePhysicsParams().springs == (SpringParameters(), SpringParameters())
+    with pytest.raises(TypeError, match=r'springs\[1\] must be SpringParameters'):
+        QbmovePhysicsParams(springs=(SpringParameters(), (0.02, 7.0)))

@@ -21,10 +21,11 @@ from vsa_test_support import prepend_to_pythonpath, wait_for
 
 from vsa_ros.core.joint_learner import JointLearner
 from vsa_ros.core.lwpr import LWPR
+from vsa_ros.core.qbmove_model import SpringParameters
 from vsa_ros.core.training_patterns import training_sequence
 from vsa_ros.io.bags import bag_topics, BagError, BagWriter, deserialize, make_typestore, read_bag
 from vsa_ros.sim.qbmove_physics import (
-    encoder_ticks, QbmovePhysics, QbmovePhysicsParams, RAD_PER_INTERNAL_TICK, SpringParams)
+    encoder_ticks, QbmovePhysics, QbmovePhysicsParams, RAD_PER_INTERNAL_TICK)
 from vsa_ros.tools import relearn
 from vsa_ros.tools.bag_play import BagPlayer
 from vsa_ros.tools.bag_record import BagRecorder
@@ -280,7 +281,7 @@ def simulate_training(springs, seed=0, step_deg=10.0, step_duration=0.4, dt=0.01
 @pytest.fixture(scope='module')
 def training_bag(tmp_path_factory):
     """Return a bag of an asymmetric simulated board (spring 2 15 % stiffer) doing the patterns."""
-    rows = simulate_training((SpringParams(), SpringParams(k=0.0223 * 1.15)))
+    rows = simulate_training((SpringParameters(), SpringParameters(k=0.0223 * 1.15)))
     path = tmp_path_factory.mktemp('bags') / 'training'
     stamps = (np.array([r[0] for r in rows]) * 1e9).astype(int)
     write_bag(path, '/joint_states', stamps, serialized_joint_states(rows))
@@ -342,7 +343,7 @@ def test_relearn_without_the_topic_leaves_the_model_untouched(tmp_path, model_fi
 
 def test_relearn_with_corrupt_messages_leaves_the_model_untouched(tmp_path, model_file,
                                                                   training_bag, capsys):
-    rows = simulate_training((SpringParams(), SpringParams()), step_deg=30.0)[:300]
+    rows = simulate_training((SpringParameters(), SpringParameters()), step_deg=30.0)[:300]
     payloads = serialized_joint_states(rows)
     payloads[150] = payloads[150][:20]  # a truncated message in the middle
     bag = tmp_path / 'corrupt'

@@ -18,7 +18,7 @@ from rosbags.typesys import get_typestore, Stores
 from test_bags import simulate_training
 
 from vsa_ros.core.joint_learner import JointLearner
-from vsa_ros.sim.qbmove_physics import SpringParams
+from vsa_ros.core.qbmove_model import SpringParameters
 from vsa_ros.tools import relearn
 
 JS = 'sensor_msgs/msg/JointState'
@@ -91,7 +91,7 @@ def write_foreign_bag(path, rows, storage='sqlite3', compression=CompressionMode
 @pytest.fixture(scope='module')
 def training_rows():
     """Measured rows (t, q1, q2, shaft, i1, i2) of an asymmetric board doing the patterns."""
-    return simulate_training((SpringParams(), SpringParams(k=0.0223 * 1.15)))
+    return simulate_training((SpringParameters(), SpringParameters(k=0.0223 * 1.15)))
 
 
 def held_out_errors(out):

@@ -40,7 +40,7 @@ from typing import Callable, Iterator
 import numpy as np
 import numpy.typing as npt
 
-from vsa_ros.core.validators import finite_array
+from vsa_ros.core.validators import finite_array, positive
 
 FloatArray = npt.NDArray[np.float64]
 ArrayLike = npt.ArrayLike
@@ -65,7 +65,11 @@ _MAX_ITER = 100
 @dataclass(frozen=True)
 class SpringParameters:
     """
-    Parameters of one qbmove spring, tau = -k sinh(a delta).
+    Parameters of one qbmove spring, tau = -k sinh(a delta) (method.md eq. 5).
+
+    The one spring type of the package (model, observer and simulator). Sign convention:
+    ``torque`` is the spring's restoring torque on the shaft at deflection delta = x - q (the
+    shaft angle minus the motor angle); the motor feels its opposite.
 
     Parameters
     ----------
@@ -81,13 +85,7 @@ class SpringParameters:
 
     def __post_init__(self) -> None:
         for name in ('k', 'a'):
-            value = getattr(self, name)
-            real = (int, float, np.floating, np.integer)
-            if isinstance(value, bool) or not isinstance(value, real):
-                raise TypeError(f'{name} must be a real number, got {type(value).__name__}')
-            if not math.isfinite(float(value)) or float(value) <= 0.0:
-                raise ValueError(f'{name} must be finite and > 0, got {value!r}')
-            object.__setattr__(self, name, float(value))
+            object.__setattr__(self, name, positive(getattr(self, name), name))
 
     def torque(self, deflection: ArrayLike) -> FloatArray:
         """
@@ -112,6 +110,18 @@ class SpringParameters:
 
         """
         return self.a * self.k * np.cosh(self.a * np.asarray(deflection, dtype=np.float64))
+
+    def scalar_torque(self, deflection: float) -> float:
+        """
+        Return ``torque`` for one float deflection [rad], by ``math`` [N*m].
+
+        For a simulator's inner loop: several times faster than numpy on a scalar.
+        """
+        return -self.k * math.sinh(self.a * deflection)
+
+    def scalar_stiffness(self, deflection: float) -> float:
+        """Return ``stiffness`` for one float deflection [rad], by ``math`` [N*m/rad]."""
+        return self.a * self.k * math.cosh(self.a * deflection)
 
     def scaled(self, k_factor: float = 1.0, a_factor: float = 1.0) -> SpringParameters:
         """

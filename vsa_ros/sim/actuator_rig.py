@@ -39,7 +39,7 @@ from vsa_ros.core.stiffness_observer import StiffnessObserver, StiffnessObserver
 from vsa_ros.core.training_patterns import PATTERN_NUMBERS, training_sequence
 from vsa_ros.io.bags import BagWriter, make_typestore
 from vsa_ros.sim.qbmove_physics import (
-    encoder_ticks, QbmovePhysics, QbmovePhysicsParams, RAD_PER_INTERNAL_TICK, SpringParams)
+    encoder_ticks, QbmovePhysics, QbmovePhysicsParams, RAD_PER_INTERNAL_TICK)
 
 __all__ = ['ActuatorRig', 'Sample', 'TrackingRun', 'tracking_reference', 'write_samples_bag']
 
@@ -183,8 +183,8 @@ class ActuatorRig:
             raise ValueError(f'asymmetry must be finite and > -1, got {asymmetry!r}')
         if asymmetric_spring not in (0, 1):
             raise ValueError(f'asymmetric_spring must be 0 or 1, got {asymmetric_spring!r}')
-        springs = [SpringParams(), SpringParams()]
-        springs[asymmetric_spring] = SpringParams(k=SpringParams().k * (1.0 + asymmetry))
+        springs = [SpringParameters(), SpringParameters()]
+        springs[asymmetric_spring] = SpringParameters(k=SpringParameters().k * (1.0 + asymmetry))
         self.board = QbmovePhysics(QbmovePhysicsParams(springs=(springs[0], springs[1]),
                                                        **physics), seed=seed)
         self.board.motors_enabled = True

@@ -51,7 +51,7 @@ from vsa_ros.core.kinematics import PlanarArm
 from vsa_ros.core.qbmove_model import QbmoveModel, SpringParameters
 from vsa_ros.sim.perturber import Perturber
 from vsa_ros.sim.qbmove_board import BoardConfig, CYCLE_TIME, QbmoveBoard
-from vsa_ros.sim.qbmove_physics import QbmovePhysics, QbmovePhysicsParams, SpringParams
+from vsa_ros.sim.qbmove_physics import QbmovePhysics, QbmovePhysicsParams
 
 __all__ = ['CoupledBoard', 'DEFAULT_LINK_INERTIA', 'PerturbationRecord', 'SimulatedArm',
            'asymmetric_springs', 'joint_direction', 'motor_positions_for']
@@ -70,7 +70,7 @@ DEFAULT_LINK_INERTIA = 0.01
 DEFAULT_DT = 1.0e-3
 
 
-def asymmetric_springs(asymmetry: float) -> tuple[SpringParams, SpringParams]:
+def asymmetric_springs(asymmetry: float) -> tuple[SpringParameters, SpringParameters]:
     """
     Return nominal springs (method.md eq. 5) made asymmetric: k (1 + asymmetry), k (1 - asymmetry).
 
@@ -82,9 +82,8 @@ def asymmetric_springs(asymmetry: float) -> tuple[SpringParams, SpringParams]:
     """
     if not (math.isfinite(asymmetry) and -1.0 < asymmetry < 1.0):
         raise ValueError(f'asymmetry must be in (-1, 1), got {asymmetry!r}')
-    nominal = SpringParams()
-    return (SpringParams(k=nominal.k * (1.0 + asymmetry), a=nominal.a),
-            SpringParams(k=nominal.k * (1.0 - asymmetry), a=nominal.a))
+    nominal = SpringParameters()
+    return nominal.scaled(k_factor=1.0 + asymmetry), nominal.scaled(k_factor=1.0 - asymmetry)
 
 
 def joint_direction(board: object) -> int:
@@ -104,7 +103,7 @@ def joint_direction(board: object) -> int:
     return -1 if getattr(config, 'sign_quirk', False) else 1
 
 
-def motor_positions_for(springs: tuple[SpringParams, SpringParams], position: float,
+def motor_positions_for(springs: tuple[SpringParameters, SpringParameters], position: float,
                         stiffness: float) -> tuple[float, float]:
     """
     Return motor angles that hold a shaft at ``position`` with joint ``stiffness``, unloaded.
@@ -114,7 +113,7 @@ def motor_positions_for(springs: tuple[SpringParams, SpringParams], position: fl
 
     Parameters
     ----------
-    springs : tuple of 2 SpringParams
+    springs : tuple of 2 SpringParameters
         The board's springs (motor 1, motor 2).
     position : float
         Shaft angle [rad].
@@ -127,8 +126,7 @@ def motor_positions_for(springs: tuple[SpringParams, SpringParams], position: fl
         (q1, q2) [rad].
 
     """
-    model = QbmoveModel(SpringParameters(k=springs[0].k, a=springs[0].a),
-                        SpringParameters(k=springs[1].k, a=springs[1].a))
+    model = QbmoveModel(*springs)
     result = model.inverse(position, stiffness)
     return float(result.q1), float(result.q2)
 

@@ -8,10 +8,10 @@ not here).
 
 Model (qbmove-protocol.md §7, method.md eq. 4-5)
 
-- Spring i joins motor i (angle q_i) and the shaft (angle x).  Its torque is
-  ``tau_i = k_i sinh(a_i (x - q_i))`` (method.md after eq. 5); it acts as ``-tau_i`` on the
-  shaft and ``+tau_i`` on motor i.  Defaults a = 6.8465 rad^-1, k = 0.0223 N·m (eq. 5);
-  asymmetry by giving each spring its own (k_i, a_i), wear by changing them at run time
+- Spring i joins motor i (angle q_i) and the shaft (angle x).  Its restoring torque on the
+  shaft is ``tau_i = -k_i sinh(a_i (x - q_i))`` (method.md after eq. 5; core's
+  ``SpringParameters``, whose defaults are the nominal springs); motor i feels ``-tau_i``.
+  Asymmetry by giving each spring its own (k_i, a_i), wear by changing them at run time
   (``set_spring``).
 - True joint stiffness ``S = sum_i a_i k_i cosh(a_i (x - q_i))`` (eq. 5), equilibrium of
   symmetric springs at ``x = (q1 + q2) / 2`` (eq. 4).
@@ -34,16 +34,15 @@ Model (qbmove-protocol.md §7, method.md eq. 4-5)
   puts the shaft against the stop, at rest.  This bounds the spring state where a real qbmove
   bounds it: at most ``k sinh(0.8 a)`` = 2.7 N·m and ``a k cosh(0.8 a)`` = 18 N·m/rad per
   spring (§7: 2.4 N·m with GZ-adv's own k and a).  ``math.inf`` removes the stop.
-- Motor currents: ``i_m = c_t (-tau_i) + i_f sign(q_i') + noise``, low-pass filtered as the
+- Motor currents: ``i_m = c_t tau_i + i_f sign(q_i') + noise``, low-pass filtered as the
   firmware filters them (§3.3); signed by the torque the motor produces in the internal frame.
 - Encoders: 65536 internal ticks per turn quantised to 16 ticks (12-bit sensor, §3.1),
   ``encoder_ticks``.
 
-Public API: ``SpringParams``, ``QbmovePhysicsParams``, ``QbmovePhysics`` (``step(dt)``,
+Public API: ``QbmovePhysicsParams``, ``QbmovePhysics`` (``step(dt)``,
 ``set_motor_references``, ``motors_enabled``, ``external_torque``, ``set_spring``, the true
-state properties, ``angles()``, ``currents()``, ``static_equilibrium``), ``spring_torques``,
-``joint_stiffness``, ``encoder_ticks``, ``TICKS_PER_TURN``, ``RAD_PER_INTERNAL_TICK``,
-``ENCODER_QUANTUM``.
+state properties, ``angles()``, ``currents()``, ``static_equilibrium``), ``encoder_ticks``,
+``TICKS_PER_TURN``, ``RAD_PER_INTERNAL_TICK``, ``ENCODER_QUANTUM``.
 """
 
 from __future__ import annotations
@@ -56,9 +55,12 @@ import numpy as np
 import numpy.typing as npt
 from scipy import optimize
 
+from vsa_ros.core.qbmove_model import DEFAULT_MAX_DEFLECTION, SpringParameters
+from vsa_ros.core.validators import positive
+
 __all__ = [
     'ENCODER_QUANTUM', 'QbmovePhysics', 'QbmovePhysicsParams', 'RAD_PER_INTERNAL_TICK',
-    'SpringParams', 'TICKS_PER_TURN', 'encoder_ticks', 'joint_stiffness', 'spring_torques',
+    'TICKS_PER_TURN', 'encoder_ticks',
 ]
 
 #: Internal encoder ticks per revolution (§3.1).
@@ -70,37 +72,13 @@ ENCODER_QUANTUM = 16
 
 
 @dataclasses.dataclass
-class SpringParams:
-    """
-    Parameters of one non-linear spring, tau = k sinh(a d) (method.md eq. 5).
-
-    Attributes
-    ----------
-    k : float
-        Torque scale [N·m], > 0.
-    a : float
-        Shape factor [rad^-1], > 0.
-
-    """
-
-    k: float = 0.0223
-    a: float = 6.8465
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.k) and self.k > 0):
-            raise ValueError(f'k must be a positive finite torque [N·m], got {self.k}')
-        if not (math.isfinite(self.a) and self.a > 0):
-            raise ValueError(f'a must be a positive finite shape factor [1/rad], got {self.a}')
-
-
-@dataclasses.dataclass
 class QbmovePhysicsParams:
     """
     Parameters of the physical model.
 
     Attributes
     ----------
-    springs : tuple of 2 SpringParams
+    springs : tuple of 2 SpringParameters
         Spring of motor 1 and of motor 2.
     shaft_inertia : float
         J [kg·m²] of the shaft plus whatever is attached to it.
@@ -135,8 +113,8 @@ class QbmovePhysicsParams:
 
     """
 
-    springs: tuple[SpringParams, SpringParams] = dataclasses.field(
-        default_factory=lambda: (SpringParams(), SpringParams()))
+    springs: tuple[SpringParameters, SpringParameters] = dataclasses.field(
+        default_factory=lambda: (SpringParameters(), SpringParameters()))
     shaft_inertia: float = 1.0e-3
     shaft_damping: float = 0.05
     shaft_coulomb: float = 0.01
@@ -148,69 +126,25 @@ class QbmovePhysicsParams:
     current_filter_time: float = 0.005
     max_substep: float = 1.0e-3
     stiff_substep: float = 5.0e-5
-    max_deflection: float = 0.8
+    max_deflection: float = DEFAULT_MAX_DEFLECTION
 
     def __post_init__(self) -> None:
         if len(self.springs) != 2:
-            raise ValueError(f'springs must hold 2 SpringParams, got {len(self.springs)}')
-        self.springs = (dataclasses.replace(self.springs[0]),
-                        dataclasses.replace(self.springs[1]))
+            raise ValueError(f'springs must hold 2 SpringParameters, got {len(self.springs)}')
+        for index, spring in enumerate(self.springs):
+            if not isinstance(spring, SpringParameters):
+                raise TypeError(f'springs[{index}] must be SpringParameters, got '
+                                f'{type(spring).__name__}')
+        self.springs = (self.springs[0], self.springs[1])
         for name in ('shaft_inertia', 'motor_time_constant', 'motor_max_speed', 'max_substep',
                      'stiff_substep'):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f'{name} must be positive and finite, got {value}')
+            positive(getattr(self, name), name)
         for name in ('shaft_damping', 'shaft_coulomb', 'current_per_torque', 'friction_current',
                      'current_noise', 'current_filter_time'):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f'{name} must be non-negative and finite, got {value}')
+            positive(getattr(self, name), name, allow_zero=True)
         if not (self.max_deflection > 0):       # also refuses NaN; inf = no stop
             raise ValueError(f'max_deflection must be > 0 [rad] (inf: no stop), '
                              f'got {self.max_deflection}')
-
-
-def spring_torques(shaft: float, motors: npt.ArrayLike,
-                   springs: tuple[SpringParams, SpringParams]) -> npt.NDArray[np.float64]:
-    """
-    Return tau_i = k_i sinh(a_i (x - q_i)) for both springs.
-
-    Parameters
-    ----------
-    shaft : float
-        Shaft angle x [rad].
-    motors : array_like, shape (2,)
-        Motor angles q [rad].
-    springs : tuple of 2 SpringParams
-        Spring parameters.
-
-    Returns
-    -------
-    ndarray, shape (2,)
-        Spring torques [N·m]; the shaft feels minus their sum.
-
-    """
-    q = np.asarray(motors, dtype=np.float64)
-    return np.array([springs[i].k * math.sinh(springs[i].a * (shaft - q[i])) for i in range(2)])
-
-
-def joint_stiffness(shaft: float, motors: npt.ArrayLike,
-                    springs: tuple[SpringParams, SpringParams]) -> float:
-    """
-    Return the true joint stiffness sum_i a_i k_i cosh(a_i (x - q_i)) [N·m/rad] (eq. 5).
-
-    Parameters
-    ----------
-    shaft : float
-        Shaft angle x [rad].
-    motors : array_like, shape (2,)
-        Motor angles q [rad].
-    springs : tuple of 2 SpringParams
-        Spring parameters.
-
-    """
-    q = np.asarray(motors, dtype=np.float64)
-    return float(sum(s.a * s.k * math.cosh(s.a * (shaft - q[i])) for i, s in enumerate(springs)))
 
 
 def encoder_ticks(angle: float) -> int:
@@ -297,7 +231,7 @@ class QbmovePhysics:
         if index not in (0, 1):
             raise ValueError(f'index must be 0 or 1, got {index}')
         old = self.params.springs[index]
-        new = SpringParams(k=old.k if k is None else float(k), a=old.a if a is None else float(a))
+        new = SpringParameters(k=old.k if k is None else k, a=old.a if a is None else a)
         springs = list(self.params.springs)
         springs[index] = new
         self.params.springs = (springs[0], springs[1])
@@ -364,18 +298,20 @@ class QbmovePhysics:
 
     @property
     def spring_torques(self) -> npt.NDArray[np.float64]:
-        """Return tau_i = k_i sinh(a_i (x - q_i)) [N·m], shape (2,)."""
-        return spring_torques(self._x, self._q, self.params.springs)
+        """Return each spring's restoring torque on the shaft, -k_i sinh(a_i (x - q_i)) [N·m]."""
+        return np.array([spring.scalar_torque(self._x - q)
+                         for spring, q in zip(self.params.springs, self._q)])
 
     @property
     def elastic_torque(self) -> float:
-        """Return the torque of both springs on the shaft, -(tau_1 + tau_2) [N·m]."""
-        return -float(np.sum(self.spring_torques))
+        """Return the torque of both springs on the shaft, tau_1 + tau_2 [N·m]."""
+        return float(np.sum(self.spring_torques))
 
     @property
     def stiffness(self) -> float:
         """Return the true joint stiffness sum_i a_i k_i cosh(a_i (x - q_i)) [N·m/rad] (eq. 5)."""
-        return joint_stiffness(self._x, self._q, self.params.springs)
+        return float(sum(spring.scalar_stiffness(self._x - q)
+                         for spring, q in zip(self.params.springs, self._q)))
 
     @property
     def motor_currents(self) -> npt.NDArray[np.float64]:
@@ -393,11 +329,11 @@ class QbmovePhysics:
 
         """
         tau_ext = self.external_torque if external_torque is None else float(external_torque)
-        springs = self.params.springs
+        s1, s2 = self.params.springs
         q = list(self._q)
 
         def residual(x: float) -> float:
-            return tau_ext - float(np.sum(spring_torques(x, q, springs)))
+            return tau_ext + (s1.scalar_torque(x - q[0]) + s2.scalar_torque(x - q[1]))
 
         low, high = float(np.min(q)) - 1.0, float(np.max(q)) + 1.0
         while residual(low) < 0:
@@ -429,8 +365,7 @@ class QbmovePhysics:
             # Sub-step so that omega * h <= 0.2 at the present stiffness (semi-implicit Euler
             # is stable for omega * h < 2; the margin keeps the oscillation accurate).
             x, q1, q2 = self._x, self._q[0], self._q[1]
-            stiff = (s1.a * s1.k * math.cosh(s1.a * (x - q1))
-                     + s2.a * s2.k * math.cosh(s2.a * (x - q2)))
+            stiff = s1.scalar_stiffness(x - q1) + s2.scalar_stiffness(x - q2)
             h_explicit = 0.2 * math.sqrt(p.shaft_inertia / stiff)
             if h_explicit >= min(remaining, p.stiff_substep):
                 h = min(remaining, p.max_substep, h_explicit)
@@ -442,7 +377,7 @@ class QbmovePhysics:
         self.time += dt
         self._update_currents(dt)
 
-    def _substep(self, h: float, s1: SpringParams, s2: SpringParams,
+    def _substep(self, h: float, s1: SpringParameters, s2: SpringParameters,
                  stiff: bool = False) -> None:
         p = self.params
         q1, q2 = float(self._q[0]), float(self._q[1])
@@ -481,13 +416,12 @@ class QbmovePhysics:
             self._x = min(max(self._x, low), high)
             self._xd = 0.0
 
-    def _explicit_shaft(self, h: float, q1: float, q2: float, s1: SpringParams,
-                        s2: SpringParams) -> None:
+    def _explicit_shaft(self, h: float, q1: float, q2: float, s1: SpringParameters,
+                        s2: SpringParameters) -> None:
         p = self.params
         # Shaft: semi-implicit Euler with viscous damping, Coulomb friction and stiction.
         x = self._x
-        drive = (self.external_torque - s1.k * math.sinh(s1.a * (x - q1))
-                 - s2.k * math.sinh(s2.a * (x - q2)))
+        drive = self.external_torque + s1.scalar_torque(x - q1) + s2.scalar_torque(x - q2)
         v = self._xd
         j = p.shaft_inertia
         damp = 1.0 + p.shaft_damping * h / j
@@ -504,8 +438,8 @@ class QbmovePhysics:
         self._xd = v_new
         self._x = x + v_new * h
 
-    def _stiff_shaft(self, h: float, q1: float, q2: float, s1: SpringParams,
-                     s2: SpringParams) -> None:
+    def _stiff_shaft(self, h: float, q1: float, q2: float, s1: SpringParameters,
+                     s2: SpringParameters) -> None:
         # Exponential integration of the stiff shaft mode: find the equilibrium x_e of all the
         # torques at the new motor angles (Coulomb friction as the constant torque of the
         # present direction of motion), linearise the springs there (stiffness S), and advance
@@ -514,7 +448,7 @@ class QbmovePhysics:
         p = self.params
         x, v = self._x, self._xd
         tau_ext = self.external_torque
-        drive = (tau_ext - s1.k * math.sinh(s1.a * (x - q1)) - s2.k * math.sinh(s2.a * (x - q2)))
+        drive = tau_ext + s1.scalar_torque(x - q1) + s2.scalar_torque(x - q2)
         if v == 0.0:
             if abs(drive) <= p.shaft_coulomb:
                 return       # stuck: static friction holds the shaft
@@ -526,16 +460,13 @@ class QbmovePhysics:
         cap = 1.0 / max(s1.a, s2.a)
         x_e = x
         for _ in range(100):
-            net = (tau_ext - friction - s1.k * math.sinh(s1.a * (x_e - q1))
-                   - s2.k * math.sinh(s2.a * (x_e - q2)))
-            slope = (s1.a * s1.k * math.cosh(s1.a * (x_e - q1))
-                     + s2.a * s2.k * math.cosh(s2.a * (x_e - q2)))
+            net = tau_ext - friction + s1.scalar_torque(x_e - q1) + s2.scalar_torque(x_e - q2)
+            slope = s1.scalar_stiffness(x_e - q1) + s2.scalar_stiffness(x_e - q2)
             dx = max(-cap, min(cap, net / slope))
             x_e += dx
             if abs(dx) <= 1e-15 + 1e-13 * abs(x_e):
                 break
-        stiff = (s1.a * s1.k * math.cosh(s1.a * (x_e - q1))
-                 + s2.a * s2.k * math.cosh(s2.a * (x_e - q2)))
+        stiff = s1.scalar_stiffness(x_e - q1) + s2.scalar_stiffness(x_e - q2)
         j = p.shaft_inertia
         alpha = 0.5 * p.shaft_damping / j
         w0_sq = stiff / j
@@ -562,10 +493,11 @@ class QbmovePhysics:
         if self.motors_enabled:
             x = self._x
             for i, spring in enumerate(p.springs):
-                tau = spring.k * math.sinh(spring.a * (x - self._q[i]))
+                # The motor holds its spring's torque on the shaft: the current is signed by it.
+                tau = spring.scalar_torque(x - self._q[i])
                 qd = self._qd[i]
                 moving = 0.0 if abs(qd) <= 1e-6 else math.copysign(1.0, qd)
-                target = -p.current_per_torque * tau + p.friction_current * moving
+                target = p.current_per_torque * tau + p.friction_current * moving
                 if noise > 0:
                     target += gauss(0.0, noise)
                 self._current[i] += alpha * (target - self._current[i])
