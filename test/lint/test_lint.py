@@ -15,8 +15,27 @@ def run(command):
 
 
 def test_flake8_with_ament_settings():
-    done = run([sys.executable, '-m', 'flake8', '--config', 'test/lint/flake8.ini', *CHECKED])
+    # setup.cfg holds the one configuration, the one `flake8 vsa_ros` reads from the root.
+    done = run([sys.executable, '-m', 'flake8', '--config', 'setup.cfg', *CHECKED])
     assert done.returncode == 0, done.stdout + done.stderr
+
+
+def test_flake8_from_the_root_reads_the_same_settings():
+    # What a developer types: no --config, flake8 finds setup.cfg in the working directory.
+    done = run([sys.executable, '-m', 'flake8', 'vsa_ros'])
+    assert done.returncode == 0, done.stdout + done.stderr
+    # The file's settings, not flake8's defaults: 99 columns (default 79) and Google import
+    # order, where `from pathlib` may precede `import sys` (the default style refuses it).
+    source = ('from pathlib import Path\nimport sys\n'
+              f"x = '{'a' * 84}'\ny = '{'a' * 95}'\n")
+    probe = subprocess.run([sys.executable, '-m', 'flake8', '--stdin-display-name', 'probe.py',
+                            '-'], cwd=REPO, input=source, capture_output=True, text=True,
+                           timeout=60)
+    findings = {tuple(line.split(':')[1:4:2]) for line in probe.stdout.splitlines()
+                if line.startswith('probe.py:')}
+    long_lines = {row for row, code in findings if code.strip().startswith('E501')}
+    assert long_lines == {'4'}, probe.stdout
+    assert not any(code.strip().startswith('I1') for _, code in findings), probe.stdout
 
 
 def test_pep257_with_ament_convention():
