@@ -27,6 +27,8 @@ from collections.abc import Sequence
 import numpy as np
 import numpy.typing as npt
 
+from vsa_ros.core.validators import finite_array
+
 __all__ = ['DEFAULT_RCOND', 'forward_kinematics', 'PlanarArm', 'SingularConfigurationError']
 
 FloatArray = npt.NDArray[np.float64]
@@ -237,15 +239,7 @@ class PlanarArm:
     # -- validation -------------------------------------------------------------------------
 
     def _vector(self, value: npt.ArrayLike, name: str) -> FloatArray:
-        try:
-            array = np.asarray(value, dtype=float)
-        except (TypeError, ValueError) as exc:
-            raise TypeError(f'{name} must be a sequence of numbers') from exc
-        if array.shape != (self.n_joints,):
-            raise ValueError(f'{name} must have shape ({self.n_joints},); got shape {array.shape}')
-        if not np.all(np.isfinite(array)):
-            raise ValueError(f'{name} must be finite')
-        return array
+        return finite_array(value, name, (self.n_joints,))
 
     def _stiffness_vector(self, k: npt.ArrayLike) -> FloatArray:
         array = self._vector(k, 'k')
