@@ -24,9 +24,8 @@ FORBIDDEN_IN_LAYER = {
 }
 #: Layers where rclpy and message packages belong.
 ROS_LAYERS = ('nodes', 'tools')
-# The simulator's node still lives in sim/ until it moves to nodes/ (issue 14, step 2; another
-# branch): drop this entry once vsa_ros/sim/vsa_sim_node.py is gone.
-KNOWN_EXCEPTIONS = {'sim/vsa_sim_node.py'}
+#: Files allowed to break a rule, each with its reason (none: vsa_sim's node moved to nodes/).
+KNOWN_EXCEPTIONS: set[str] = set()
 
 
 def imported_modules(path, root=PACKAGE_ROOT.parent):
