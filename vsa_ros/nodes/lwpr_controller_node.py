@@ -69,7 +69,7 @@ from vsa_ros.core.joint_learner import (
 from vsa_ros.core.lwpr import LWPR
 from vsa_ros.core.names import check_identifier
 from vsa_ros.core.parameter_spec import check_settings, setting
-from vsa_ros.core.qbmove_model import QbmoveModel, SpringParameters
+from vsa_ros.core.qbmove_model import DEFAULT_A, DEFAULT_K, QbmoveModel, SpringParameters
 from vsa_ros.core.stiffness_observer import StiffnessObserver, StiffnessObserverConfig
 from vsa_ros.core.timebase import RelativeTime
 from vsa_ros.core.trajectory import preset_stiffness, ReferenceTrajectory
@@ -135,10 +135,10 @@ class LwprControllerConfig:
         0.1, 'Quasi-static gate: span speeds are estimated over.', unit='s',
         bounds=(1e-4, 10.0))
     prior_k: float = setting(
-        0.0223, 'Static prior: spring torque scale k of eq. 5.', unit='N*m',
+        DEFAULT_K, 'Static prior: spring torque scale k of eq. 5.', unit='N*m',
         bounds=(1e-6, 10.0))
     prior_a: float = setting(
-        6.8465, 'Static prior: spring exponent a of eq. 5.', unit='1/rad', bounds=(1e-3, 100.0))
+        DEFAULT_A, 'Static prior: spring exponent a of eq. 5.', unit='1/rad', bounds=(1e-3, 100.0))
     max_preset: float = setting(
         0.65, 'Largest co-contraction (q1 - q2) / 2 commanded.', unit='rad', bounds=(1e-3, 1.5))
     command_period: float = setting(
