@@ -86,6 +86,7 @@ _predict = _entry_point(_kern.predict)
 _predict_conf = _entry_point(_kern.predict_conf)
 _predict_jacobian = _entry_point(_kern.predict_jacobian)
 _NDARRAY = np.ndarray
+_empty = np.empty          # one global lookup instead of np.empty's two
 _F64 = np.dtype(np.float64)
 _INF = math.inf
 _BAD_X = _kern.BAD_X
@@ -564,22 +565,27 @@ class LWPR:
             If x or y has the wrong shape or is not finite; the model is then unchanged.
 
         """
-        # The common cases inline (a microsecond matters here): a float64 array of the right
-        # shape goes to the kernel's entry point as it is; the checks convert the others.
-        if type(x) is not _NDARRAY or x.dtype is not _F64 or x.shape != self._x_shape:
+        # The common cases inline (a tenth of a microsecond matters here: bench/lwpr_bench.py):
+        # a float64 vector of the right length goes to the kernel's entry point as it is (its
+        # ndim first: len of a 0-d array raises); the checks convert or refuse the others.
+        n_out = self._n_out
+        if type(x) is not _NDARRAY or x.dtype is not _F64 or x.ndim != 1 or len(x) != self._n_in:
             x = self._check_x(x)
-        out = np.empty(self._n_out)
-        if type(y) is not _NDARRAY or y.dtype is not _F64 or y.shape != self._y_shape:
+        out = _empty(n_out)
+        if type(y) is not _NDARRAY or y.dtype is not _F64 or y.ndim != 1 or len(y) != n_out:
             # A list of one or two floats (the usual target) is written into ``out``, which the
             # kernel reads as y before it writes the fit there (lwpr_kernels.update): a quarter
-            # of the cost of an array of its own.  Anything else goes through the checks.
-            n_out = self._n_out
-            if (type(y) is list and len(y) == n_out <= 2 and type(y[0]) in _FLOATS
-                    and type(y[-1]) in _FLOATS):
-                out[0] = y[0]
-                out[-1] = y[-1]          # y[0] again for one output
-                y = out
-            else:
+            # of the cost of an array of its own (one element written per output: each costs
+            # ~0.1 us).  Anything else goes through the checks.
+            if type(y) is list and len(y) == n_out <= 2 and type(y[0]) in _FLOATS:
+                if n_out == 1:
+                    out[0] = y[0]
+                    y = out
+                elif type(y[1]) in _FLOATS:
+                    out[0] = y[0]
+                    out[1] = y[1]
+                    y = out
+            if y is not out:
                 y = self._check_y(y)
         lock = self._lock
         lock.acquire()          # (a with statement costs twice as much: ~0.3 us here)
@@ -632,11 +638,11 @@ class LWPR:
             projections, §2.8), 0 where none contributes.
 
         """
-        if type(x) is not _NDARRAY or x.dtype is not _F64 or x.shape != self._x_shape:
+        if type(x) is not _NDARRAY or x.dtype is not _F64 or x.ndim != 1 or len(x) != self._n_in:
             x = self._check_x(x)
         if type(cutoff) is not float or not 0.0 <= cutoff < _INF:
             cutoff = self._check_cutoff(cutoff)
-        out = np.empty(self._n_out)
+        out = _empty(self._n_out)
         lock = self._lock
         lock.acquire()
         try:
