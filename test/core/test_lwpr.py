@@ -11,6 +11,7 @@ import json
 import math
 import os
 import pickle
+import threading
 
 import numpy as np
 import pytest
@@ -635,12 +636,90 @@ def test_parallel_predict_batch_equals_the_serial_one(trained):
                                atol=1e-12)
 
 
+def test_update_and_predict_wait_for_the_models_lock_and_refuse_a_replaced_state():
+    # The kernels take the model's lock word themselves (lwpr_kernels LOCK_SLOTS): while it is
+    # held, or when handed a state array that the model has since replaced (grown), they must
+    # do nothing and say so; the methods must wait for the holder and then run.
+    rng = np.random.default_rng(11)
+    model = LWPR(2, 1, init_D=50.0, w_gen=0.2)
+    for x in rng.uniform(-1.0, 1.0, size=(200, 2)):
+        model.update(x, [math.sin(x[0])])
+    x, y, out = np.array([0.1, 0.2]), np.array([0.5]), np.full(1, 7.0)
+    rf, meta = model._rf.copy(), model._meta.copy()
+    assert lwpr_kernels.try_lock(model._meta)
+    assert not lwpr_kernels.try_lock(model._meta)
+    assert lwpr_kernels.update(model._rf, model._meta, x, y, out) == lwpr_kernels.BUSY
+    assert lwpr_kernels.predict(model._rf, model._meta, x, 0.001, out) == lwpr_kernels.BUSY
+    results = []
+    waiters = [threading.Thread(target=lambda: results.append(model.predict(x))),
+               threading.Thread(target=lambda: results.append(model.update(x, [0.5])))]
+    for thread in waiters:
+        thread.start()
+    for thread in waiters:
+        thread.join(0.2)
+    assert all(thread.is_alive() for thread in waiters) and results == []
+    assert np.array_equal(model._rf, rf) and out[0] == 7.0
+    lwpr_kernels.unlock(model._meta)
+    assert np.array_equal(model._meta, meta)
+    for thread in waiters:
+        thread.join(10.0)
+    assert len(results) == 2 and model.n_data == 201
+    old = model._rf
+    model._grow()
+    state = model._rf.copy(), model._meta.copy()
+    assert lwpr_kernels.update(old, model._meta, x, y, out) == lwpr_kernels.STALE
+    assert lwpr_kernels.predict(old, model._meta, x, 0.001, out) == lwpr_kernels.STALE
+    assert np.array_equal(model._rf, state[0]) and np.array_equal(model._meta, state[1])
+    assert out[0] == 7.0
+    # A copy made while another thread holds the lock has a free lock of its own.
+    assert lwpr_kernels.try_lock(model._meta)
+    twin = copy.deepcopy(model)
+    lwpr_kernels.unlock(model._meta)
+    np.testing.assert_array_equal(twin.update(x, [0.5]), model.update(x, [0.5]))
+
+
+def test_threads_that_learn_and_predict_on_one_model_lose_no_sample():
+    # Two threads learn their own streams into one model while a third predicts; the storage
+    # grows many times (one RF per sample at first).  Every sample must be counted once, every
+    # counted RF must be a real one (none learned into an array replaced by a growth), the
+    # lock must end free, and each thread's fits must be finite.
+    model = LWPR(2, 1, init_D=400.0, w_gen=0.2)
+    streams = [np.random.default_rng(seed).uniform(-1.0, 1.0, size=(1500, 2))
+               for seed in (1, 2)]
+    fits = []
+    stop = threading.Event()
+
+    def learn(xs):
+        fits.append([model.update(x, [math.sin(3.0 * x[0])])[0] for x in xs])
+
+    def predict():
+        while not stop.is_set():
+            model.predict(streams[0][0])
+
+    learners = [threading.Thread(target=learn, args=(xs,)) for xs in streams]
+    reader = threading.Thread(target=predict)
+    for thread in learners + [reader]:
+        thread.start()
+    for thread in learners:
+        thread.join(60.0)
+    stop.set()
+    reader.join(60.0)
+    assert model.n_data == 3000 and len(fits) == 2 and np.all(np.isfinite(fits))
+    k = model.num_rfs[0]
+    assert k > 16
+    n_reg = model._state[0][model._row['n_reg']]
+    assert np.all(n_reg[:k] >= 1) and np.all(model._rf[0, k:] == 0.0)
+    assert lwpr_kernels.try_lock(model._meta)
+    lwpr_kernels.unlock(model._meta)
+
+
 def test_kernels_are_compiled_once_cached_and_release_the_gil():
     # Signatures given (compiled at import, never again for other argument types), cached on
     # disk (no compile at a node's start once warm) and nogil (style.md rule 1).
     for kernel in (lwpr_kernels.update, lwpr_kernels.predict, lwpr_kernels.predict_conf,
                    lwpr_kernels.predict_jacobian, lwpr_kernels.linear_models,
-                   lwpr_kernels.predict_batch, lwpr_kernels.predict_batch_parallel):
+                   lwpr_kernels.predict_batch, lwpr_kernels.predict_batch_parallel,
+                   lwpr_kernels.try_lock, lwpr_kernels.unlock):
         assert len(kernel.signatures) == 1
         assert kernel.targetoptions['nogil'] is True
         assert type(kernel._cache).__name__ == 'FunctionCache'

@@ -38,6 +38,7 @@ import json
 import math
 import os
 import threading
+import time
 from typing import Any
 
 import numpy as np
@@ -85,12 +86,17 @@ _update = _entry_point(_kern.update)
 _predict = _entry_point(_kern.predict)
 _predict_conf = _entry_point(_kern.predict_conf)
 _predict_jacobian = _entry_point(_kern.predict_jacobian)
+_try_lock = _entry_point(_kern.try_lock)
+_unlock = _entry_point(_kern.unlock)
+_sleep = time.sleep
 _NDARRAY = np.ndarray
 _empty = np.empty          # one global lookup instead of np.empty's two
 _F64 = np.dtype(np.float64)
 _INF = math.inf
 _BAD_X = _kern.BAD_X
 _BAD_Y = _kern.BAD_Y
+_BUSY = _kern.BUSY
+_STALE = _kern.STALE
 _FLOATS = frozenset((float, np.float64))
 
 _KERNELS = {'gaussian': 'Gaussian', 'bisquare': 'BiSquare'}
@@ -258,21 +264,18 @@ class LWPR:
         self._meta: FloatArray | None = None
         self._build_index()
         # The kernels release the GIL: a thread that learns and one that predicts (the
-        # controller's) would otherwise meet inside the state. Held for one kernel call.
-        self._lock = threading.Lock()
-
-    def __getstate__(self) -> dict[str, Any]:
-        # Copies and pickles get a lock of their own.
-        state = dict(self.__dict__)
-        del state['_lock']
-        return state
+        # controller's) would otherwise meet inside the state.  The model's lock is a word in
+        # _meta (lwpr_kernels LOCK_SLOTS), which update and predict take inside their kernel
+        # and everything else that reads or replaces the state holds (_hold).
+        self._meta[-1] = _GROW      # the capacity of _rf
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
-        self._lock = threading.Lock()
         # A deep copy or a pickle copies the views of _meta as arrays of their own: the kernels
         # would go on counting RFs in _meta while num_rfs and save read the stale copies.
         self._view_meta()
+        # Copied while another thread's kernel held the lock: the copy's own lock is free.
+        self._meta.view(np.int64)[-_kern.LOCK_SLOTS] = 0
 
     # ------------------------------------------------------------------ parameters
 
@@ -473,7 +476,7 @@ class LWPR:
         par = np.concatenate([head, p['norm_in'], p['norm_out'], p['init_D'].ravel(),
                               p['init_M'].ravel(), p['init_alpha'].ravel()])
         if self._meta is None:
-            self._meta = np.zeros(1 + 2 * n + 2 * self._n_out + par.size)
+            self._meta = np.zeros(1 + 2 * n + 2 * self._n_out + par.size + _kern.LOCK_SLOTS)
             self._view_meta()
         self._par[:] = par
         self._norm_in = p['norm_in']
@@ -488,20 +491,35 @@ class LWPR:
         self._stats = self._meta[:c0]
         self._k = self._meta[c0:c0 + self._n_out]           # RFs per output
         self._n_pruned = self._meta[c0 + self._n_out:p0]    # RFs pruned per output
-        self._par = self._meta[p0:]
+        self._par = self._meta[p0:-_kern.LOCK_SLOTS]
 
     @property
     def _state(self) -> FloatArray:
         # View (n_out, n_rows, capacity): _state[d][:, j] is RF j of output d.
         return self._rf.transpose(0, 2, 1)
 
+    def _hold(self) -> None:
+        """Take the model's lock (waiting while a kernel or another thread holds it)."""
+        meta = self._meta
+        while not _try_lock(meta):
+            _sleep(0.0)             # let the holder run (it may be a thread of ours: the GIL)
+
+    def _release(self) -> None:
+        """Free the model's lock taken by :meth:`_hold`."""
+        _unlock(self._meta)
+
     def _grow(self, capacity: int | None = None) -> None:
-        """Add room for _GROW more RFs to every output (or grow to ``capacity`` RFs)."""
+        """
+        Add room for _GROW more RFs to every output (or grow to ``capacity`` RFs).
+
+        The caller holds the lock, or the model is not shared yet (it is being built).
+        """
         cap = self._rf.shape[1]
         new_cap = cap + _GROW if capacity is None else capacity
         new = np.zeros((self._n_out, new_cap, self._n_rows))
         new[:, :cap] = self._rf
         self._rf = new
+        self._meta[-1] = new_cap    # a kernel handed the old array now returns STALE
 
     def _set_rfs(self, d: int, st: FloatArray) -> None:
         """Replace output d's RFs by the columns of ``st`` (n_rows, capacity); zero the rest."""
@@ -587,14 +605,9 @@ class LWPR:
                     y = out
             if y is not out:
                 y = self._check_y(y)
-        lock = self._lock
-        lock.acquire()          # (a with statement costs twice as much: ~0.3 us here)
-        try:
-            code = _update(self._rf, self._meta, x, y, out)
-            if code:
-                code = self._update_again(code, x, y, out)
-        finally:
-            lock.release()
+        code = _update(self._rf, self._meta, x, y, out)      # takes the model's lock
+        if code:
+            code = self._update_again(code, x, y, out)
         if code:
             raise ValueError(f'{"x" if code == _BAD_X else "y"} must be finite '
                              f'(no NaN or infinity)')
@@ -602,20 +615,28 @@ class LWPR:
 
     def _update_again(self, code: int, x: FloatArray, y: FloatArray, out: FloatArray) -> int:
         """
-        Grow the RF storage after an update that returned ``code``; return the final code.
+        Finish an update whose kernel returned ``code``; return 0, BAD_X or BAD_Y.
 
-        Called with the lock held.  An output had no free row for the RF this sample may add:
-        grow, and learn the sample now (NO_ROOM; ``y`` may be ``out``, untouched then) or it
-        was learned and the next one may need one (FULL).  Returns 0, BAD_X or BAD_Y.
+        BUSY: another thread holds the lock; STALE: another thread grew the storage after we
+        read it: nothing was done, learn the sample now (``y`` may be ``out``, untouched then).
+        An output had no free row for the RF this sample may add: grow, and learn the sample
+        now (NO_ROOM) or it was learned and the next one may need one (FULL).
         """
-        if code == _BAD_X or code == _BAD_Y:
-            return code
-        self._grow()
-        if code == _kern.NO_ROOM:
+        while True:
+            if code == _BUSY or code == _STALE:
+                _sleep(0.0)
+            elif code == _kern.NO_ROOM or code == _kern.FULL:
+                self._hold()
+                try:
+                    if np.any(self._k >= self._rf.shape[1]):    # not grown by another thread
+                        self._grow()
+                finally:
+                    self._release()
+                if code == _kern.FULL:
+                    return 0
+            else:
+                return code
             code = _update(self._rf, self._meta, x, y, out)
-            if code == _kern.FULL:
-                self._grow()
-        return 0
 
     # ------------------------------------------------------------------ prediction
 
@@ -643,12 +664,10 @@ class LWPR:
         if type(cutoff) is not float or not 0.0 <= cutoff < _INF:
             cutoff = self._check_cutoff(cutoff)
         out = _empty(self._n_out)
-        lock = self._lock
-        lock.acquire()
-        try:
+        code = _predict(self._rf, self._meta, x, cutoff, out)      # takes the model's lock
+        while code == _BUSY or code == _STALE:     # another thread holds it or grew the model
+            _sleep(0.0)
             code = _predict(self._rf, self._meta, x, cutoff, out)
-        finally:
-            lock.release()
         if code:                            # not OK
             raise ValueError('x must be finite (no NaN or infinity)')
         return out
@@ -678,8 +697,11 @@ class LWPR:
         c = self._check_cutoff(cutoff)
         y = np.empty(self._n_out)
         conf = np.empty(self._n_out)
-        with self._lock:
+        self._hold()
+        try:
             code = _predict_conf(self._rf, self._meta, x, c, y, conf)
+        finally:
+            self._release()
         if code != _kern.OK:
             raise ValueError('x must be finite (no NaN or infinity)')
         return y, conf
@@ -710,8 +732,11 @@ class LWPR:
         c = self._check_cutoff(cutoff)
         y = np.empty(self._n_out)
         jac = np.empty((self._n_out, self._n_in))
-        with self._lock:
+        self._hold()
+        try:
             code = _predict_jacobian(self._rf, self._meta, x, c, y, jac)
+        finally:
+            self._release()
         if code != _kern.OK:
             raise ValueError('x must be finite (no NaN or infinity)')
         return y, jac
@@ -745,8 +770,11 @@ class LWPR:
         c = self._check_cutoff(cutoff)
         xn = np.ascontiguousarray(a / self._norm_in)
         out = np.empty((a.shape[0], self._n_out))
-        with self._lock:
+        self._hold()
+        try:
             tab = _kern.linear_models(self._rf, self._meta, self._n_in)
+        finally:
+            self._release()
         q_skip = _kern.q_skip(c, self._p['kernel'] == 'Gaussian')
         if a.shape[0] >= PARALLEL_MIN_QUERIES:
             with _PARALLEL_LOCK:
@@ -764,8 +792,11 @@ class LWPR:
         The file is written to a temporary file in the same directory, flushed to disk and
         renamed over ``path``, so a crash leaves either the old or the new file.
         """
-        with self._lock:            # a consistent copy while another thread learns
+        self._hold()                # a consistent copy while another thread learns
+        try:
             arrays = self._file_arrays()
+        finally:
+            self._release()
         buf = io.BytesIO()
         np.savez(buf, **arrays)
         data = buf.getvalue()

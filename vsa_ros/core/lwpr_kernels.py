@@ -15,7 +15,12 @@ float64 vector ``meta`` (one argument: each array argument costs ~0.08 us of num
 ``stats`` = [n_data, mean_x (n_in), var_x (n_in)] of the raw inputs, ``counts`` = [RFs per
 output (n_out), RFs pruned per output (n_out)], then ``par``: the scalar parameters at the
 ``P_...`` indices, norm_in (n_in), norm_out (n_out), init_D, init_M and init_alpha (n_in x n_in
-each, row-major); :func:`_split` cuts it.
+each, row-major); :func:`_split` cuts it.  Its last two elements (:data:`LOCK_SLOTS`) are
+the model's lock word, int64 bits that :func:`update` and :func:`predict` take with an atomic
+compare-and-swap on entry and free on exit (and the callers of the other kernels hold, with
+:func:`try_lock`; a ``threading.Lock`` around each call cost ~0.13 us more, a tenth of a
+prediction), and the capacity of the ``st`` the model owns, by which a kernel knows that it
+was handed a state array replaced (grown) after its caller read it.
 
 All signatures are given, so importing this module compiles them, or with a warm cache (numba
 writes it to ``__pycache__`` beside this file, or to NUMBA_CACHE_DIR / the user's cache
@@ -32,9 +37,10 @@ compile time (bench/lwpr_bench.py prints it).
 
 import math
 
-from numba import njit, prange
-from numba.core import ir
+from numba import njit, prange, types
+from numba.core import cgutils, ir
 from numba.core.ir_utils import get_definition, guard
+from numba.extending import intrinsic
 import numpy as np
 
 #: Fields of an RF in the order of their rows (lwpr.py ``_layout`` gives their sizes).
@@ -60,8 +66,12 @@ INIT_SMALL = 1e-10      # initial sum_w and n_data of a projection (§2.2)
 
 #: Return codes of :func:`update`: done; nothing done for want of a free RF row (grow, call
 #: again); done, but an output has no free RF row left (grow before the next call); bad input,
-#: nothing changed.
-OK, NO_ROOM, FULL, BAD_X, BAD_Y = 0, 1, 2, -1, -2
+#: nothing changed.  :func:`update` and :func:`predict` may also return BUSY (another thread
+#: holds the model's lock) or STALE (``st`` is no longer the model's array): nothing done, call
+#: again with the model's current ``st``.  The other kernels are called with the lock held.
+OK, NO_ROOM, FULL, BAD_X, BAD_Y, BUSY, STALE = 0, 1, 2, -1, -2, 3, 4
+#: ``meta`` ends with [lock word (int64 bits: 0 free, 1 held), capacity of st].
+LOCK_SLOTS = 2
 
 _ST = 'float64[:, :, ::1]'
 # Inputs only read: read-only arrays (a broadcast, a buffer from a message) are accepted too.
@@ -630,6 +640,70 @@ def _add_or_prune(st, counts, d, lay, par, n, n_rows, xn, yn, w_max, i_max, w_se
     counts[st.shape[0] + d] += 1
 
 
+@intrinsic
+def _compare_and_swap(typingctx, words, index, expected, value):
+    """Atomically set words[index] to value if it equals expected; return True if it did."""
+    sig = types.boolean(words, index, expected, value)
+
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        ptr = cgutils.get_item_pointer(context, builder, signature.args[0], ary, [args[1]])
+        # Acquire ordering: the state written by the last holder is seen after the swap.
+        pair = builder.cmpxchg(ptr, args[2], args[3], 'acquire', 'monotonic')
+        return builder.extract_value(pair, 1)
+    return sig, codegen
+
+
+@intrinsic
+def _store_release(typingctx, words, index, value):
+    """Atomically store value in words[index], after every write before it (release)."""
+    sig = types.void(words, index, value)
+
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        ptr = cgutils.get_item_pointer(context, builder, signature.args[0], ary, [args[1]])
+        builder.store_atomic(args[2], ptr, 'release', 8)
+        return context.get_dummy_value()
+    return sig, codegen
+
+
+@njit(**_INLINE)
+def _try_lock(meta):
+    """Take the model's lock word if it is free; return True if taken."""
+    return _compare_and_swap(meta.view(np.int64), meta.shape[0] - LOCK_SLOTS, 0, 1)
+
+
+@njit(**_INLINE)
+def _unlock(meta):
+    """Free the model's lock word."""
+    _store_release(meta.view(np.int64), meta.shape[0] - LOCK_SLOTS, 0)
+
+
+@njit(**_INLINE)
+def _enter(st, meta):
+    """Take the model's lock for a kernel on ``st``: return OK (taken), BUSY or STALE."""
+    if not _try_lock(meta):
+        return BUSY
+    # The model grows by replacing st (lwpr.py, lock held); a caller that read the old one
+    # must not learn into it (the RF counts in meta are the new array's) or read past its end.
+    if meta[meta.shape[0] - 1] != st.shape[1]:
+        _unlock(meta)
+        return STALE
+    return OK
+
+
+@njit('boolean(float64[::1])', **_KERNEL)
+def try_lock(meta):
+    """Take the lock word of the model of ``meta`` if it is free; return True if taken."""
+    return _try_lock(meta)
+
+
+@njit('void(float64[::1])', **_KERNEL)
+def unlock(meta):
+    """Free the lock word of the model of ``meta`` (taken by :func:`try_lock`)."""
+    _unlock(meta)
+
+
 @njit(**_INLINE)
 def _split(meta, n, n_out):
     """Return the views (stats, counts, par) of ``meta`` for n inputs and n_out outputs."""
@@ -743,12 +817,19 @@ def update(st, meta, x, y, out):
     the sample, 0 where none is trustworthy.  An RF whose update is not finite (an overflowing
     target, or 1 - h = 0 in §2.5) keeps its previous state and does not count (not in the
     reference, which carries inf/NaN on).  ``y`` may be ``out``: y[d] is read before out[d] is
-    written, and nothing is written to out unless the return is OK or FULL.
+    written, and nothing is written to out unless the return is OK or FULL.  Runs with the
+    model's lock taken (BUSY or STALE: nothing done).
     """
+    code = _enter(st, meta)
+    if code != OK:
+        return code
     n = x.shape[0]
     if n == SPECIALISED_N:
-        return _update_all(st, meta, x, y, out, SPECIALISED_N)
-    return _update_all(st, meta, x, y, out, n)
+        code = _update_all(st, meta, x, y, out, SPECIALISED_N)
+    else:
+        code = _update_all(st, meta, x, y, out, n)
+    _unlock(meta)
+    return code
 
 
 @njit(**_INLINE)
@@ -849,10 +930,16 @@ def _predict(st, meta, x, cutoff, out, conf, with_conf, n):
 
 @njit('int64(' + _ST + ', float64[::1], ' + _IN + ', float64, float64[::1])', **_KERNEL)
 def predict(st, meta, x, cutoff, out):
-    """Predict every output at the raw input x into ``out`` (see :func:`_predict`)."""
+    """Predict every output at the raw input x into ``out`` (:func:`_predict`; lock taken)."""
+    code = _enter(st, meta)
+    if code != OK:
+        return code
     if x.shape[0] == SPECIALISED_N:
-        return _predict(st, meta, x, cutoff, out, out, False, SPECIALISED_N)
-    return _predict(st, meta, x, cutoff, out, out, False, x.shape[0])
+        code = _predict(st, meta, x, cutoff, out, out, False, SPECIALISED_N)
+    else:
+        code = _predict(st, meta, x, cutoff, out, out, False, x.shape[0])
+    _unlock(meta)
+    return code
 
 
 @njit('int64(' + _ST + ', float64[::1], ' + _IN + ', float64, float64[::1], float64[::1])',
