@@ -11,7 +11,11 @@ how late a sleeping thread wakes beside one that learns (the GIL), and update an
 model with two outputs (the cross and -0.5 times it), the shape of the controller's residual
 models (LWPR(2, 2)).  The baseline is bench/lwpr_numpy_baseline.py, the
 numpy code as of commit 735d015, run in this process.  Targets (issue 12): update <= 2.5 us,
-predict <= 1.2 us, LWPR(2, 2) update <= 4 us, predict_batch >= 3e6 queries/s.
+predict <= 1.2 us, LWPR(2, 2) update <= 4 us, predict_batch >= 3e6 queries/s, set on a machine
+whose numpy multiply of 7 floats (the speed probe printed first) took 0.35 us: every figure is
+also printed scaled by 0.35 us / this machine's probe (column "at 0.35"), for comparison with
+those targets on a slower or busier machine.  The probe is re-measured beside each timed call
+(interleaved), since the load of a shared machine changes within a run.
 
 First it prints the compile times: the import of vsa_ros.core.lwpr in a fresh interpreter with
 an empty numba cache (cold: what the install step pays once), again with that cache (warm), and
@@ -97,18 +101,38 @@ def interleaved(calls, batches):
     return times
 
 
+#: The speed probe's time [us] on the machine of issue 12's targets.
+PROBE_REFERENCE_US = 0.35
+_PROBE = np.ones(7)
+
+
+def probe_calls(count):
+    """Return the speed probe (one numpy multiply of 7 floats) as ``interleaved`` calls."""
+    return (lambda a: a * a, [(_PROBE,)] * count)
+
+
 def report(label, times, target=None):
-    """Print median and min of the compiled code and the baseline, and their ratio."""
+    """
+    Print median and min of the compiled code and the baseline, their ratio, and the probe.
+
+    ``times`` also holds the speed probe's batches ('probe'); the compiled figures are printed
+    raw and scaled to the targets' machine (x 0.35 us / probe median).
+    """
     new, old = times['new'], times['old']
     med_new, med_old = statistics.median(new), statistics.median(old)
+    probe = statistics.median(times['probe'])
+    scale = PROBE_REFERENCE_US / probe
     goal = f'   target <= {target} us' if target is not None else ''
-    print(f'{label:26s} compiled {med_new:7.2f} us (min {min(new):.2f})   numpy '
-          f'{med_old:8.2f} us (min {min(old):.2f})   x{med_old / med_new:5.0f}{goal}')
+    print(f'{label:26s} compiled {med_new:7.2f} us (min {min(new):.2f}; at 0.35 '
+          f'{med_new * scale:5.2f}, min {min(new) * scale:.2f})   numpy {med_old:8.2f} us '
+          f'(min {min(old):.2f})   x{med_old / med_new:5.0f}   probe {probe:.2f} us '
+          f'(min {min(times["probe"]):.2f}){goal}')
 
 
 def compare(label, new_fn, old_fn, args, batches, target=None):
-    """Time a compiled call and its baseline on the same arguments, interleaved."""
-    report(label, interleaved({'new': (new_fn, args), 'old': (old_fn, args)}, batches), target)
+    """Time a compiled call, its baseline and the speed probe, interleaved batch by batch."""
+    calls = {'new': (new_fn, args), 'old': (old_fn, args), 'probe': probe_calls(len(args))}
+    report(label, interleaved(calls, batches), target)
 
 
 def print_batch_scaling(model, rng):
@@ -205,9 +229,10 @@ def main():
     print(f'settings: {"P2 (full D + meta)" if args.full else "P1 (diag)"}; trained 20000 '
           f'updates (while growing) in {spent["new"]:.2f} s compiled, {spent["old"]:.1f} s numpy; '
           f'{model.num_rfs[0]} RFs (numpy {base.num_rfs[0]})')
-    z = np.ones(7)
-    mul = interleaved({'mul': (lambda a: a * a, [(z,)] * 5000)}, 9)['mul']
-    print(f'machine: one numpy multiply on 7 floats {statistics.median(mul):.2f} us')
+    mul = interleaved({'mul': probe_calls(5000)}, 9)['mul']
+    print(f'machine: one numpy multiply on 7 floats (the speed probe) '
+          f'{statistics.median(mul):.2f} us (min {min(mul):.2f}; {PROBE_REFERENCE_US} us on the '
+          f'targets\' machine: figures "at 0.35" are scaled by {PROBE_REFERENCE_US} / probe)')
 
     x = rng.uniform(-1.0, 1.0, size=(2000, 2))
     y = cross(x) + rng.uniform(-0.05, 0.05, size=2000)
@@ -224,15 +249,22 @@ def main():
 
     xb = rng.uniform(-1.0, 1.0, size=(10000, 2))
     rates = {}
+    probe_fn, probe_args = probe_calls(10000)
     for _ in range(9):
         for name, m in (('new', model), ('old', base)):
             t0 = time.perf_counter()
             m.predict_batch(xb)
             rates.setdefault(name, []).append(10000 / (time.perf_counter() - t0))
+        t0 = time.perf_counter()
+        for a in probe_args:
+            probe_fn(*a)
+        rates.setdefault('probe', []).append((time.perf_counter() - t0) / 1e4 * 1e6)
+    probe = statistics.median(rates['probe'])
     print(f'predict_batch, 10 000 inputs: compiled {statistics.median(rates["new"]):12,.0f} '
-          f'queries/s (best {max(rates["new"]):,.0f})   numpy '
-          f'{statistics.median(rates["old"]):10,.0f} (best {max(rates["old"]):,.0f})   '
-          f'target >= 3,000,000 (wall time, median of 9)')
+          f'queries/s (best {max(rates["new"]):,.0f}; at 0.35 '
+          f'{statistics.median(rates["new"]) * probe / PROBE_REFERENCE_US:,.0f})   numpy '
+          f'{statistics.median(rates["old"]):10,.0f} (best {max(rates["old"]):,.0f})   probe '
+          f'{probe:.2f} us   target >= 3,000,000 (wall time, median of 9)')
     print_batch_scaling(model, rng)
     print_wake_delays({'new': model, 'old': base}, upd[:200])
 
