@@ -12,7 +12,11 @@ fields are as many as in use. Three cases are timed over the same samples, in th
 - predict + step, quasi-static joint (every sample learned: the worst case).
 
 The machine is shared and noisy, so figures are medians of several repeats; compare them with
-the driver's period (``config/qbmove_driver.param.yaml``: 100 Hz, 10 ms).
+the driver's period (``config/qbmove_driver.param.yaml``: 100 Hz, 10 ms).  Beside every repeat
+it times the speed probe of bench/lwpr_bench.py (one numpy multiply of 7 floats; 0.35 us on the
+machine of issue 12's targets) and prints each figure also scaled by 0.35 us / probe.  Times
+are CPU time of this process (time.process_time), as in lwpr_bench.py: wall time on the shared
+2 cores includes the time spent descheduled, which neither the probe nor a cycle controls.
 
 Run: ``.venv/bin/python bench/controller_bench.py [--repeats 5] [--cycles 300]``
 """
@@ -37,6 +41,7 @@ from vsa_ros.sim.qbmove_physics import (  # noqa: E402
     QbmovePhysics, QbmovePhysicsParams, SpringParams)
 
 N_JOINTS = 4
+PROBE_REFERENCE_US = 0.35   # the speed probe on the machine of issue 12's targets
 DRIVER_RATE = 100.0  # Hz, qbmove_driver's default
 
 
@@ -67,7 +72,7 @@ def trained_joints():
 
 
 def time_cycles(joints, cycles, t0, moving, learn, step=True):
-    """Return the mean wall time [s] of one cycle of all joints."""
+    """Return the mean CPU time [s] of one cycle of all joints (time.process_time)."""
     for joint in joints:
         joint.learner.learning_enabled = learn
         # Worst case: every quasi-static sample learned (no cap per rest period, and also while
@@ -77,7 +82,7 @@ def time_cycles(joints, cycles, t0, moving, learn, step=True):
         joint.learner.gate = type(joint.learner.gate)(GateConfig(min_duration=0.0,
                                                                  velocity_window=0.02))
     learned = [j.learner.stats.learned for j in joints]
-    start = time.perf_counter()
+    start = time.process_time()
     for k in range(cycles):
         t = t0 + 0.01 * (k + 1)
         x = 0.3 + (0.2 * math.sin(k * 0.05) if moving else 0.0)
@@ -85,9 +90,18 @@ def time_cycles(joints, cycles, t0, moving, learn, step=True):
             joint.learner.predict(x, 4.0)
             if step:
                 joint.step(t, x + 0.3, x - 0.3, x, -0.03, 0.03)
-    elapsed = (time.perf_counter() - start) / cycles
+    elapsed = (time.process_time() - start) / cycles
     learned = sum(j.learner.stats.learned for j in joints) - sum(learned)
     return elapsed, learned / (cycles * len(joints))
+
+
+def probe_us(count=5000):
+    """Return the mean CPU time [us] of one numpy multiply of 7 floats (the speed probe)."""
+    z = np.ones(7)
+    start = time.process_time()
+    for _ in range(count):
+        z * z
+    return (time.process_time() - start) / count * 1e6
 
 
 def main():
@@ -106,9 +120,11 @@ def main():
     t0 = t_end + 10.0
     results = {}
     fractions = {}
+    probes = {}
     for name, moving, learn, step in cases:
         samples = []
         for _ in range(args.repeats):
+            probes.setdefault(name, []).append(probe_us())
             elapsed, fraction = time_cycles(joints, args.cycles, t0, moving, learn, step)
             samples.append(elapsed)
             fractions[name] = fraction
@@ -118,14 +134,17 @@ def main():
           f'driver period {period * 1e3:.1f} ms at {DRIVER_RATE:g} Hz)')
     for name, samples in results.items():
         median = statistics.median(samples)
+        probe = statistics.median(probes[name])
         print(f'  {name:42s} {median * 1e3:7.3f} ms  ({median / period * 100:5.1f} % of the '
               f'period; min {min(samples) * 1e3:.3f}, max {max(samples) * 1e3:.3f} ms; '
-              f'{fractions[name] * 100:.0f} % of samples learned)')
+              f'{fractions[name] * 100:.0f} % of samples learned; probe {probe:.2f} us, at '
+              f'0.35 {median * PROBE_REFERENCE_US / probe * 1e3:.3f} ms)')
     print(f'  receptive fields after the run: {[j.learner.num_rfs for j in joints]}; '
           f'learned per joint {[j.learner.stats.learned for j in joints]}')
-    worst = statistics.median(results['predict + step, quasi-static (learning)'])
+    learning = 'predict + step, quasi-static (learning)'
+    worst = statistics.median(results[learning])
     print(f'max sustainable rate with learning on all {N_JOINTS} joints: {1 / worst:.0f} Hz '
-          f'(one core)')
+          f'(one core); target (issue 12): <= 0.5 ms per cycle')
     return np.isfinite(worst)
 
 
