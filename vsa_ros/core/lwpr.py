@@ -480,8 +480,6 @@ class LWPR:
             self._view_meta()
         self._par[:] = par
         self._norm_in = p['norm_in']
-        self._x_shape = (n,)
-        self._y_shape = (self._n_out,)
         self._row = {k: a for k, (a, b, _) in self._layout.items()}
 
     def _view_meta(self) -> None:
