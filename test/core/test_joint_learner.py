@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from vsa_ros.core.joint_learner import (
-    GateConfig, JointLearner, ObservedJoint, QuasiStaticGate)
+    _spring_change, BACKLOG_SETTLED, GateConfig, JointLearner, ObservedJoint, QuasiStaticGate)
 from vsa_ros.core.lwpr import LWPR
 from vsa_ros.core.qbmove_model import QbmoveModel, SpringParameters
 from vsa_ros.core.stiffness_observer import StiffnessObserver, StiffnessObserverConfig
@@ -334,7 +334,7 @@ def test_rests_seen_before_the_springs_were_identified_are_learned_once_they_are
     joint = ObservedJoint(JointLearner(gate=GateConfig(min_duration=0.05, velocity_window=0.05)),
                           StiffnessObserver(StiffnessObserverConfig(torque_constant=1 / 1.5)),
                           model_refresh_period=0.0, backlog=backlog)
-    t, steps = 0.0, []
+    t, steps, fits = 0.0, [], []
     for q1, q2 in references:
         # Held 20 mrad off the equilibrium, as shaft friction holds a rest.
         x = float(actuator.equilibrium(q1, q2)) + 0.02
@@ -342,7 +342,16 @@ def test_rests_seen_before_the_springs_were_identified_are_learned_once_they_are
         for _ in range(15):
             t += 0.01
             steps.append((q1 - q2, joint.step(t, q1, q2, x, 1.5 * tau1, 1.5 * tau2)))
+            fits.append((joint.observer.model()[0], joint.backlog_learned))
     first = next(i for i, (_, s) in enumerate(steps) if s.identified)
+    if backlog:
+        # Not against the first fit: once a later fit agrees with the one before it.
+        replayed = next(i for i, (_, n) in enumerate(fits) if n)
+        assert replayed > first
+        distinct = [m for i, (m, _) in enumerate(fits[first:replayed + 1])
+                    if i == 0 or m is not fits[first + i - 1][0]]
+        assert len(distinct) >= 2
+        assert _spring_change(distinct[-2], distinct[-1]) <= BACKLOG_SETTLED
     waiting = [s for preset, s in steps[:first]
                if s.quasi_static and preset >= -joint.learner.branch_tolerance]
     assert len(waiting) > 50

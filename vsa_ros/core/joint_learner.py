@@ -681,10 +681,11 @@ class ObservedJoint:
     backlog : int
         Quasi-static samples kept while the observer has not identified the springs yet
         (``require_identified``), at most ``learner.max_samples_per_rest`` per rest; they are
-        learned, with the springs just identified, as soon as it has, >= 0 (0: dropped, as
-        before). The observer needs most of a first training pass before it identifies both
-        springs, so without them that pass taught the model nothing (rig, 10 deg steps: the
-        residual learned from the second pass only). A bounded deque: the newest are kept.
+        learned as soon as two successive fits of the springs agree within 1 %, with those
+        springs, >= 0 (0: dropped, as before). The observer needs most of a first training
+        pass before it identifies both springs, so without them that pass taught the model
+        nothing (rig, 10 deg steps: the residual learned from the second pass only). A
+        bounded deque: the newest are kept.
 
     """
 
@@ -710,6 +711,7 @@ class ObservedJoint:
         # (t, shaft, motor1, motor2, current1, current2, direction1, direction2) per sample.
         self._backlog: deque[tuple[float, ...]] = deque(maxlen=int(backlog))
         self._backlog_rest = 0  # samples of the current rest in the backlog
+        self._backlog_fit: QbmoveModel | None = None  # the last fit the backlog waited on
         self.backlog_learned = 0
         self._learnt_against: QbmoveModel | None = None
         self._learnt_since = 0  # observer samples when _learnt_against was identified
@@ -817,7 +819,7 @@ class ObservedJoint:
             self._last_t = t
         stiffness, identified = self.observed_stiffness(t, shaft, motor1, motor2)
         if identified and self._backlog:
-            self._learn_backlog()
+            self._learn_backlog_once_settled()
         if self.require_identified and not identified:
             self.learner.stats.offered += 1
             if quasi_static:
@@ -851,6 +853,19 @@ class ObservedJoint:
         self._backlog.append((t, shaft, motor1, motor2, current1, current2,
                               float(direction[0]), float(direction[1])))
 
+    def _learn_backlog_once_settled(self) -> None:
+        # The first identifications still move by tens of percent from one fit to the next;
+        # a backlog learned against one of those would teach the residual that fit's error
+        # for a whole pass (rig, 10 deg steps with shaft friction: 11.9 mrad after two passes
+        # against 10.4). It waits for two successive fits that agree.
+        springs = self._springs
+        if springs is self._backlog_fit:
+            return
+        previous, self._backlog_fit = self._backlog_fit, springs
+        if previous is None or _spring_change(previous, springs) > BACKLOG_SETTLED:
+            return
+        self._learn_backlog()
+
     def _learn_backlog(self) -> None:
         # Learned as step would have learned them had the springs been known: the observed
         # stiffness at each sample and its equilibrium, with the springs identified now.
@@ -868,6 +883,11 @@ class ObservedJoint:
             self.backlog_learned += int(self.learner.learn(shaft, stiffness, motor1,
                                                            motor2).learned)
         self._backlog_rest = 0
+
+
+#: Largest change of either identified spring (`_spring_change`) between two successive fits for
+#: the backlog to be learned against the later one.
+BACKLOG_SETTLED = 0.01
 
 
 def _spring_change(old: QbmoveModel, new: QbmoveModel) -> float:
