@@ -31,7 +31,7 @@ setup(
             'stiffness_shaper = vsa_ros.nodes.stiffness_shaper_node:main',
             'stiffness_estimator = vsa_ros.nodes.stiffness_estimator_node:main',
             'vsa_sim = vsa_ros.nodes.vsa_sim_node:main',
-            'vsa_demo = vsa_ros.tools.demo:main',
+            'vsa_demo = vsa_ros.tools.demo.cli:main',
             'vsa_relearn = vsa_ros.tools.relearn:main',
             'vsa_bag_record = vsa_ros.tools.bag_record:main',
             'vsa_bag_play = vsa_ros.tools.bag_play:main',
