@@ -15,7 +15,7 @@ import numpy as np
 
 from vsa_ros.tools.demo.client import DemoClient, Latest, Recorder
 from vsa_ros.tools.demo.processes import Child, ProcessSupervisor
-from vsa_ros.tools.demo.report import CaseResult, matrix_of, stamp_seconds
+from vsa_ros.tools.demo.report import CaseResult, matrix_of
 from vsa_ros.tools.demo.settings import (BOARD_ASYMMETRY, DemoError, DEVICE_IDS, find_config,
                                          JOINT_NAMES, LINK_LENGTHS, say, Settings,
                                          SHAPER_POSITION_LIMITS, SHAPER_STIFFNESS_LIMITS,
@@ -151,20 +151,23 @@ class Pipeline:
         from sensor_msgs.msg import JointState
         from vsa_interfaces.msg import CartesianStiffness, JointReferences, VsaJointState
 
+        from vsa_ros.nodes.conversions import stamp_to_seconds
+
         c = self.client
         self.joint_states = Latest()
         self.vsa_state = Latest()
         self.true_stiffness = Latest()
         self.estimated_stiffness = Latest()
         self.commanded_stiffness = Latest()
-        self.wrench_recorder = Recorder(lambda m: (stamp_seconds(m.header), m.wrench.force.x,
-                                                   m.wrench.force.y))
-        self.pose_recorder = Recorder(lambda m: (stamp_seconds(m.header), m.pose.position.x,
-                                                 m.pose.position.y))
+        self.wrench_recorder = Recorder(lambda m: (stamp_to_seconds(m.header.stamp),
+                                                   m.wrench.force.x, m.wrench.force.y))
+        self.pose_recorder = Recorder(lambda m: (stamp_to_seconds(m.header.stamp),
+                                                 m.pose.position.x, m.pose.position.y))
         self.wrench_latest = Latest()
         c.subscribe(JointState, 'joint_states', self.joint_states.put, depth=10)
         # The controller's lag: arrival of vsa_state here against the driver's stamp it carries.
-        self.vsa_state_recorder = Recorder(lambda m: (time.time(), stamp_seconds(m.header)))
+        self.vsa_state_recorder = Recorder(lambda m: (time.time(),
+                                                      stamp_to_seconds(m.header.stamp)))
 
         def on_vsa_state(message: Any) -> None:
             self.vsa_state.put(message)
@@ -177,7 +180,7 @@ class Pipeline:
         self.references = c.publisher(JointReferences, 'joint_references')
         n = len(JOINT_NAMES)
         self.true_joint_recorder = Recorder(lambda m: (
-            (stamp_seconds(m.header), *m.position, *m.stiffness)
+            (stamp_to_seconds(m.header.stamp), *m.position, *m.stiffness)
             if list(m.name) == list(JOINT_NAMES) else (math.nan,) * (1 + 2 * n)))
         c.subscribe(VsaJointState, 'true_joint_state', self.true_joint_recorder.put, depth=100)
         c.subscribe(CartesianStiffness, 'estimated_stiffness', self.estimated_stiffness.put,

@@ -9,6 +9,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from vsa_ros.core.estimation import orientation_error, orientation_error_percent, relative_error
 from vsa_ros.core.stamp_pairing import pair_by_stamp
 from vsa_ros.tools.demo.settings import (ARTICLE_ORIENTATION_ERROR_PERCENT, DemoError,
                                          ESTIMATE_TOLERANCE, JOINT_NAMES, LINK_LENGTHS,
@@ -20,29 +21,12 @@ def matrix_of(message: Any) -> np.ndarray:
     return np.array([[message.k11, message.k12], [message.k12, message.k22]], dtype=float)
 
 
-def relative_error(reference: np.ndarray, matrix: np.ndarray) -> float:
-    """Return ||matrix - reference||_F / ||reference||_F (0.1 is 10 %)."""
-    from vsa_ros.core.estimation import relative_error as core_relative_error
-    return core_relative_error(reference, matrix)
-
-
-def orientation_errors(reference: np.ndarray, matrix: np.ndarray) -> tuple[float, float]:
-    """Return the ellipse orientation error (degrees, article percent = angle / 180 deg)."""
-    from vsa_ros.core.estimation import orientation_error
-    degrees = orientation_error(reference, matrix)
-    return degrees, degrees / 180.0 * 100.0
-
-
 def format_matrix(matrix: np.ndarray | None) -> str:
     """Return a 2x2 matrix as ``[[a, b], [b, c]]`` with one decimal."""
     if matrix is None:
         return '-'
     m = np.asarray(matrix, dtype=float)
     return f'[[{m[0, 0]:7.1f}, {m[0, 1]:7.1f}], [{m[1, 0]:7.1f}, {m[1, 1]:7.1f}]]'
-
-
-def stamp_seconds(header: Any) -> float:
-    return float(header.stamp.sec) + 1e-9 * float(header.stamp.nanosec)
 
 
 @dataclass
@@ -83,13 +67,13 @@ class CaseResult:
             out['true_vs_commanded'] = relative_error(self.commanded, self.true)
         if self.estimated is not None and self.commanded is not None:
             out['estimated_vs_commanded'] = relative_error(self.commanded, self.estimated)
-            deg, pct = orientation_errors(self.commanded, self.estimated)
-            out['orientation_error_deg'] = deg
-            out['orientation_error_percent'] = pct
+            out['orientation_error_deg'] = orientation_error(self.commanded, self.estimated)
+            out['orientation_error_percent'] = orientation_error_percent(self.commanded,
+                                                                         self.estimated)
         if self.true is not None and self.commanded is not None:
-            deg, pct = orientation_errors(self.commanded, self.true)
-            out['orientation_error_true_deg'] = deg
-            out['orientation_error_true_percent'] = pct
+            out['orientation_error_true_deg'] = orientation_error(self.commanded, self.true)
+            out['orientation_error_true_percent'] = orientation_error_percent(self.commanded,
+                                                                              self.true)
         return out
 
     def to_json(self) -> dict[str, Any]:
