@@ -16,7 +16,7 @@ from vsa_ros.sim.arm import asymmetric_springs, joint_direction, SimulatedArm
 from vsa_ros.sim.perturber import ContactModel, ForceTorqueSensor, Perturber, RandomPerturbation
 from vsa_ros.sim.qbmove_board import BoardConfig, QbmoveBoard
 from vsa_ros.sim.qbmove_physics import QbmovePhysicsParams
-from vsa_ros.tools import figures
+from vsa_ros.tools.demo import figures
 
 # The article's initial configuration of case T2-4 (method.md, Table 2) [rad].
 Q_T24 = np.array([0.3224, 0.0336, 0.3768, 1.3664])
@@ -231,21 +231,20 @@ def test_fig10_forces_png_from_a_perturbation_run(tmp_path):
     assert record.positions.shape == (400, 2) and record.forces.shape == (400, 2)
     np.testing.assert_allclose(np.diff(record.times), 0.005, atol=1e-9)
     estimate = estimate_stiffness(record.positions, record.forces)
-    path = figures.plot_forces(record.times, record.forces,
-                               estimate.predict_forces(record.positions),
-                               tmp_path / 'fig' / 'forces.png', title='Fig. 10',
-                               stiffness=estimate.matrix,
-                               reference=record.true_stiffness_start)
-    # 9 x 5.5 in at 120 dpi.
-    assert read_png_header(path) == (1080, 660)
+    path = figures.plot_forces(tmp_path / 'fig' / 'forces.png', record.times, record.forces,
+                               estimate.predict_forces(record.positions), title='Fig. 10')
+    # 8 x 5.5 in at 110 dpi.
+    assert read_png_header(path) == (880, 605)
     image = matplotlib.image.imread(path)
-    assert image.shape[:2] == (660, 1080)
+    assert image.shape[:2] == (605, 880)
     assert image[..., :3].std() > 0.05  # something is drawn, not a blank canvas
-    path = figures.plot_ellipses({'true': record.true_stiffness_start,
-                                  'estimated': estimate.matrix}, tmp_path / 'ellipses.png')
-    assert read_png_header(path) == (660, 660)
-    with pytest.raises(ValueError, match='estimated'):
-        figures.plot_forces(record.times, record.forces, record.forces[:-1], tmp_path / 'x.png')
+    panel = {'title': 'T2-4', 'points': PlanarArm([0.1] * 4).joint_positions(Q_T24),
+             'matrices': {'true': record.true_stiffness_start, 'estimated': estimate.matrix}}
+    path = figures.plot_arm_ellipses(tmp_path / 'ellipses.png', [panel])
+    assert read_png_header(path) == (660, 660)  # one 6 x 6 in panel at 110 dpi
+    with pytest.raises(ValueError, match='re_estimated'):
+        figures.plot_forces(tmp_path / 'x.png', record.times, record.forces, record.forces[:-1])
+    assert not (tmp_path / 'x.png').exists()
 
 
 def _wire_shaft_angles(boards):

@@ -247,10 +247,20 @@ def plot_forces(path: str | Path, time: ArrayLike, measured: ArrayLike, re_estim
     title : str
         Figure title.
 
+    Raises
+    ------
+    ValueError
+        If `time` is not 1-D or a force array is not of shape (n, 2); nothing is written.
+
     """
     t = np.asarray(time, dtype=float)
     measured = np.asarray(measured, dtype=float)
     re_estimated = np.asarray(re_estimated, dtype=float)
+    if t.ndim != 1:
+        raise ValueError(f'time must be 1-D [s], got shape {t.shape}')
+    for name, forces in (('measured', measured), ('re_estimated', re_estimated)):
+        if forces.shape != (t.shape[0], 2):
+            raise ValueError(f'{name} must have shape ({t.shape[0]}, 2) [N], got {forces.shape}')
     figure, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
     for index, (axis, name) in enumerate(zip(axes, ('F_x', 'F_y'))):
         axis.plot(t, measured[:, index], color=COLORS['reference'], lw=0.8, label='measured')
