@@ -37,12 +37,10 @@ Default LWPR settings (``DEFAULT_LWPR_PARAMS``) for these units:
   the training data's few stiffness levels shrank and the fit between them worsened.
 - ``norm_out = (0.05, 0.05)`` rad: the expected size of the residuals.
 - ``init_lambda = final_lambda = 0.999``: a long memory (about 1000 updates per field). Rest
-  samples come in bursts of up to ``max_samples_per_rest`` copies of one point; with the
-  earlier 0.98 (about 50 updates) two or three rests erased what a field had learnt elsewhere,
-  and on the arm's slowly settling joints the fit after a training run was worse than the
-  static model (position error 40 against 10 mrad, measured on the rig with the arm's link
-  inertia). Following wear is the observer's job (see above), so the residual need not forget
-  quickly.
+  samples come in bursts of up to ``max_samples_per_rest`` copies of one point, and with a
+  memory of a few rests (lambda 0.98, about 50 updates) those bursts erase what a field has
+  learnt elsewhere. Following wear is the observer's job (see above), so the residual need not
+  forget quickly.
 
 Quasi-static gate
 -----------------
@@ -331,9 +329,8 @@ class JointLearner:
         the springs the observer identified (`ObservedJoint` with ``follow_observer``): a
         sample's stiffness target is then eq. 5 with those same springs at the measured
         motors, so the preset part of its residual is zero but for encoder quantisation and
-        noise, and learning it only added that noise to the commanded stiffness (1 mrad of
-        preset is 0.03 N*m/rad at 4 N*m/rad; rig, after a spring change: stiffness RMS 0.022
-        after one pass, 0.09 after the next).
+        noise, and learning it would only add that noise to the commanded stiffness (1 mrad
+        of preset is 0.03 N*m/rad at 4 N*m/rad).
 
     """
 
@@ -657,22 +654,18 @@ class ObservedJoint:
     spring_change : float
         Drift test, off (0) by default: when either identified spring's stiffness (at
         deflections 0.2, 0.4, 0.6 rad) has moved by more than this fraction from the springs
-        the residual was learnt against, the residual restarts empty. A residual holds the old
-        springs' errors and, with its long memory, kept a worn joint's position error at 1.7
-        times its level before the change for three passes (rig, 30 % softer spring); at 0.05
-        it came back within 1.2 x in two passes (bench/learning_study.py). It is off because
-        the observer's identification still moves by 20-60 % between refits while it
-        converges (the arm's joints, a first training pass): each move restarted the residual,
-        a trained arm kept 13-259 samples per joint, and one bare-actuator run ended worse
-        than the static model.
+        the residual was learnt against, the residual restarts empty: a residual holds the
+        old springs' errors for as long as its long memory lasts. It is off because while the
+        observer converges (the arm's joints, a first training pass) its identification moves
+        by tens of percent between refits, and each move would restart the residual
+        (bench/learning_study.py runs it at 0.05).
     equilibrium_from_torque : bool
         Learn each rest at its springs' equilibrium, x - T / S, instead of where the shaft
         stopped, with T the springs' net torque measured by the currents
         (`StiffnessObserver.spring_torque`) and S the observed stiffness. Shaft friction holds
         a rest anywhere inside its band, on a side set by how each step of the training
-        patterns overshot, so the raw rests taught the residual a friction offset that slow
-        tracking, which approaches from both sides, does not share (rig, 5 deg steps: position
-        RMS 12.2 mrad against 10.4 for the true springs' inverse; with the correction 10.6).
+        patterns overshot, so the raw rests teach the residual a friction offset that slow
+        tracking, which approaches from both sides, does not share.
         An external torque on the shaft is removed the same way, so the inverse model stays
         the unloaded one. Only once the springs are identified.
     max_equilibrium_shift : float
@@ -682,10 +675,9 @@ class ObservedJoint:
         Quasi-static samples kept while the observer has not identified the springs yet
         (``require_identified``), at most ``learner.max_samples_per_rest`` per rest; they are
         learned as soon as two successive fits of the springs agree within 1 %, with those
-        springs, >= 0 (0: dropped, as before). The observer needs most of a first training
-        pass before it identifies both springs, so without them that pass taught the model
-        nothing (rig, 10 deg steps: the residual learned from the second pass only). A
-        bounded deque: the newest are kept.
+        springs, >= 0 (0: dropped). The observer needs most of a first training pass before
+        it identifies both springs; without the backlog that pass teaches the model nothing.
+        A bounded deque: the newest are kept.
 
     """
 
@@ -854,10 +846,9 @@ class ObservedJoint:
                               float(direction[0]), float(direction[1])))
 
     def _learn_backlog_once_settled(self) -> None:
-        # The first identifications still move by tens of percent from one fit to the next;
-        # a backlog learned against one of those would teach the residual that fit's error
-        # for a whole pass (rig, 10 deg steps with shaft friction: 11.9 mrad after two passes
-        # against 10.4). It waits for two successive fits that agree.
+        # The first identifications can still move by tens of percent from one fit to the
+        # next; a backlog learned against one of those would teach the residual that fit's
+        # error for a whole pass. It waits for two successive fits that agree.
         springs = self._springs
         if springs is self._backlog_fit:
             return

@@ -106,11 +106,9 @@ class StiffnessObserverConfig:
         Width of a deflection bin [rad].
     bin_memory : int
         Samples a bin averages over before it starts forgetting. 40 is two training-pattern
-        rests at 100 Hz: with 10 each rest replaced its bins' means, and the identified springs
-        moved by about 0.5 % from one pass to the next (rig: stiffness tracking 0.016-0.040
-        N*m/rad from pass to pass, 0.016-0.022 with 40), while after a 30 % spring change the
-        fresh data still overrule the old bins within two passes (stale bins are tested by
-        `mark_change`).
+        rests at 100 Hz, so a bin's mean is not one rest's (whose friction state it would
+        share), while after a spring change the fresh data still overrule the old bins within
+        two passes (stale bins are tested by `mark_change`).
     exponent_range : tuple of float
         (low, high) search range of the spring exponents a_i [rad^-1].
     min_deflection_span : float
