@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from vsa_ros.core.joint_learner import (
-    _spring_change, BACKLOG_SETTLED, GateConfig, JointLearner, ObservedJoint, QuasiStaticGate)
+    GateConfig, JointLearner, ObservedJoint, QuasiStaticGate)
 from vsa_ros.core.lwpr import LWPR
 from vsa_ros.core.qbmove_model import QbmoveModel, SpringParameters
 from vsa_ros.core.stiffness_observer import StiffnessObserver, StiffnessObserverConfig
@@ -323,49 +323,6 @@ def test_identified_springs_become_the_prior_and_a_spring_change_restarts_the_re
         StiffnessObserverConfig(torque_constant=1 / 1.5)), follow_observer=False)
     _observed_actuator_run(fixed, actuator, references[::4])
     assert fixed.learner.prior is nominal
-
-
-@pytest.mark.parametrize('backlog', [5000, 10, 0])
-def test_rests_seen_before_the_springs_were_identified_are_learned_once_they_are(backlog):
-    # Issue 17: the observer identifies the springs late in a first training pass; the rests
-    # it saw until then are kept (bounded) and learned at once with the identified springs.
-    actuator = asymmetric_actuator()
-    references = np.vstack([training_pattern(n) for n in (1, 2, 3, 4, 5)])
-    joint = ObservedJoint(JointLearner(gate=GateConfig(min_duration=0.05, velocity_window=0.05)),
-                          StiffnessObserver(StiffnessObserverConfig(torque_constant=1 / 1.5)),
-                          model_refresh_period=0.0, backlog=backlog)
-    t, steps, fits = 0.0, [], []
-    for q1, q2 in references:
-        # Held 20 mrad off the equilibrium, as shaft friction holds a rest.
-        x = float(actuator.equilibrium(q1, q2)) + 0.02
-        tau1, tau2 = (float(v) for v in actuator.spring_torques(x, q1, q2))
-        for _ in range(15):
-            t += 0.01
-            steps.append((q1 - q2, joint.step(t, q1, q2, x, 1.5 * tau1, 1.5 * tau2)))
-            fits.append((joint.observer.model()[0], joint.backlog_learned))
-    first = next(i for i, (_, s) in enumerate(steps) if s.identified)
-    if backlog:
-        # Not against the first fit: once a later fit agrees with the one before it.
-        replayed = next(i for i, (_, n) in enumerate(fits) if n)
-        assert replayed > first
-        distinct = [m for i, (m, _) in enumerate(fits[first:replayed + 1])
-                    if i == 0 or m is not fits[first + i - 1][0]]
-        assert len(distinct) >= 2
-        assert _spring_change(distinct[-2], distinct[-1]) <= BACKLOG_SETTLED
-    waiting = [s for preset, s in steps[:first]
-               if s.quasi_static and preset >= -joint.learner.branch_tolerance]
-    assert len(waiting) > 50
-    assert joint.backlog_learned == min(backlog, len(waiting))
-    learned_after = sum(s.result.learned for _, s in steps[first:])
-    assert joint.learner.stats.learned == learned_after + joint.backlog_learned
-    assert joint.learner.model.n_data == joint.learner.stats.learned
-    # Learned at their equilibrium too (as step learns them), so the commands still reach it.
-    for position, stiffness in ((-0.4, 2.0), (0.0, 4.0), (0.3, 6.0)):
-        command = joint.learner.predict(position, stiffness)
-        assert float(actuator.equilibrium(command.motor1, command.motor2)) == pytest.approx(
-            position, abs=0.004)
-    with pytest.raises(ValueError, match='backlog'):
-        ObservedJoint(JointLearner(), joint.observer, backlog=-1)
 
 
 @pytest.mark.parametrize('from_torque', [True, False])

@@ -671,13 +671,6 @@ class ObservedJoint:
     max_equilibrium_shift : float
         Rests whose equilibrium is farther than this from the shaft [rad] are not learned
         (a load or a current fault, not friction), > 0.
-    backlog : int
-        Quasi-static samples kept while the observer has not identified the springs yet
-        (``require_identified``), at most ``learner.max_samples_per_rest`` per rest; they are
-        learned as soon as two successive fits of the springs agree within 1 %, with those
-        springs, >= 0 (0: dropped). The observer needs most of a first training pass before
-        it identifies both springs; without the backlog that pass teaches the model nothing.
-        A bounded deque: the newest are kept.
 
     """
 
@@ -685,7 +678,7 @@ class ObservedJoint:
                  require_identified: bool = True, model_refresh_period: float = 0.5,
                  follow_observer: bool = True, spring_change: float = 0.0,
                  equilibrium_from_torque: bool = True,
-                 max_equilibrium_shift: float = 0.1, backlog: int = 5000) -> None:
+                 max_equilibrium_shift: float = 0.1) -> None:
         if not isinstance(learner, JointLearner):
             raise TypeError(f'learner must be JointLearner, got {type(learner).__name__}')
         if not isinstance(observer, StiffnessObserver):
@@ -697,14 +690,6 @@ class ObservedJoint:
         self.spring_change = _positive(spring_change, 'spring_change', allow_zero=True)
         self.equilibrium_from_torque = bool(equilibrium_from_torque)
         self.max_equilibrium_shift = _positive(max_equilibrium_shift, 'max_equilibrium_shift')
-        if isinstance(backlog, bool) or not isinstance(backlog, (int, np.integer)) or \
-                backlog < 0:
-            raise ValueError(f'backlog must be an int >= 0, got {backlog!r}')
-        # (t, shaft, motor1, motor2, current1, current2, direction1, direction2) per sample.
-        self._backlog: deque[tuple[float, ...]] = deque(maxlen=int(backlog))
-        self._backlog_rest = 0  # samples of the current rest in the backlog
-        self._backlog_fit: QbmoveModel | None = None  # the last fit the backlog waited on
-        self.backlog_learned = 0
         self._learnt_against: QbmoveModel | None = None
         self._learnt_since = 0  # observer samples when _learnt_against was identified
         self._learnt_model: LWPR | None = None
@@ -810,16 +795,10 @@ class ObservedJoint:
                                  quasi_static=quasi_static)
             self._last_t = t
         stiffness, identified = self.observed_stiffness(t, shaft, motor1, motor2)
-        if identified and self._backlog:
-            self._learn_backlog_once_settled()
         if self.require_identified and not identified:
             self.learner.stats.offered += 1
-            if quasi_static:
-                self._keep_for_later(t, shaft, motor1, motor2, current1, current2)
-                result = self.learner._reject('observer not identified')
-            else:
-                self._backlog_rest = 0
-                result = self.learner._reject('not quasi-static')
+            result = self.learner._reject('observer not identified') if quasi_static else \
+                self.learner._reject('not quasi-static')
         elif quasi_static and identified and self.equilibrium_from_torque:
             shift = self.equilibrium_shift(stiffness, current1, current2)
             if math.isnan(shift):
@@ -832,53 +811,6 @@ class ObservedJoint:
             result = self.learner.observe(t, shaft, motor1, motor2, stiffness,
                                           quasi_static=quasi_static)
         return JointStep(stiffness, identified, quasi_static, result)
-
-    def _keep_for_later(self, t: float, shaft: float, motor1: float, motor2: float,
-                        current1: float, current2: float) -> None:
-        if self._backlog.maxlen == 0:
-            return
-        cap = self.learner.max_samples_per_rest
-        if cap and self._backlog_rest >= cap:
-            return
-        self._backlog_rest += 1
-        direction = self.observer.motion_direction
-        self._backlog.append((t, shaft, motor1, motor2, current1, current2,
-                              float(direction[0]), float(direction[1])))
-
-    def _learn_backlog_once_settled(self) -> None:
-        # The first identifications can still move by tens of percent from one fit to the
-        # next; a backlog learned against one of those would teach the residual that fit's
-        # error for a whole pass. It waits for two successive fits that agree.
-        springs = self._springs
-        if springs is self._backlog_fit:
-            return
-        previous, self._backlog_fit = self._backlog_fit, springs
-        if previous is None or _spring_change(previous, springs) > BACKLOG_SETTLED:
-            return
-        self._learn_backlog()
-
-    def _learn_backlog(self) -> None:
-        # Learned as step would have learned them had the springs been known: the observed
-        # stiffness at each sample and its equilibrium, with the springs identified now.
-        springs = self._springs
-        while self._backlog:
-            t, shaft, motor1, motor2, current1, current2, s1, s2 = self._backlog.popleft()
-            stiffness = float(springs.stiffness(shaft, motor1, motor2))
-            if self.equilibrium_from_torque:
-                shift = self.equilibrium_shift(stiffness, current1, current2,
-                                               (int(s1), int(s2)))
-                if math.isnan(shift):
-                    self.learner._reject(FAR_FROM_EQUILIBRIUM)
-                    continue
-                shaft += shift
-            self.backlog_learned += int(self.learner.learn(shaft, stiffness, motor1,
-                                                           motor2).learned)
-        self._backlog_rest = 0
-
-
-#: Largest change of either identified spring (`_spring_change`) between two successive fits for
-#: the backlog to be learned against the later one.
-BACKLOG_SETTLED = 0.01
 
 
 def _spring_change(old: QbmoveModel, new: QbmoveModel) -> float:
