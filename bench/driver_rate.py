@@ -46,8 +46,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from vsa_ros.core import qbmove_protocol as qp  # noqa: E402
+from vsa_ros.io.bus_worker import BusWorker  # noqa: E402
 from vsa_ros.io.driver_config import DriverConfig  # noqa: E402
-from vsa_ros.io.qbmove_bus import BusWorker, QbmoveBus  # noqa: E402
+from vsa_ros.io.qbmove_bus import QbmoveBus  # noqa: E402
 from vsa_ros.sim.pty_bus import BYTE_TIME_2MBAUD, PtyBus  # noqa: E402
 from vsa_ros.sim.qbmove_board import BoardConfig  # noqa: E402
 

@@ -19,8 +19,9 @@ from vsa_test_support import wait_for
 
 from vsa_ros.core import qbmove_protocol as qp
 from vsa_ros.core.qbmove_protocol import DeviceTimeoutError
+from vsa_ros.io.bus_worker import BusWorker
 from vsa_ros.io.driver_config import DriverConfig
-from vsa_ros.io.qbmove_bus import BusWorker, QbmoveBus
+from vsa_ros.io.qbmove_bus import QbmoveBus
 from vsa_ros.sim.pty_bus import PtyBus
 from vsa_ros.sim.qbmove_board import BoardConfig, QbmoveBoard
 

@@ -61,8 +61,9 @@ from std_srvs.srv import SetBool
 from vsa_interfaces.srv import GetInfo
 
 from vsa_ros.core.qbmove_protocol import DeviceTimeoutError, ProtocolError
+from vsa_ros.io.bus_worker import BusWorker
 from vsa_ros.io.driver_config import DriverConfig
-from vsa_ros.io.qbmove_bus import BusWorker, CycleResult, QbmoveBus, TransportError
+from vsa_ros.io.qbmove_bus import CycleResult, QbmoveBus, TransportError
 from vsa_ros.nodes import conversions
 from vsa_ros.nodes.parameters import declare_settings, read_settings
 from vsa_ros.nodes.runner import spin_node
