@@ -8,7 +8,7 @@ import pytest
 from vsa_ros.core.joint_learner import (
     GateConfig, JointLearner, ObservedJoint, QuasiStaticGate)
 from vsa_ros.core.lwpr import LWPR
-from vsa_ros.core.qbmove_model import QbmoveModel, SpringParameters
+from vsa_ros.core.qbmove_model import MOTOR_LIMIT, QbmoveModel, SpringParameters
 from vsa_ros.core.stiffness_observer import StiffnessObserver, StiffnessObserverConfig
 from vsa_ros.core.training_patterns import training_pattern
 
@@ -131,7 +131,7 @@ def test_stiffness_above_the_reachable_range_is_clamped_and_reported():
 
 def test_position_beyond_the_motor_limits_is_clamped_and_motors_stay_inside():
     learner = JointLearner()
-    limit = 30000 * 2 * math.pi / 65536
+    limit = MOTOR_LIMIT     # +-2.876 rad, qbmove-protocol.md §3.2
     command = learner.predict(3.5, 5.0)
     assert command.clamped and command.position_clamped
     assert command.motor1 <= limit + 1e-12 and command.motor2 <= limit + 1e-12

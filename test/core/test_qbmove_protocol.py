@@ -298,6 +298,51 @@ def test_tick_conversions_scalar_and_array():
         qp.rad_per_tick(16)
 
 
+# -------------------------------------------------------------------------- one board's codec
+
+TICK1 = math.pi / 16384     # one wire tick at resolution 1 (§3.1) [rad]
+TICK2 = math.pi / 8192      # ... at resolution 2
+
+
+def test_board_codec_clamps_once_and_says_how_many():
+    codec = qp.BoardCodec((-0.5, 0.4), (1, 1, 2))
+    assert codec.clamp(0.1, -0.2) == (0.1, -0.2, 0)
+    assert codec.clamp(2.0, -0.2) == (0.4, -0.2, 1)
+    assert codec.clamp(-3.0, 7.0) == (-0.5, 0.4, 2)
+    # NaN (an entry not commanded) passes, uncounted.
+    motor1, motor2, clamped = codec.clamp(math.nan, 9.0)
+    assert math.isnan(motor1) and motor2 == 0.4 and clamped == 1
+    # The references' ticks use each motor's own resolution, after the clamp.
+    assert codec.reference_ticks(2.0, -3.0) == (round(0.4 / TICK1), round(-0.5 / TICK1), 2)
+    assert qp.BoardCodec((-3.0, 3.0), (2, 1, 1)).reference_ticks(1.0, 1.0) \
+        == (round(1.0 / TICK2), round(1.0 / TICK1), 0)
+    with pytest.raises(ValueError, match='angle must be finite'):
+        codec.reference_ticks(math.nan, 0.0)
+
+
+def test_board_codec_converts_readings_with_each_sensors_resolution():
+    codec = qp.BoardCodec((-2.876, 2.876), (1, 1, 2))
+    assert codec.positions((16384, -8192, 8192)) == (math.pi, -math.pi / 2, math.pi)
+    assert codec.currents((1500, -20)) == pytest.approx((1.5, -0.02))
+    # Param 11 is (inf1, sup1, inf2, sup2): motor 1's resolution for the first pair (§3.2).
+    codec = qp.BoardCodec((-2.876, 2.876), (1, 2, 1))
+    assert codec.position_limits((-15000, 15000, -7500, 7500)) == pytest.approx(
+        (-15000 * TICK1, 15000 * TICK1, -7500 * TICK2, 7500 * TICK2))
+    assert codec.max_stiffness(3000) == pytest.approx(3000 * TICK1)
+
+
+@pytest.mark.parametrize('limits, resolutions, words', [
+    ((0.4, -0.5), (1, 1, 1), 'motor_limits must be finite'),
+    ((-0.5, math.inf), (1, 1, 1), 'motor_limits must be finite'),
+    ((0.5,), (1, 1, 1), 'motor_limits must be finite'),
+    ((-0.5, 0.5), (1, 1), 'resolutions must be 3 shifts'),
+    ((-0.5, 0.5), (1, 16, 1), 'resolution must be in 0..15'),
+])
+def test_board_codec_refuses_bad_parameters(limits, resolutions, words):
+    with pytest.raises(ValueError, match=words):
+        qp.BoardCodec(limits, resolutions)
+
+
 def test_current_conversions():
     assert qp.ma_to_amp(250) == pytest.approx(0.25)
     np.testing.assert_allclose(qp.ma_to_amp(np.array([250, -120])), [0.25, -0.12])

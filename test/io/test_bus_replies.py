@@ -3,8 +3,9 @@ QbmoveBus and SerialTransport against hand-made bytes on a real pty (issue 15 te
 
 A responder thread on the pty's master side plays a board that answers wrongly on purpose, so
 checks the simulator never trips are exercised: a correct-length reply from another board ID, a
-transport read that must never return more than asked, and the bus's own motor clamp (the driver
-clamps first, so no node test reaches it).
+transport read that must never return more than asked, and the motor clamp of the boards' codecs
+on the bus's own calls (cycle, set_inputs), which no node test reaches (the node's commands pass
+the worker).
 """
 
 import math
@@ -145,8 +146,8 @@ def test_transport_read_split_across_chunks_returns_exactly_size(pty):
 
 
 def test_the_bus_clamps_motor_references_itself():
-    # The bus's own limits, whatever a caller sends (the driver clamps before, so no node test
-    # reaches this clamp).
+    # The codec's limits on the bus's own calls, whatever a caller sends (the node's commands
+    # are clamped when they reach the worker, so no node test reaches this path).
     with PtyBus([[BoardConfig(device_id=1)]]) as sim:
         port = sim.port()
         bus = QbmoveBus(DriverConfig(port=port.path, timeout=0.03,

@@ -47,8 +47,11 @@ ArrayLike = npt.ArrayLike
 DEFAULT_A = 6.8465
 #: Nominal spring torque scale of method.md eq. (5) [N*m].
 DEFAULT_K = 0.0223
-#: Motor software limit, 30000 internal ticks (qbmove-protocol.md §3.2) [rad].
-MOTOR_LIMIT = 30000 * 2.0 * math.pi / 65536
+#: Motor software limit of the firmware, +-30000 internal ticks = +-164.8 deg = +-2.876 rad
+#: (qbmove-protocol.md §3.2, §7 "Ranges") [rad]: the package's one motor limit (the model's
+#: default and the driver's default clamp).  2.876 rad is 14999 wire ticks at res = 1, one
+#: inside the firmware's own 15000 (2.87621 rad).
+MOTOR_LIMIT = 2.876
 #: Default calibrated max_stiffness, 3000 wire ticks at res = 1 (qbmove-protocol.md §3.4) [rad].
 FIRMWARE_MAX_PRESET = 3000 * math.pi / 16384
 #: Default preset limit of the model: reaches 13 N*m/rad with the nominal springs [rad].

@@ -31,7 +31,8 @@ Decoders (take a ``Frame``; raise ``ProtocolError`` on a frame of the wrong kind
     long-packet quirks §1.5) and ``parse_info`` (§4.3, incl. ``Max stiffness: N``).
 Units (§3.1, §3.3)
     ``rad_per_tick(resolution)``, ``ticks_to_rad``, ``rad_to_ticks``, ``ma_to_amp``,
-    ``amp_to_ma``.
+    ``amp_to_ma``; ``BoardCodec`` (one board's resolutions and motor limits: clamps a motor
+    reference and converts its ticks, readings, limits and max stiffness).
 Errors
     ``ProtocolError`` (base, a ``ValueError``), ``ChecksumError``, ``DeviceTimeoutError``.
 
@@ -54,22 +55,22 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = [
-    'ACK_ERROR', 'ACK_OK', 'BAUD_DIVIDER', 'BROADCAST_ID', 'ChecksumError', 'Command',
-    'CurrentsAndMeasurements', 'DeviceInfo', 'DeviceTimeoutError', 'Frame', 'FrameParser',
-    'HEADER', 'INFO_REQUEST_UNFRAMED', 'MAX_REQUEST_LEN', 'Measurements', 'MotorPair', 'Param',
-    'PARAM_SPECS', 'ParamEntry', 'ParamList', 'ParamType', 'ParserStats', 'ProtocolError',
-    'amp_to_ma', 'checksum', 'decode_ack', 'decode_curr_and_meas',
+    'ACK_ERROR', 'ACK_OK', 'BAUD_DIVIDER', 'BoardCodec', 'BROADCAST_ID', 'ChecksumError',
+    'Command', 'CurrentsAndMeasurements', 'DeviceInfo', 'DeviceTimeoutError', 'Frame',
+    'FrameParser', 'HEADER', 'INFO_REQUEST_UNFRAMED', 'MAX_REQUEST_LEN', 'Measurements',
+    'MotorPair', 'Param', 'PARAM_SPECS', 'ParamEntry', 'ParamList', 'ParamType', 'ParserStats',
+    'ProtocolError', 'amp_to_ma', 'checksum', 'decode_ack', 'decode_curr_and_meas',
     'decode_curr_and_meas_legacy', 'decode_currents', 'decode_get_activate', 'decode_inputs',
     'decode_measurements', 'decode_param_list', 'decode_ping', 'decode_set_inputs_ack',
-    'encode_activate', 'encode_bootloader', 'encode_calibrate', 'encode_command',
-    'encode_frame', 'encode_get_activate', 'encode_get_counters', 'encode_get_curr_and_meas',
+    'encode_activate', 'encode_bootloader', 'encode_calibrate', 'encode_command', 'encode_frame',
+    'encode_get_activate', 'encode_get_counters', 'encode_get_curr_and_meas',
     'encode_get_currents', 'encode_get_info', 'encode_get_inputs', 'encode_get_measurements',
     'encode_get_param_list', 'encode_get_velocities', 'encode_init_mem', 'encode_ping',
-    'encode_restore_params', 'encode_set_baudrate', 'encode_set_inputs',
-    'encode_set_inputs_ack', 'encode_set_param', 'encode_set_pos_stiff', 'encode_set_watchdog',
-    'encode_set_zeros', 'encode_store_default_params', 'encode_store_params', 'ma_to_amp',
-    'pack_param_values', 'parse_frame', 'parse_info', 'rad_per_tick', 'rad_to_ticks',
-    'ticks_to_rad', 'unpack_param_values',
+    'encode_restore_params', 'encode_set_baudrate', 'encode_set_inputs', 'encode_set_inputs_ack',
+    'encode_set_param', 'encode_set_pos_stiff', 'encode_set_watchdog', 'encode_set_zeros',
+    'encode_store_default_params', 'encode_store_params', 'ma_to_amp', 'pack_param_values',
+    'parse_frame', 'parse_info', 'rad_per_tick', 'rad_to_ticks', 'ticks_to_rad',
+    'unpack_param_values',
 ]
 
 
@@ -563,7 +564,7 @@ def encode_set_inputs(device_id: int, motor1: int, motor2: int) -> bytes:
         Motor references in wire ticks (int16; use ``rad_to_ticks``).
 
     """
-    return _encode_2h(device_id, 130, motor1, motor2, ('motor1', 'motor2'))
+    return _encode_2h(device_id, Command.SET_INPUTS, motor1, motor2, ('motor1', 'motor2'))
 
 
 def encode_set_inputs_ack(device_id: int, motor1: int, motor2: int) -> bytes:
@@ -578,7 +579,7 @@ def encode_set_inputs_ack(device_id: int, motor1: int, motor2: int) -> bytes:
         Motor references in wire ticks (int16).
 
     """
-    return _encode_2h(device_id, 147, motor1, motor2, ('motor1', 'motor2'))
+    return _encode_2h(device_id, Command.SET_INPUTS_ACK, motor1, motor2, ('motor1', 'motor2'))
 
 
 def encode_set_pos_stiff(device_id: int, position: int, stiffness: int) -> bytes:
@@ -595,7 +596,8 @@ def encode_set_pos_stiff(device_id: int, position: int, stiffness: int) -> bytes
         Fraction of the calibrated co-contraction, -32768..32767 (32768 = max_stiffness).
 
     """
-    return _encode_2h(device_id, 135, position, stiffness, ('position', 'stiffness'))
+    return _encode_2h(device_id, Command.SET_POS_STIFF, position, stiffness,
+                      ('position', 'stiffness'))
 
 
 def encode_get_measurements(device_id: int) -> bytes:
@@ -1313,3 +1315,132 @@ def amp_to_ma(amps: float | npt.ArrayLike) -> int | npt.NDArray[np.int64]:
     if not np.all(np.isfinite(value)) or np.any(np.abs(value) > 32767):
         raise ValueError('amps must be finite and within int16 mA')
     return value.astype(np.int64)
+
+
+# -------------------------------------------------------------------- one board's codec
+
+@dataclasses.dataclass(frozen=True)
+class BoardCodec:
+    """
+    Units of one board: its encoder resolutions and motor limits, ticks <-> SI in one place.
+
+    Built from the board's parameter list (``from_param_list``, read at configure) and the
+    driver's motor limits; the bus converts every reading and every reference of the board
+    through it.  Scalar Python arithmetic: it runs per board and cycle.
+
+    Parameters
+    ----------
+    motor_limits : tuple of float
+        (low, high) clamp of every motor reference [rad], low < high.
+    resolutions : tuple of int
+        Resolution shifts 0..15 of motor 1, motor 2 and the shaft (param 7, §3.1).
+
+    """
+
+    motor_limits: tuple[float, float]
+    resolutions: tuple[int, int, int] = (1, 1, 1)
+
+    def __post_init__(self) -> None:
+        limits = tuple(float(v) for v in self.motor_limits)
+        if len(limits) != 2 or not all(math.isfinite(v) for v in limits) \
+                or not limits[0] < limits[1]:
+            raise ValueError(f'motor_limits must be finite (low, high) with low < high [rad], '
+                             f'got {self.motor_limits!r}')
+        resolutions = tuple(int(r) for r in self.resolutions)
+        if len(resolutions) != 3:
+            raise ValueError(f'resolutions must be 3 shifts (motor 1, motor 2, shaft), got '
+                             f'{self.resolutions!r}')
+        for resolution in resolutions:
+            _check_resolution(resolution)
+        object.__setattr__(self, 'motor_limits', limits)
+        object.__setattr__(self, 'resolutions', resolutions)
+
+    @classmethod
+    def from_param_list(cls, params: ParamList, motor_limits: tuple[float, float]
+                        ) -> BoardCodec:
+        """
+        Return the codec of the board that sent ``params`` (its resolutions, param 7).
+
+        Parameters
+        ----------
+        params : ParamList
+            The board's decoded parameter list.
+        motor_limits : tuple of float
+            (low, high) motor reference clamp [rad].
+
+        Raises
+        ------
+        ProtocolError
+            The list holds no valid resolutions.
+
+        """
+        try:
+            return cls(motor_limits, params.resolutions)
+        except ValueError as error:
+            raise ProtocolError(f'parameter list of ID {params.device_id}: {error}') from None
+
+    def clamp(self, motor1: float, motor2: float) -> tuple[float, float, int]:
+        """
+        Return both motor references clamped into ``motor_limits`` and how many were clamped.
+
+        Parameters
+        ----------
+        motor1, motor2 : float
+            References [rad]; NaN passes through unclamped (and uncounted).
+
+        Returns
+        -------
+        tuple
+            (motor1 [rad], motor2 [rad], number clamped 0..2).
+
+        """
+        low, high = self.motor_limits
+        motor1, motor2 = float(motor1), float(motor2)
+        clamped = 0
+        if motor1 < low or motor1 > high:
+            motor1 = low if motor1 < low else high
+            clamped += 1
+        if motor2 < low or motor2 > high:
+            motor2 = low if motor2 < low else high
+            clamped += 1
+        return motor1, motor2, clamped
+
+    def reference_ticks(self, motor1: float, motor2: float) -> tuple[int, int, int]:
+        """
+        Return the wire ticks of two motor references after ``clamp``.
+
+        Parameters
+        ----------
+        motor1, motor2 : float
+            References [rad], finite (``rad_to_ticks`` refuses NaN).
+
+        Returns
+        -------
+        tuple of int
+            (ticks of motor 1, ticks of motor 2, number of references clamped).
+
+        """
+        motor1, motor2, clamped = self.clamp(motor1, motor2)
+        res = self.resolutions
+        return rad_to_ticks(motor1, res[0]), rad_to_ticks(motor2, res[1]), clamped
+
+    def positions(self, ticks: Sequence[int]) -> tuple[float, float, float]:
+        """Return motor 1, motor 2 and shaft positions [rad] from their wire ticks (§3.1)."""
+        res = self.resolutions
+        return (ticks_to_rad(ticks[0], res[0]), ticks_to_rad(ticks[1], res[1]),
+                ticks_to_rad(ticks[2], res[2]))
+
+    @staticmethod
+    def currents(milliamps: Sequence[int]) -> tuple[float, float]:
+        """Return the two motor currents [A] from their wire mA (§3.3)."""
+        return ma_to_amp(milliamps[0]), ma_to_amp(milliamps[1])
+
+    def position_limits(self, ticks: Sequence[int]) -> tuple[float, float, float, float]:
+        """Return param 11's (inf1, sup1, inf2, sup2) [rad] from wire ticks (§3.2)."""
+        r1, r2 = self.resolutions[0], self.resolutions[1]
+        return (float(ticks_to_rad(ticks[0], r1)), float(ticks_to_rad(ticks[1], r1)),
+                float(ticks_to_rad(ticks[2], r2)), float(ticks_to_rad(ticks[3], r2)))
+
+    def max_stiffness(self, ticks: int) -> float:
+        """Return get-info's maximum co-contraction [rad] from wire ticks of motor 1 (§3.4)."""
+        return float(ticks_to_rad(ticks, self.resolutions[0]))

@@ -121,15 +121,36 @@ class BusWorker:
         """Whether the thread runs."""
         return self._thread is not None and self._thread.is_alive()
 
-    def set_commands(self, commands: npt.ArrayLike) -> None:
-        """Set the motor references [rad], shape (n_boards, 2); NaN leaves an entry unchanged."""
+    def set_commands(self, commands: npt.ArrayLike) -> int:
+        """
+        Set the motor references, clamped by each board's codec; return how many it clamped.
+
+        Parameters
+        ----------
+        commands : array_like, shape (n_boards, 2)
+            Motor 1 and motor 2 references [rad]; NaN (or inf) leaves an entry unchanged.
+
+        Returns
+        -------
+        int
+            Entries clamped to ``motor_limits`` (the node counts them).
+
+        """
         refs = np.asarray(commands, dtype=np.float64)
         if refs.shape != self._commands.shape:
             raise ValueError(f'commands must have shape {self._commands.shape}, '
                              f'got {refs.shape}')
+        update = np.isfinite(refs)
+        refs = np.where(update, refs, np.nan)
+        clamped = 0
+        for k, device_id in enumerate(self.bus.device_ids):
+            if update[k].any():
+                motor1, motor2, n = self.bus.boards[device_id].codec.clamp(*refs[k])
+                refs[k] = motor1, motor2
+                clamped += n
         with self._lock:
-            update = np.isfinite(refs)
             self._commands[update] = refs[update]
+        return clamped
 
     def commands(self) -> npt.NDArray[np.float64]:
         """Return a copy of the current motor references [rad] (NaN: none yet)."""
@@ -212,7 +233,7 @@ class BusWorker:
         hold = positions[:2]
         bus.set_inputs(device_id, float(hold[0]), float(hold[1]))
         with self._lock:
-            self._commands[k] = np.clip(hold, *bus.config.motor_limits)
+            self._commands[k] = board.codec.clamp(hold[0], hold[1])[:2]
         if not bus.activate(device_id, True):
             return (f'board {device_id} refused activation (check the motor positions: '
                     f'the firmware refuses beyond {math.degrees(ACTIVATION_LIMIT):.1f} deg)')

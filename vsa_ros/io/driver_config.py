@@ -14,15 +14,13 @@ from typing import Sequence
 from vsa_ros.core.joint_naming import check_scheme, DEFAULT_SCHEME
 from vsa_ros.core.names import check_identifier
 from vsa_ros.core.parameter_spec import check_settings, setting
+from vsa_ros.core.qbmove_model import MOTOR_LIMIT
 from vsa_ros.io.thread_timing import check_cpu_affinity
 
 __all__ = [
-    'DEFAULT_MOTOR_LIMIT', 'DriverConfig', 'default_joint_names', 'MAX_WATCHDOG',
+    'DriverConfig', 'default_joint_names', 'MAX_WATCHDOG',
 ]
 
-#: Firmware default software limit of each motor, +-30000 internal ticks = +-164.8 deg
-#: (qbmove-protocol.md §3.2, §7 "Ranges").
-DEFAULT_MOTOR_LIMIT = 2.876
 #: Longest firmware watchdog period: 500 cs (§2 CMD_SET_WATCHDOG, qbAPI ``wdt_cs/2``).
 MAX_WATCHDOG = 5.0
 # One wire tick at resolution 0 is pi/32768 rad; at the default resolution 1 the int16 wire
@@ -82,9 +80,9 @@ class DriverConfig:
     retries: int = setting(
         2, 'Extra attempts after a failed request (2 = 3 attempts, as API7).', bounds=(0, 10))
     motor_limits: tuple[float, float] = setting(
-        (-DEFAULT_MOTOR_LIMIT, DEFAULT_MOTOR_LIMIT),
+        (-MOTOR_LIMIT, MOTOR_LIMIT),
         '[low, high] motor reference limits; commands are clamped to them (firmware default '
-        f'+-{DEFAULT_MOTOR_LIMIT} rad, §3.2).', unit='rad', bounds=(-_MAX_LIMIT, _MAX_LIMIT))
+        f'+-{MOTOR_LIMIT} rad, §3.2).', unit='rad', bounds=(-_MAX_LIMIT, _MAX_LIMIT))
     read_currents: bool = setting(
         True, 'Read motor currents every cycle (published as motor effort [A]).')
     combined_read: bool = setting(

@@ -11,7 +11,8 @@ the port after an unplug (the path comes back: it retries every ``reconnect_peri
 The real-time loop that runs ``QbmoveBus.cycle`` at a fixed rate is ``BusWorker`` in
 ``vsa_ros.io.bus_worker``.
 
-Units: rad and A at this module's interface; ticks and mA only inside the codec calls.
+Units: rad and A at this module's interface; ticks and mA only inside each board's
+``BoardCodec`` (built from its parameter list), which also clamps every motor reference.
 """
 
 from __future__ import annotations
@@ -104,12 +105,14 @@ class BoardStatus:
     ----------
     device_id : int
         Board ID.
+    codec : BoardCodec
+        The board's unit conversions and motor reference clamp: resolutions of motor 1,
+        motor 2, shaft (param 7, §3.1; 1 until the parameter list is read) and the driver's
+        ``motor_limits``.
     responding : bool
         The board answered recently (False after ``unresponsive_after`` failed requests).
     motors_on : bool | None
         Last activation state read back or set (None: unknown).
-    resolutions : tuple of int
-        Resolution shifts of motor 1, motor 2, shaft (param 7, §3.1); default 1.
     position_limits : tuple of float
         (inf1, sup1, inf2, sup2) [rad] from param 11, empty until read.
     max_stiffness : float | None
@@ -124,9 +127,9 @@ class BoardStatus:
     """
 
     device_id: int
+    codec: qp.BoardCodec
     responding: bool = False
     motors_on: bool | None = None
-    resolutions: tuple[int, int, int] = (1, 1, 1)
     position_limits: tuple[float, ...] = ()
     max_stiffness: float | None = None
     firmware_version: str | None = None
@@ -151,6 +154,11 @@ class BoardStatus:
     param_values: tuple = ()
     #: Monotonic time of the next verification attempt of an unverified answering board [s].
     next_verify: float = 0.0
+
+    @property
+    def resolutions(self) -> tuple[int, int, int]:
+        """Resolution shifts of motor 1, motor 2, shaft (param 7, §3.1), from the codec."""
+        return self.codec.resolutions
 
 
 @dataclasses.dataclass
@@ -203,8 +211,9 @@ class QbmoveBus:
         The port, its boards (in cycle order) and how to talk to them: ``baudrate``,
         ``timeout`` per attempt, ``attempts`` (1 + ``retries``, §3.9), ``read_currents``,
         ``combined_read`` (CMD 134 instead of CMD 133 + 132, §8.1), ``use_ack``
-        (CMD_SET_INPUTS_ACK), ``motor_limits`` (a safety clip of every motor reference [rad];
-        the node clamps and warns before this), ``reconnect_period`` (between reopen attempts
+        (CMD_SET_INPUTS_ACK), ``motor_limits`` (the clamp of every motor reference [rad], by
+        each board's ``BoardCodec``; the worker applies it when commands arrive and returns
+        what it clamped), ``reconnect_period`` (between reopen attempts
         and probes of an unresponsive board), ``watchdog``.
     transport : SerialTransport, optional
         A ready transport; by default one is made for ``config.port``.
@@ -230,7 +239,7 @@ class QbmoveBus:
         self.unresponsive_after = max(1, int(unresponsive_after))
         self.clock = clock
         self.lock = threading.RLock()
-        self.boards = {i: BoardStatus(i) for i in ids}
+        self.boards = {i: BoardStatus(i, qp.BoardCodec(config.motor_limits)) for i in ids}
         self._index = {i: k for k, i in enumerate(ids)}
         self._dirty = True
         self._resync_pending = False
@@ -553,7 +562,7 @@ class QbmoveBus:
         device_id : int
             Board ID.
         motor1, motor2 : float
-            References [rad], clipped to ``motor_limits``.
+            References [rad], clamped to ``motor_limits`` by the board's codec.
 
         """
         with self.lock:
@@ -561,10 +570,7 @@ class QbmoveBus:
             if not board.verified:
                 raise ProtocolError(f'board {device_id}: no motor references before its '
                                     'identity is verified after the port was reopened')
-            low, high = self.config.motor_limits
-            res = board.resolutions
-            t1 = int(qp.rad_to_ticks(min(max(float(motor1), low), high), res[0]))
-            t2 = int(qp.rad_to_ticks(min(max(float(motor2), low), high), res[1]))
+            t1, t2, _ = board.codec.reference_ticks(motor1, motor2)
             if self.config.use_ack:
                 self._transact(board, qp.encode_set_inputs_ack(device_id, t1, t2),
                                qp.Command.SET_INPUTS_ACK, _LEN_SET_INPUTS_ACK)
@@ -578,7 +584,7 @@ class QbmoveBus:
             frame = self._transact(board, qp.encode_get_measurements(device_id),
                                    qp.Command.GET_MEASUREMENTS, _LEN_MEASUREMENTS)
             ticks = self._decode(board, qp.decode_measurements, frame)
-            return np.asarray(qp.ticks_to_rad(list(ticks), list(board.resolutions)))
+            return np.asarray(board.codec.positions(ticks))
 
     def get_currents(self, device_id: int) -> npt.NDArray[np.float64]:
         """Return the two motor currents [A], shape (2,) (CMD 133)."""
@@ -587,7 +593,7 @@ class QbmoveBus:
             frame = self._transact(board, qp.encode_get_currents(device_id),
                                    qp.Command.GET_CURRENTS, _LEN_CURRENTS)
             milliamps = self._decode(board, qp.decode_currents, frame)
-            return np.asarray(qp.ma_to_amp(list(milliamps)))
+            return np.asarray(board.codec.currents(milliamps))
 
     def get_currents_and_measurements(self, device_id: int
                                       ) -> tuple[npt.NDArray[np.float64],
@@ -598,8 +604,8 @@ class QbmoveBus:
             frame = self._transact(board, qp.encode_get_curr_and_meas(device_id),
                                    qp.Command.GET_CURR_AND_MEAS, _LEN_CURR_AND_MEAS)
             c1, c2, p1, p2, p3 = self._decode(board, qp.decode_curr_and_meas, frame)
-            return (np.asarray(qp.ticks_to_rad([p1, p2, p3], list(board.resolutions))),
-                    np.asarray(qp.ma_to_amp([c1, c2])))
+            return (np.asarray(board.codec.positions((p1, p2, p3))),
+                    np.asarray(board.codec.currents((c1, c2))))
 
     @staticmethod
     def _decode(board: BoardStatus, decoder: Callable[[Frame], tuple], frame: Frame) -> tuple:
@@ -661,8 +667,7 @@ class QbmoveBus:
                         self._replied(board)
                         info = qp.parse_info(text)
                         board.firmware_version = info.firmware_version
-                        res = board.resolutions[0]
-                        board.max_stiffness = float(qp.ticks_to_rad(info.max_stiffness, res))
+                        board.max_stiffness = board.codec.max_stiffness(info.max_stiffness)
                         return text
                     board.counters.malformed += 1
                 else:
@@ -674,7 +679,8 @@ class QbmoveBus:
         """
         Read the board's parameter list (CMD_GET_PARAM_LIST index 0, §4.1).
 
-        Also stores the resolutions and the position limits [rad] in ``boards[device_id]``.
+        Also stores the board's codec (its resolutions) and the position limits [rad] in
+        ``boards[device_id]``.
         """
         with self.lock:
             board = self._board(device_id)
@@ -690,7 +696,7 @@ class QbmoveBus:
                     params = qp.decode_param_list(data)
                     if params.device_id != device_id:
                         raise ProtocolError(f'parameter list from ID {params.device_id}')
-                    resolutions = params.resolutions
+                    codec = qp.BoardCodec.from_param_list(params, self.config.motor_limits)
                     limits = params.position_limits
                 except ProtocolError:
                     board.counters.malformed += 1
@@ -698,11 +704,8 @@ class QbmoveBus:
                 self._replied(board)
                 board.param_values = tuple((index, tuple(entry.values))
                                            for index, entry in sorted(params.entries.items()))
-                board.resolutions = tuple(int(r) for r in resolutions)  # type: ignore
-                res = [board.resolutions[0], board.resolutions[0],
-                       board.resolutions[1], board.resolutions[1]]
-                board.position_limits = tuple(float(v) for v in
-                                              qp.ticks_to_rad(list(limits), res))
+                board.codec = codec
+                board.position_limits = codec.position_limits(limits)
                 return params
             self._failed(board)
             raise DeviceTimeoutError(f'board {device_id} sent no parameter list')
@@ -820,7 +823,6 @@ class QbmoveBus:
         refs = commands.tolist() if isinstance(commands, np.ndarray) else commands
         if len(refs) != n or any(len(row) != 2 for row in refs):
             raise ValueError(f'commands must have shape ({n}, 2), got {np.shape(commands)}')
-        low, high = self.config.motor_limits
         encode = qp.encode_set_inputs_ack if self.config.use_ack else qp.encode_set_inputs
         rows = []
         # Scalar codec calls: for a few boards they are several times cheaper than numpy's
@@ -831,26 +833,18 @@ class QbmoveBus:
             if not (board.verified and math.isfinite(motor1) and math.isfinite(motor2)):
                 rows.append(b'')
                 continue
-            res = board.resolutions
-            rows.append(encode(self.device_ids[k],
-                               qp.rad_to_ticks(min(max(motor1, low), high), res[0]),
-                               qp.rad_to_ticks(min(max(motor2, low), high), res[1])))
+            ticks1, ticks2, _ = board.codec.reference_ticks(motor1, motor2)
+            rows.append(encode(self.device_ids[k], ticks1, ticks2))
         return rows
 
     def _result(self, t0: float, pos_ticks: list[tuple[int, int, int] | None],
                 cur_ma: list[tuple[int, int] | None], port_open: bool) -> CycleResult:
-        to_rad, to_amp = qp.ticks_to_rad, qp.ma_to_amp
         positions = []
         currents = []
         for device_id, ticks, milliamps in zip(self.device_ids, pos_ticks, cur_ma):
-            if ticks is None:
-                positions.append(_NAN3)
-            else:
-                r1, r2, r3 = self.boards[device_id].resolutions
-                positions.append((to_rad(ticks[0], r1), to_rad(ticks[1], r2),
-                                  to_rad(ticks[2], r3)))
-            currents.append(_NAN2 if milliamps is None
-                            else (to_amp(milliamps[0]), to_amp(milliamps[1])))
+            codec = self.boards[device_id].codec
+            positions.append(_NAN3 if ticks is None else codec.positions(ticks))
+            currents.append(_NAN2 if milliamps is None else codec.currents(milliamps))
         ok = np.fromiter((ticks is not None for ticks in pos_ticks), dtype=bool,
                          count=len(pos_ticks))
         recovered = tuple(sorted(set(self._recovered)))

@@ -359,17 +359,16 @@ class QbmoveDriverNode(LifecycleNode):
                            f'{conversions.names_text(unknown)}; known: '
                            f'{conversions.names_text(sorted(self._command_index), limit=20)}',
                            throttle_duration_sec=5.0)
-        low, high = config.motor_limits
-        given = np.isfinite(refs)
-        clamped = np.clip(refs, low, high)
-        outside = given & (clamped != refs)
-        if outside.any():
-            self.commands_clamped += int(outside.sum())
+        if not np.isfinite(refs).any():
+            return
+        # The boards' codecs clamp (the one clamp of a motor reference) and say how many.
+        clamped = worker.set_commands(refs)
+        self.commands_accepted += 1
+        if clamped:
+            self.commands_clamped += clamped
+            low, high = config.motor_limits
             logger.warning(f'motor command clamped to the limits [{low}, {high}] rad',
                            throttle_duration_sec=1.0)
-        if given.any():
-            worker.set_commands(clamped)
-            self.commands_accepted += 1
 
     def _on_activate_service(self, request: SetBool.Request,
                              response: SetBool.Response) -> SetBool.Response:
