@@ -60,7 +60,7 @@ class Responder(threading.Thread):
             try:
                 data = os.read(self.master, 4096)
             except BlockingIOError:
-                time.sleep(0.0005)
+                time.sleep(0.0005)   # the responder's poll of a non-blocking master
                 continue
             except OSError:
                 return

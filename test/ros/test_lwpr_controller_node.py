@@ -1,8 +1,8 @@
 """lwpr_controller in-process: references -> motor commands, online learning, services, files."""
 
+import contextlib
 import math
 import sys
-import threading
 import time
 
 from builtin_interfaces.msg import Duration, Time
@@ -15,7 +15,7 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from vsa_interfaces.msg import JointReferences, VsaJointState
 
-from vsa_test_support import wait_for
+from vsa_test_support import spinning, wait_for
 
 from vsa_ros.core.joint_learner import JointLearner
 from vsa_ros.core.lwpr import LWPR
@@ -52,8 +52,8 @@ class Harness:
         self.set_learning = self.node.create_client(SetBool, '/lwpr_controller/set_learning')
         executor.add_node(self.controller)
         executor.add_node(self.node)
-        self.thread = threading.Thread(target=executor.spin, daemon=True)
-        self.thread.start()
+        self._spinning = contextlib.ExitStack()
+        self._spinning.enter_context(spinning(executor))
         assert wait_for(lambda: self.references.get_subscription_count() > 0
                         and self.joint_states.get_subscription_count() > 0
                         and self.controller.count_publishers('joint_states') > 0)
@@ -76,6 +76,12 @@ class Harness:
         assert wait_for(future.done)
         return future.result()
 
+    def close(self):
+        """Stop spinning (joins the thread), then destroy the nodes the executor forgot."""
+        self._spinning.close()
+        self.node.destroy_node()
+        self.controller.destroy_node()
+
 
 @pytest.fixture
 def harness_factory(ros_executor, ros_context):
@@ -87,6 +93,8 @@ def harness_factory(ros_executor, ros_context):
         return harness
 
     yield make
+    for harness in harnesses:
+        harness.close()
 
 
 def last_command(harness):
@@ -484,11 +492,11 @@ def test_a_slow_learning_step_does_not_hold_up_motor_commands(harness_factory):
         sent = []
         for i in range(25):
             publish_state(harness, 10.0 + 0.02 * i, 0.4, -0.2, 0.1)
-            time.sleep(0.01)
+            time.sleep(0.01)   # joint_states at 100 Hz: the pace is the scenario, not a wait
             publish_state(harness, 10.01 + 0.02 * i, 0.4, -0.2, 0.1)
             sent.append(time.perf_counter())
             harness.send_references(['j1'], [0.1], [2.0 + 0.25 * i])
-            time.sleep(0.01)
+            time.sleep(0.01)   # the same pace
         # One command per reference, in order (command_period 0: no re-sends).
         assert wait_for(lambda: len(received) >= len(sent), timeout=20.0)
         latencies = [got - put for got, put in zip(received, sent)]

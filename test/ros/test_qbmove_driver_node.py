@@ -6,6 +6,7 @@ messages a user sees; expected values come from the spec (limits, eq. 4 balance 
 springs), not from the node.  The boards are FW-ADV: wire frame = negated internal frame (§3.5).
 """
 
+import contextlib
 import math
 import os
 import threading
@@ -24,7 +25,7 @@ from std_srvs.srv import SetBool
 
 from vsa_interfaces.srv import GetInfo
 
-from vsa_test_support import wait_for
+from vsa_test_support import spinning, wait_for
 
 from vsa_ros.nodes.qbmove_driver_node import QbmoveDriverNode
 from vsa_ros.sim.pty_bus import PtyBus
@@ -80,8 +81,8 @@ class Harness:
         self.client.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
         self.commands = self.client.create_publisher(JointState, 'motor_commands', 10)
         executor.add_node(self.client)
-        self.thread = threading.Thread(target=executor.spin, daemon=True)
-        self.thread.start()
+        self._spinning = contextlib.ExitStack()
+        self._spinning.enter_context(spinning(executor))
         self.drivers = []
 
     def _on_state(self, msg):
@@ -104,9 +105,13 @@ class Harness:
         with self._lock:
             return len(self.states)
 
-    def driver(self, **params):
+    def driver(self, on_start=None, **params):
         overrides = [Parameter(name, value=value) for name, value in params.items()]
         node = QbmoveDriverNode(context=self.context, parameter_overrides=overrides)
+        if on_start is not None:
+            # Before the node spins, as the executable's main calls it: from the test thread
+            # while the executor spins, its first configure raced the autostart timer's.
+            on_start(node)
         self.executor.add_node(node)
         self.drivers.append(node)
         return node
@@ -126,9 +131,11 @@ class Harness:
             self.client.destroy_client(client)
 
     def close(self):
+        """Stop spinning (joins the thread), then destroy the nodes the executor forgot."""
+        self._spinning.close()
         for node in self.drivers:
-            self.executor.remove_node(node)
             node.destroy_node()
+        self.client.destroy_node()
 
 
 @pytest.fixture
@@ -351,7 +358,7 @@ def test_one_percent_byte_corruption_keeps_the_driver_working(ros, sim):
                     and np.allclose(motor_truth(port, 2), [0.1, 0.3], atol=3e-3))
     settled = ros.client.get_clock().now().nanoseconds
     start = ros.state_count()
-    time.sleep(1.0)
+    time.sleep(1.0)   # one second of corrupted traffic: its yield of states is what is checked
     port.faults.corruption_rate = 0.0
     with ros._lock:
         # Only measurements taken after the motors settled (some were in flight).
@@ -428,8 +435,8 @@ def test_autostart_waits_for_a_port_that_appears_later(ros, sim):
     # missing when the driver starts; autostart keeps trying and comes up once it is there.
     port = sim.port()
     port.unplug()
-    node = ros.driver(**base_params(sim, autostart=True))
-    node.start_autostart()
+    node = ros.driver(on_start=QbmoveDriverNode.start_autostart,
+                      **base_params(sim, autostart=True))
 
     def not_configured_reports():
         with ros._lock:

@@ -104,7 +104,7 @@ def test_estimate_from_synthetic_wrench_and_pose(ros_context, ros_executor):
     with spinning(ros_executor):
         harness.commanded_pub.publish(make_cartesian_stiffness(
             seconds_to_stamp(harness.now()), 'base', K_COMMANDED, 'commanded'))
-        time.sleep(0.1)
+        assert wait_for(lambda: harness.node._commanded is not None)
         harness.publish_synthetic(300)
         assert wait_for(lambda: any(m.n_samples == 300 for m in harness.estimates))
         assert wait_for(lambda: {m.ns for m in harness.markers} >= {'estimated', 'commanded'})
@@ -318,7 +318,7 @@ def test_reaction_wrench_is_negated_and_known_equilibrium_used(ros_context, ros_
             reaction = -(K_TRUE @ dx + BIAS + rng.normal(0.0, 0.02, size=2))
             harness.publish(start + 0.002 * i, EQUILIBRIUM + dx, reaction)
             if i % 10 == 9:
-                time.sleep(0.01)
+                time.sleep(0.01)  # about the sensor's own rate, 1 kHz
         assert wait_for(lambda: any(m.n_samples == 200 for m in harness.estimates))
     final = [m for m in harness.estimates if m.n_samples == 200][-1]
     estimate = np.array([[final.k11, final.k12], [final.k12, final.k22]])
@@ -338,7 +338,7 @@ def publish_spring(harness, stiffness, n=200, seed=7, spread=(0.015, 0.015), spi
         force = np.asarray(stiffness) @ dx + BIAS + rng.normal(0.0, 0.02, size=2)
         harness.publish(start + 0.002 * i, EQUILIBRIUM + dx, dict(spikes).get(i, force))
         if i % 10 == 9:
-            time.sleep(0.01)
+            time.sleep(0.01)  # about the sensor's own rate, 1 kHz
 
 
 @pytest.mark.parametrize('stiffness, words', [

@@ -1,8 +1,6 @@
 """The stiffness_shaper node in-process: the service, applying references, refusals."""
 
 import math
-import threading
-import time
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -34,12 +32,9 @@ def shaper(ros_context, ros_executor):
     client_node.create_subscription(CartesianStiffness, 'commanded_stiffness',
                                     received['stiffness'].append, LATCHED_QOS)
     client = client_node.create_client(ShapeStiffness, '/stiffness_shaper/shape_stiffness')
-    spinner = threading.Thread(target=ros_executor.spin, daemon=True)
-    spinner.start()
-    assert client.wait_for_service(timeout_sec=10.0)
-    yield client, received
-    ros_executor.shutdown(timeout_sec=2.0)
-    spinner.join(timeout=5.0)
+    with spinning(ros_executor):
+        assert client.wait_for_service(timeout_sec=10.0)
+        yield client, received
     # shutdown() forgets the nodes, so ros_executor cannot destroy them: a shaper left alive
     # keeps its latched commanded_stiffness in the graph of later tests on this domain.
     client_node.destroy_node()
@@ -86,10 +81,8 @@ def assert_nothing_was_published_before_the_next(client, received):
 def call(client, **fields):
     request = ShapeStiffness.Request(**fields)
     future = client.call_async(request)
-    deadline = time.monotonic() + 30.0
-    while not future.done():
-        assert time.monotonic() < deadline, 'shape_stiffness did not answer within 30 s'
-        time.sleep(0.005)
+    assert wait_for(future.done, timeout=30.0, period=0.005), \
+        'shape_stiffness did not answer within 30 s'
     return future.result()
 
 

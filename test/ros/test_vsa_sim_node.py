@@ -322,7 +322,7 @@ def test_diagnostics_say_when_simulated_time_falls_behind(ros_context, ros_execu
 
         def slow():
             hook()
-            time.sleep(0.003)
+            time.sleep(0.003)   # the stall under test: each 1 ms board cycle takes 3 ms
         board.cycle_hook = slow
 
         # It warns of the lag first (> 10 ms), then of the cycles skipped beyond 100 ms.

@@ -45,10 +45,7 @@ def read_until_silence(ser: serial.Serial, silence: float = 0.05, first: float =
         if chunk:
             out += chunk
             continue
-        deadline = time.monotonic() + silence
-        while time.monotonic() < deadline and not ser.in_waiting:
-            time.sleep(0.002)
-        if not ser.in_waiting:
+        if not wait_for(lambda: ser.in_waiting, timeout=silence, period=0.002):
             return bytes(out)
 
 
@@ -202,15 +199,15 @@ def test_exclusive_flag_is_cleared_when_the_client_closes(bus4):
     flag = struct.unpack('i', fcntl.ioctl(fd, TIOCGEXCL, b'\x00' * 4))[0]
     assert flag == 1
     os.close(fd)
-    deadline = time.monotonic() + 5.0
-    while time.monotonic() < deadline:
+
+    def exclusive():
         probe = os.open(path, os.O_RDWR | os.O_NOCTTY)
-        flag = struct.unpack('i', fcntl.ioctl(probe, TIOCGEXCL, b'\x00' * 4))[0]
-        os.close(probe)
-        if not flag:
-            break
-        time.sleep(0.02)
-    assert flag == 0
+        try:
+            return struct.unpack('i', fcntl.ioctl(probe, TIOCGEXCL, b'\x00' * 4))[0]
+        finally:
+            os.close(probe)
+
+    assert wait_for(lambda: not exclusive(), timeout=5.0, period=0.02)
 
 
 def raw_client(path: str) -> int:
@@ -220,7 +217,13 @@ def raw_client(path: str) -> int:
     return fd
 
 
+def bytes_waiting(fd: int) -> int:
+    """Return how many bytes wait unread at ``fd`` (FIONREAD)."""
+    return struct.unpack('i', fcntl.ioctl(fd, termios.FIONREAD, b'\x00' * 4))[0]
+
+
 def read_all(fd: int, wait: float = 0.1) -> bytes:
+    # Everything that arrives within ``wait`` (also nothing, which some tests expect).
     time.sleep(wait)
     try:
         return os.read(fd, 4096)
@@ -234,7 +237,7 @@ def test_replies_nobody_read_are_discarded_when_the_client_closes(bus4):
     path = bus4.ports[0].path
     first = raw_client(path)
     os.write(first, qp.encode_ping(3))
-    time.sleep(0.1)                             # the reply is in the pty now
+    assert wait_for(lambda: bytes_waiting(first) >= 6)   # the reply is in the pty now
     os.close(first)
     second = raw_client(path)                   # at once: the next qbadmin run
     os.write(second, qp.encode_get_activate(1))
@@ -361,7 +364,7 @@ def test_physics_falling_behind_shows_in_the_stats():
 
         def slow_cycle():
             cycle()
-            time.sleep(0.003)
+            time.sleep(0.003)           # the stall under test: a 1 ms cycle taking 3 ms
         board.cycle = slow_cycle
         assert wait_for(lambda: bus.ports[0].stats.cycles_skipped > 0, timeout=5.0)
         assert bus.skipped_cycles == bus.ports[0].stats.cycles_skipped
@@ -379,7 +382,7 @@ def test_the_physics_waits_between_boards_while_a_request_is_served():
         assert wait_for(lambda: bus.cycles > 20)
         port.serving.clear()
         start = bus.cycles
-        time.sleep(0.3)
+        time.sleep(0.3)                 # cycles per fixed window, held and free, compared
         held = bus.cycles - start
         port.serving.set()
         start = bus.cycles

@@ -12,6 +12,7 @@ import time
 import pytest
 from qbapi_client import QbApiClient
 from sim_process import bus_process, minimal_responder
+from vsa_test_support import wait_for
 
 from vsa_ros.core import qbmove_protocol as qp
 
@@ -29,7 +30,7 @@ def retry(call, attempts=10):
         value = call()
         if value is not None:
             return value
-        time.sleep(0.005)
+        time.sleep(0.005)   # paced like qbAPI's retries, not a wait for a condition
     return None
 
 
@@ -73,7 +74,12 @@ def test_activation_inputs_measurements_and_currents(one_board):
     with QbApiClient(one_board.paths[0]) as client:
         assert retry(lambda: client.activate(1, True)) == 0x03
         client.set_inputs(1, 2000, -1000)
-        time.sleep(0.3)                     # 0.4 rad at 6 rad/s, then the servo's lag
+
+        def arrived():                      # 0.4 rad at 6 rad/s, then the servo's lag
+            reading = retry(lambda: client.get_measurements(1))
+            return reading is not None and abs(reading[0] - 2000) <= 8 \
+                and abs(reading[1] + 1000) <= 8 and abs(reading[2] - 500) <= 60
+        assert wait_for(arrived, timeout=5.0)
         # GET_INPUTS is not negated on FW-ADV (§3.5): it reads back with the opposite sign.
         assert retry(lambda: client.get_inputs(1)) == (-2000, 1000)
         m1, m2, shaft = retry(lambda: client.get_measurements(1))
@@ -88,9 +94,9 @@ def test_watchdog_switches_the_activation_off_after_silence(one_board):
     with QbApiClient(one_board.paths[0]) as client:
         assert retry(lambda: client.activate(1, True)) == 0x03
         client.set_watchdog(1, 40)          # qbadmin -W 40: 0.4 s [I: §3.7 tick length]
-        time.sleep(0.1)
+        time.sleep(0.1)                     # silent for a quarter of the period: still on
         assert retry(lambda: client.get_activate(1)) == 0x03
-        time.sleep(0.8)                     # no byte for twice the period
+        time.sleep(0.8)                     # no byte for twice the period: the behaviour
         assert retry(lambda: client.get_activate(1)) == 0x00
         client.set_watchdog(1, 0)
         client.activate(1, False)
@@ -104,7 +110,12 @@ def test_four_boards_answer_each_command_and_only_their_own_ids():
                 assert qp.parse_info(client.get_info(i)).device_id == i
                 assert retry(lambda: client.activate(i, True)) == 0x03
                 client.set_inputs(i, 100 * i, -100 * i)
-            time.sleep(0.3)
+
+            def arrived(i):
+                reading = retry(lambda: client.get_measurements(i))
+                return reading is not None and abs(reading[0] - 100 * i) <= 8 \
+                    and abs(reading[1] + 100 * i) <= 8
+            assert wait_for(lambda: all(arrived(i) for i in (1, 2, 3, 4)), timeout=5.0)
             for i in (1, 2, 3, 4):
                 m1, m2, _ = retry(lambda: client.get_measurements(i))
                 assert abs(m1 - 100 * i) <= 8 and abs(m2 + 100 * i) <= 8

@@ -41,7 +41,7 @@ def test_recorder_hears_best_effort_and_latched_publishers_and_stores_their_qos(
     assert wait_for(lambda: sensor.get_subscription_count() == 1)
     for i in range(20):
         sensor.publish(joint_state([i, 0, 0], [0, 0, 0], stamp=i))
-        time.sleep(0.005)
+        time.sleep(0.005)   # a sensor's pace: best effort drops a burst, not a stream
     assert wait_for(lambda: recorder.counts['/sensor'] >= 15 and
                     recorder.counts['/description'] == 1)
     recorder.close()

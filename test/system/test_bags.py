@@ -160,8 +160,8 @@ def test_record_tool_stops_on_sigint_and_finishes_the_bag(tmp_path, ros_env):
             # per direction), so publish a stream long enough for it to match.
             for i in range(100):
                 publisher.publish(joint_state([i, 0, 0], [0, 0, 0], stamp=i))
-                time.sleep(0.02)
-            time.sleep(0.3)
+                time.sleep(0.02)    # a 2 s stream, paced (see above)
+            time.sleep(0.3)         # the last messages in flight to the recorder process
             process.send_signal(signal.SIGINT)
             out, err = process.communicate(timeout=20.0)
         finally:

@@ -14,9 +14,9 @@ import shlex
 import signal
 import subprocess
 import threading
-import time
 
 import pytest
+from vsa_test_support import wait_for
 
 REPO = Path(__file__).resolve().parents[2]
 #: What each long-running executable prints once it is up (a new command needs an entry here).
@@ -82,11 +82,10 @@ def test_the_by_hand_commands_of_the_readme_reach_ready(executable, ros_env, tmp
             reader = Reader(process)
             reader.start()
             started.append((name, process, reader))
-            deadline = time.monotonic() + 60.0
-            while READY[name] not in reader.text():
-                assert process.poll() is None, f'{name} stopped:\n{reader.text()}'
-                assert time.monotonic() < deadline, f'{name} never ready:\n{reader.text()}'
-                time.sleep(0.1)
+            ready = wait_for(lambda: READY[name] in reader.text() or process.poll() is not None,
+                             timeout=60.0, period=0.1)
+            assert process.poll() is None, f'{name} stopped:\n{reader.text()}'
+            assert ready, f'{name} never ready:\n{reader.text()}'
     finally:
         for name, process, _ in reversed(started):
             if process.poll() is None:

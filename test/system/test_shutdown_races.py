@@ -177,7 +177,7 @@ def test_vsa_sim_exits_0_on_sigint_at_any_moment(executable, ros_env, tmp_path, 
                  '-p', 'diagnostics_period:=0.05', '-p', 'n_boards:=2']
     with node_process([executable('vsa_sim'), '--ros-args', *arguments], ros_env) as node:
         assert node.wait_for_output('"ports"'), node.output
-        time.sleep(delay)
+        time.sleep(delay)   # the staggered moment of the SIGINT is the test's variable
         returncode = node.interrupt()
     assert returncode == 0, node.output
     assert 'Traceback' not in node.output and 'Error' not in node.output, node.output
