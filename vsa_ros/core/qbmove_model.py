@@ -40,6 +40,8 @@ from typing import Callable, Iterator
 import numpy as np
 import numpy.typing as npt
 
+from vsa_ros.core.validators import finite_array, positive
+
 FloatArray = npt.NDArray[np.float64]
 ArrayLike = npt.ArrayLike
 
@@ -66,7 +68,11 @@ _MAX_ITER = 100
 @dataclass(frozen=True)
 class SpringParameters:
     """
-    Parameters of one qbmove spring, tau = -k sinh(a delta).
+    Parameters of one qbmove spring, tau = -k sinh(a delta) (method.md eq. 5).
+
+    The one spring type of the package (model, observer and simulator). Sign convention:
+    ``torque`` is the spring's restoring torque on the shaft at deflection delta = x - q (the
+    shaft angle minus the motor angle); the motor feels its opposite.
 
     Parameters
     ----------
@@ -82,13 +88,7 @@ class SpringParameters:
 
     def __post_init__(self) -> None:
         for name in ('k', 'a'):
-            value = getattr(self, name)
-            real = (int, float, np.floating, np.integer)
-            if isinstance(value, bool) or not isinstance(value, real):
-                raise TypeError(f'{name} must be a real number, got {type(value).__name__}')
-            if not math.isfinite(float(value)) or float(value) <= 0.0:
-                raise ValueError(f'{name} must be finite and > 0, got {value!r}')
-            object.__setattr__(self, name, float(value))
+            object.__setattr__(self, name, positive(getattr(self, name), name))
 
     def torque(self, deflection: ArrayLike) -> FloatArray:
         """
@@ -113,6 +113,18 @@ class SpringParameters:
 
         """
         return self.a * self.k * np.cosh(self.a * np.asarray(deflection, dtype=np.float64))
+
+    def scalar_torque(self, deflection: float) -> float:
+        """
+        Return ``torque`` for one float deflection [rad], by ``math`` [N*m].
+
+        For a simulator's inner loop: several times faster than numpy on a scalar.
+        """
+        return -self.k * math.sinh(self.a * deflection)
+
+    def scalar_stiffness(self, deflection: float) -> float:
+        """Return ``stiffness`` for one float deflection [rad], by ``math`` [N*m/rad]."""
+        return self.a * self.k * math.cosh(self.a * deflection)
 
     def scaled(self, k_factor: float = 1.0, a_factor: float = 1.0) -> SpringParameters:
         """
@@ -169,16 +181,6 @@ class InverseResult:
         """Yield q1 then q2."""
         yield self.q1
         yield self.q2
-
-
-def _as_array(value: ArrayLike, name: str) -> FloatArray:
-    try:
-        array = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as error:
-        raise TypeError(f'{name} must be a real number or array of them') from error
-    if not np.all(np.isfinite(array)):
-        raise ValueError(f'{name} must be finite (got NaN or inf)')
-    return array
 
 
 def _out(array: npt.NDArray) -> npt.NDArray:
@@ -339,8 +341,8 @@ class QbmoveModel:
             Shaft and motor positions [rad].
 
         """
-        x, q1, q2 = np.broadcast_arrays(_as_array(x, 'x'), _as_array(q1, 'q1'),
-                                        _as_array(q2, 'q2'))
+        x, q1, q2 = np.broadcast_arrays(finite_array(x, 'x'), finite_array(q1, 'q1'),
+                                        finite_array(q2, 'q2'))
         return _out(self.spring1.torque(x - q1)), _out(self.spring2.torque(x - q2))
 
     def torque(self, x: ArrayLike, q1: ArrayLike, q2: ArrayLike) -> FloatArray:
@@ -371,8 +373,8 @@ class QbmoveModel:
             # Three floats (the observer's call every sample): the same sums and ufuncs on
             # scalars, without the broadcast (a tenth of the cost).
             return self.spring1.stiffness(x - q1) + self.spring2.stiffness(x - q2)
-        x, q1, q2 = np.broadcast_arrays(_as_array(x, 'x'), _as_array(q1, 'q1'),
-                                        _as_array(q2, 'q2'))
+        x, q1, q2 = np.broadcast_arrays(finite_array(x, 'x'), finite_array(q1, 'q1'),
+                                        finite_array(q2, 'q2'))
         return _out(self.spring1.stiffness(x - q1) + self.spring2.stiffness(x - q2))
 
     def equilibrium(self, q1: ArrayLike, q2: ArrayLike, tau_ext: ArrayLike = 0.0) -> FloatArray:
@@ -390,8 +392,8 @@ class QbmoveModel:
             External torque on the shaft [N*m] (positive pushes x up).
 
         """
-        q1, q2, tau = np.broadcast_arrays(_as_array(q1, 'q1'), _as_array(q2, 'q2'),
-                                          _as_array(tau_ext, 'tau_ext'))
+        q1, q2, tau = np.broadcast_arrays(finite_array(q1, 'q1'), finite_array(q2, 'q2'),
+                                          finite_array(tau_ext, 'tau_ext'))
         s1, s2 = self.spring1, self.spring2
         if self.symmetric:
             # sinh(A) + sinh(B) = 2 sinh((A + B) / 2) cosh((A - B) / 2).
@@ -483,7 +485,7 @@ class QbmoveModel:
             Shaft position [rad].
 
         """
-        x = np.clip(_as_array(x, 'x'), *self.motor_limits)
+        x = np.clip(finite_array(x, 'x'), *self.motor_limits)
         shape = x.shape
         u_max = self._max_u(x.ravel())
         s_max, _ = self._stiffness_of_u(u_max)
@@ -532,8 +534,8 @@ class QbmoveModel:
         return result
 
     def _inverse(self, position: ArrayLike, stiffness: ArrayLike) -> InverseResult:
-        x_req, s_req = np.broadcast_arrays(_as_array(position, 'position'),
-                                           _as_array(stiffness, 'stiffness'))
+        x_req, s_req = np.broadcast_arrays(finite_array(position, 'position'),
+                                           finite_array(stiffness, 'stiffness'))
         shape = x_req.shape
         x_req, s_req = x_req.ravel(), s_req.ravel()
         x = np.clip(x_req, *self.motor_limits)

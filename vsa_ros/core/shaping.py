@@ -35,7 +35,8 @@ import numpy as np
 import numpy.typing as npt
 from scipy.optimize import minimize
 
-from vsa_ros.core.kinematics import _eigen_ratio, _forward, PlanarArm
+from vsa_ros.core.kinematics import forward_kinematics, PlanarArm
+from vsa_ros.core.validators import finite_array
 
 __all__ = ['ShapingResult', 'TrajectoryResult', 'shape_stiffness', 'shape_trajectory']
 
@@ -207,44 +208,44 @@ class TrajectoryResult:
 
 # -- input validation ------------------------------------------------------------------------
 
-def _finite_array(value: object, name: str, shape: tuple[int, ...] | None = None) -> FloatArray:
-    try:
-        array = np.array(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise TypeError(f'{name} must be numeric') from exc
-    if shape is not None and array.shape != shape:
-        raise ValueError(f'{name} must have shape {shape}; got shape {array.shape}')
-    if not np.all(np.isfinite(array)):
-        raise ValueError(f'{name} must be finite (no NaN or inf)')
-    return array
-
-
 def _target_position(value: object) -> FloatArray:
-    return _finite_array(value, 'target_position', (2,))
+    return finite_array(value, 'target_position', (2,))
 
 
-def _target_stiffness(value: object) -> tuple[FloatArray, bool]:
-    """Return the target as a 2x2 matrix [N/m] and whether the coupling is shaped."""
-    array = _finite_array(value, 'target_stiffness')
-    if array.shape == (2,):
-        if not np.all(array > 0.0):
-            raise ValueError('target_stiffness (kx, ky) must be positive [N/m]')
-        return np.diag(array), False
-    if array.shape == (2, 2):
-        scale = float(np.max(np.abs(array)))
-        if abs(array[0, 1] - array[1, 0]) > 1e-9 * scale:
-            raise ValueError('target_stiffness as a 2x2 matrix must be symmetric')
-        array = 0.5 * (array + array.T)
-        if not (array[0, 0] > 0.0 and array[1, 1] > 0.0
-                and array[0, 0] * array[1, 1] - array[0, 1] ** 2 > 0.0):
-            raise ValueError('target_stiffness as a 2x2 matrix must be positive definite [N/m]')
-        return array, True
-    raise ValueError('target_stiffness must be (kx, ky), shape (2,), or a 2x2 matrix; '
-                     f'got shape {array.shape}')
+def _target_and_weights(target_value: object, weights_value: object,
+                        name: str = 'target_stiffness') -> tuple[FloatArray, FloatArray]:
+    """
+    Return the target as a 2x2 matrix [N/m] and the weights (A, B, C) of eq. 13.
+
+    An axis whose weight is 0 is not shaped, so its target entry is ignored (any finite value,
+    e.g. a message's default 0); a full target's positive definiteness is then required of
+    the shaped part only, since the ignored diagonal can take whatever value makes K_c
+    positive definite.
+    """
+    array = finite_array(target_value, name)
+    if array.shape not in ((2,), (2, 2)):
+        raise ValueError(f'{name} must be (kx, ky), shape (2,), or a 2x2 matrix; '
+                         f'got shape {array.shape}')
+    full = array.shape == (2, 2)
+    weights = _weights(weights_value, full)
+    shaped = weights[:2] > 0.0
+    diagonal = np.diag(array) if full else array
+    if not np.all(diagonal[shaped] > 0.0):
+        raise ValueError(f'{name} (kx, ky) must be positive [N/m] on an axis with a weight '
+                         f'> 0, got {diagonal.tolist()} with weights {weights[:2].tolist()}')
+    if not full:
+        return np.diag(array), weights
+    scale = float(np.max(np.abs(array)))
+    if abs(array[0, 1] - array[1, 0]) > 1e-9 * scale:
+        raise ValueError(f'{name} as a 2x2 matrix must be symmetric')
+    array = 0.5 * (array + array.T)
+    if np.all(shaped) and not array[0, 0] * array[1, 1] - array[0, 1] ** 2 > 0.0:
+        raise ValueError(f'{name} as a 2x2 matrix must be positive definite [N/m]')
+    return array, weights
 
 
 def _weights(value: object, full: bool) -> FloatArray:
-    array = _finite_array(value, 'weights')
+    array = finite_array(value, 'weights')
     if array.shape not in ((2,), (3,)):
         raise ValueError(f'weights must be (A, B) or (A, B, C); got shape {array.shape}')
     if not np.all(array >= 0.0) or not np.any(array > 0.0):
@@ -295,11 +296,11 @@ def _initial(arm: PlanarArm, q0: object, k0: object) -> tuple[FloatArray, FloatA
     if q0 is None:
         q = np.full(n, DEFAULT_INITIAL_POSITION)
     else:
-        q = _finite_array(q0, 'q0', (n,))
+        q = finite_array(q0, 'q0', (n,))
     if k0 is None:
         k = np.full(n, DEFAULT_INITIAL_STIFFNESS)
     else:
-        k = _finite_array(k0, 'k0', (n,))
+        k = finite_array(k0, 'k0', (n,))
         if not np.all(k > 0.0):
             raise ValueError('k0 must be positive [N*m/rad]')
     # A warm start from the measured configuration may sit a hair outside the limits (sensor
@@ -516,12 +517,7 @@ def _local_solve(problem: _Problem, x0: FloatArray, bounds: list[tuple[float, fl
 
 def _singular_nudge(arm: PlanarArm, q: FloatArray, k: FloatArray) -> FloatArray:
     """Move a start off a kinematic singularity, where eq. 10 and its gradient are infinite."""
-    jac = _forward(np.asarray(arm.link_lengths), q)[1]
-    comp = (jac / k) @ jac.T
-    iu, ju = np.triu_indices(arm.n_joints, 1)
-    cross = jac[0, iu] * jac[1, ju] - jac[0, ju] * jac[1, iu]
-    det = float(np.dot(1.0 / k[iu] / k[ju], cross * cross))
-    if _eigen_ratio(comp, det) > 1e-8:
+    if arm.compliance_ratio(q, k) > 1e-8:
         return q
     # Bend alternate joints by 0.1 rad towards the inside of their limits.
     nudged = q + 0.1 * np.where(np.arange(arm.n_joints) % 2 == 0, 1.0, -1.0)
@@ -690,7 +686,7 @@ def _inverse_kinematics(arm: PlanarArm, position: FloatArray, q_start: FloatArra
     lengths = np.asarray(arm.link_lengths)
     lower, upper = arm.joint_limits[:, 0], arm.joint_limits[:, 1]
     q = np.clip(np.asarray(q_start, dtype=float), lower, upper)
-    p, jac = _forward(lengths, q)
+    p, jac = forward_kinematics(lengths, q)
     err = position - p
     err_norm = float(np.hypot(*err))
     damping = 1e-3 * arm.max_reach ** 2
@@ -699,7 +695,7 @@ def _inverse_kinematics(arm: PlanarArm, position: FloatArray, q_start: FloatArra
             return q
         step = jac.T @ np.linalg.solve(jac @ jac.T + damping * np.eye(2), err)
         q_new = np.clip(q + step, lower, upper)
-        p_new, jac_new = _forward(lengths, q_new)
+        p_new, jac_new = forward_kinematics(lengths, q_new)
         err_new = position - p_new
         new_norm = float(np.hypot(*err_new))
         if new_norm < err_norm:
@@ -743,7 +739,8 @@ def shape_stiffness(arm: PlanarArm, target_position: npt.ArrayLike,
     target_stiffness : array_like, shape (2,) or (2, 2)
         (k_cd_x, k_cd_y) [N/m], both positive, for the article's diagonal objective (eq. 13;
         the coupling k_c12 is left free), or a symmetric positive definite 2x2 K_c [N/m] to
-        shape the coupling too.
+        shape the coupling too. The entry of an axis whose weight is 0 is ignored (any finite
+        value, e.g. 0; a full target is then checked only for its shaped diagonal).
     weights : array_like, shape (2,) or (3,)
         (A, B) of eq. 13, non-negative; A = 0 or B = 0 shapes one axis only. A full target adds
         the term 2 C (k_cd12 - k_c12)^2 (so A = B = C = 1 is the Frobenius norm of the error);
@@ -793,16 +790,15 @@ def shape_stiffness(arm: PlanarArm, target_position: npt.ArrayLike,
     Raises
     ------
     ValueError
-        Malformed input (NaN, wrong shapes, non-positive stiffness target, negative weights,
-        bad options), naming the argument.
+        Malformed input (NaN, wrong shapes, a non-positive stiffness target on a weighted
+        axis, negative weights, bad options), naming the argument.
     TypeError
         `arm` not a PlanarArm, or an unknown option.
 
     """
     arm = _check_arm(arm)
     position = _target_position(target_position)
-    target, full = _target_stiffness(target_stiffness)
-    weight_vec = _weights(weights, full)
+    target, weight_vec = _target_and_weights(target_stiffness, weights)
     opts = _options(options)
     q_start, k_start = _initial(arm, q0, k0)
     problem = _Problem(arm, position, target, weight_vec)
@@ -849,22 +845,22 @@ def shape_trajectory(arm: PlanarArm, positions: npt.ArrayLike, stiffnesses: npt.
 
     """
     arm = _check_arm(arm)
-    points = _finite_array(positions, 'positions')
+    points = finite_array(positions, 'positions')
     if points.ndim != 2 or points.shape[1] != 2 or points.shape[0] < 1:
         raise ValueError(f'positions must have shape (n_points, 2); got shape {points.shape}')
     m = points.shape[0]
-    targets = _finite_array(stiffnesses, 'stiffnesses')
+    targets = finite_array(stiffnesses, 'stiffnesses')
     if targets.shape not in ((m, 2), (m, 2, 2)):
         raise ValueError(f'stiffnesses must have shape ({m}, 2) or ({m}, 2, 2); '
                          f'got shape {targets.shape}')
     # Validate every target before solving any, so bad input costs nothing.
+    _weights(weights, targets.ndim == 3)
     problems = []
     for i in range(m):
         try:
-            target, full = _target_stiffness(targets[i])
+            target, weight_vec = _target_and_weights(targets[i], weights)
         except ValueError as exc:
             raise ValueError(f'stiffnesses[{i}]: {exc}') from None
-        weight_vec = _weights(weights, full)
         problems.append((_Problem(arm, points[i], target, weight_vec), weight_vec))
     opts = _options(options)
     clock: Callable[[], float] = opts['clock']
