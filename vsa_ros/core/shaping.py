@@ -763,9 +763,9 @@ def shape_stiffness(arm: PlanarArm, target_position: npt.ArrayLike,
             Accepted position error [m].
         objective_tol : float, default 1e-6
             Accepted eq. 13 norm [N/m].
-        maxiter : int, default 200
+        maxiter : int, default 100
             SLSQP iterations per start.
-        ftol : float, default 1e-14
+        ftol : float, default 1e-16
             SLSQP's accuracy on the scaled objective (the squared norm over the squared
             weighted target) and on the constraint (scaled by the reach).
         max_joint_step : float, default 0.5
