@@ -24,14 +24,27 @@ def wait_for(condition, timeout=10.0, period=0.01):
 
 @contextlib.contextmanager
 def spinning(executor):
-    """Spin the executor in a thread; shut it down and join the thread afterwards."""
-    thread = threading.Thread(target=executor.spin, daemon=True)
+    """
+    Spin the executor in a thread; stop and join the thread, then shut the executor down.
+
+    The thread is stopped before ``shutdown``: rclpy's shutdown destroys the executor's guard
+    condition, and a spin() still building its wait set then died with an AttributeError
+    (PytestUnhandledThreadExceptionWarning).
+    """
+    stop = threading.Event()
+
+    def spin():
+        while not stop.is_set() and executor.context.ok():
+            executor.spin_once(timeout_sec=0.02)
+
+    thread = threading.Thread(target=spin, name='spin', daemon=True)
     thread.start()
     try:
         yield
     finally:
-        executor.shutdown(timeout_sec=2.0)
+        stop.set()
         thread.join(timeout=5.0)
+        executor.shutdown(timeout_sec=2.0)
         assert not thread.is_alive()
 
 
