@@ -8,21 +8,21 @@ stale input before a request only when the line may hold some (after an error or
 validates the ID, command and checksum of every reply, counts every error per board, and reopens
 the port after an unplug (the path comes back: it retries every ``reconnect_period``).
 
-``BusWorker`` runs ``QbmoveBus.cycle`` at a fixed rate in its own thread and exchanges the latest
-commands and measurements with its owner (the ROS node, a benchmark) through a lock.
+The real-time loop that runs ``QbmoveBus.cycle`` at a fixed rate is ``BusWorker`` in
+``vsa_ros.io.bus_worker``.
 
-Units: rad and A at this module's interface; ticks and mA only inside the codec calls.
+Units: rad and A at this module's interface; ticks and mA only inside each board's
+``BoardCodec`` (built from its parameter list), which also clamps every motor reference.
 """
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import logging
 import math
 import threading
 import time
-from typing import Callable, NamedTuple, Sequence
+from typing import Callable
 
 import numpy as np
 import numpy.typing as npt
@@ -31,18 +31,10 @@ from vsa_ros.core import qbmove_protocol as qp
 from vsa_ros.core.qbmove_protocol import DeviceTimeoutError, Frame, ProtocolError
 from vsa_ros.io.driver_config import DriverConfig
 from vsa_ros.io.serial_transport import SerialTransport, TransportError
-from vsa_ros.io.thread_timing import pin_current_thread, reduce_timer_slack
 
-__all__ = [
-    'ACTIVATION_LIMIT', 'BoardCounters', 'BoardStatus', 'BusWorker', 'CycleResult', 'MotorFailure',
-    'QbmoveBus', 'TransportError',
-]
+__all__ = ['BoardCounters', 'BoardStatus', 'CycleResult', 'QbmoveBus', 'TransportError']
 
 _log = logging.getLogger(__name__)
-
-#: Encoder magnitude beyond which the firmware refuses activation: 26000 internal ticks of 65536
-#: per turn, about 142.8 deg (qbmove-protocol.md §2 notes, §8.9).
-ACTIVATION_LIMIT = 26000.0 / 65536.0 * 2.0 * math.pi
 
 # Total frame sizes of the replies the cycle expects (LEN + 4, §1.2, §2).
 _LEN_MEASUREMENTS = 4 + 2 + 6
@@ -113,12 +105,14 @@ class BoardStatus:
     ----------
     device_id : int
         Board ID.
+    codec : BoardCodec
+        The board's unit conversions and motor reference clamp: resolutions of motor 1,
+        motor 2, shaft (param 7, §3.1; 1 until the parameter list is read) and the driver's
+        ``motor_limits``.
     responding : bool
         The board answered recently (False after ``unresponsive_after`` failed requests).
     motors_on : bool | None
         Last activation state read back or set (None: unknown).
-    resolutions : tuple of int
-        Resolution shifts of motor 1, motor 2, shaft (param 7, §3.1); default 1.
     position_limits : tuple of float
         (inf1, sup1, inf2, sup2) [rad] from param 11, empty until read.
     max_stiffness : float | None
@@ -133,9 +127,9 @@ class BoardStatus:
     """
 
     device_id: int
+    codec: qp.BoardCodec
     responding: bool = False
     motors_on: bool | None = None
-    resolutions: tuple[int, int, int] = (1, 1, 1)
     position_limits: tuple[float, ...] = ()
     max_stiffness: float | None = None
     firmware_version: str | None = None
@@ -160,6 +154,11 @@ class BoardStatus:
     param_values: tuple = ()
     #: Monotonic time of the next verification attempt of an unverified answering board [s].
     next_verify: float = 0.0
+
+    @property
+    def resolutions(self) -> tuple[int, int, int]:
+        """Resolution shifts of motor 1, motor 2, shaft (param 7, §3.1), from the codec."""
+        return self.codec.resolutions
 
 
 @dataclasses.dataclass
@@ -212,8 +211,9 @@ class QbmoveBus:
         The port, its boards (in cycle order) and how to talk to them: ``baudrate``,
         ``timeout`` per attempt, ``attempts`` (1 + ``retries``, §3.9), ``read_currents``,
         ``combined_read`` (CMD 134 instead of CMD 133 + 132, §8.1), ``use_ack``
-        (CMD_SET_INPUTS_ACK), ``motor_limits`` (a safety clip of every motor reference [rad];
-        the node clamps and warns before this), ``reconnect_period`` (between reopen attempts
+        (CMD_SET_INPUTS_ACK), ``motor_limits`` (the clamp of every motor reference [rad], by
+        each board's ``BoardCodec``; the worker applies it when commands arrive and returns
+        what it clamped), ``reconnect_period`` (between reopen attempts
         and probes of an unresponsive board), ``watchdog``.
     transport : SerialTransport, optional
         A ready transport; by default one is made for ``config.port``.
@@ -239,7 +239,7 @@ class QbmoveBus:
         self.unresponsive_after = max(1, int(unresponsive_after))
         self.clock = clock
         self.lock = threading.RLock()
-        self.boards = {i: BoardStatus(i) for i in ids}
+        self.boards = {i: BoardStatus(i, qp.BoardCodec(config.motor_limits)) for i in ids}
         self._index = {i: k for k, i in enumerate(ids)}
         self._dirty = True
         self._resync_pending = False
@@ -562,7 +562,7 @@ class QbmoveBus:
         device_id : int
             Board ID.
         motor1, motor2 : float
-            References [rad], clipped to ``motor_limits``.
+            References [rad], clamped to ``motor_limits`` by the board's codec.
 
         """
         with self.lock:
@@ -570,10 +570,7 @@ class QbmoveBus:
             if not board.verified:
                 raise ProtocolError(f'board {device_id}: no motor references before its '
                                     'identity is verified after the port was reopened')
-            low, high = self.config.motor_limits
-            res = board.resolutions
-            t1 = int(qp.rad_to_ticks(min(max(float(motor1), low), high), res[0]))
-            t2 = int(qp.rad_to_ticks(min(max(float(motor2), low), high), res[1]))
+            t1, t2, _ = board.codec.reference_ticks(motor1, motor2)
             if self.config.use_ack:
                 self._transact(board, qp.encode_set_inputs_ack(device_id, t1, t2),
                                qp.Command.SET_INPUTS_ACK, _LEN_SET_INPUTS_ACK)
@@ -587,7 +584,7 @@ class QbmoveBus:
             frame = self._transact(board, qp.encode_get_measurements(device_id),
                                    qp.Command.GET_MEASUREMENTS, _LEN_MEASUREMENTS)
             ticks = self._decode(board, qp.decode_measurements, frame)
-            return np.asarray(qp.ticks_to_rad(list(ticks), list(board.resolutions)))
+            return np.asarray(board.codec.positions(ticks))
 
     def get_currents(self, device_id: int) -> npt.NDArray[np.float64]:
         """Return the two motor currents [A], shape (2,) (CMD 133)."""
@@ -596,7 +593,7 @@ class QbmoveBus:
             frame = self._transact(board, qp.encode_get_currents(device_id),
                                    qp.Command.GET_CURRENTS, _LEN_CURRENTS)
             milliamps = self._decode(board, qp.decode_currents, frame)
-            return np.asarray(qp.ma_to_amp(list(milliamps)))
+            return np.asarray(board.codec.currents(milliamps))
 
     def get_currents_and_measurements(self, device_id: int
                                       ) -> tuple[npt.NDArray[np.float64],
@@ -607,8 +604,8 @@ class QbmoveBus:
             frame = self._transact(board, qp.encode_get_curr_and_meas(device_id),
                                    qp.Command.GET_CURR_AND_MEAS, _LEN_CURR_AND_MEAS)
             c1, c2, p1, p2, p3 = self._decode(board, qp.decode_curr_and_meas, frame)
-            return (np.asarray(qp.ticks_to_rad([p1, p2, p3], list(board.resolutions))),
-                    np.asarray(qp.ma_to_amp([c1, c2])))
+            return (np.asarray(board.codec.positions((p1, p2, p3))),
+                    np.asarray(board.codec.currents((c1, c2))))
 
     @staticmethod
     def _decode(board: BoardStatus, decoder: Callable[[Frame], tuple], frame: Frame) -> tuple:
@@ -670,8 +667,7 @@ class QbmoveBus:
                         self._replied(board)
                         info = qp.parse_info(text)
                         board.firmware_version = info.firmware_version
-                        res = board.resolutions[0]
-                        board.max_stiffness = float(qp.ticks_to_rad(info.max_stiffness, res))
+                        board.max_stiffness = board.codec.max_stiffness(info.max_stiffness)
                         return text
                     board.counters.malformed += 1
                 else:
@@ -683,7 +679,8 @@ class QbmoveBus:
         """
         Read the board's parameter list (CMD_GET_PARAM_LIST index 0, §4.1).
 
-        Also stores the resolutions and the position limits [rad] in ``boards[device_id]``.
+        Also stores the board's codec (its resolutions) and the position limits [rad] in
+        ``boards[device_id]``.
         """
         with self.lock:
             board = self._board(device_id)
@@ -699,7 +696,7 @@ class QbmoveBus:
                     params = qp.decode_param_list(data)
                     if params.device_id != device_id:
                         raise ProtocolError(f'parameter list from ID {params.device_id}')
-                    resolutions = params.resolutions
+                    codec = qp.BoardCodec.from_param_list(params, self.config.motor_limits)
                     limits = params.position_limits
                 except ProtocolError:
                     board.counters.malformed += 1
@@ -707,11 +704,8 @@ class QbmoveBus:
                 self._replied(board)
                 board.param_values = tuple((index, tuple(entry.values))
                                            for index, entry in sorted(params.entries.items()))
-                board.resolutions = tuple(int(r) for r in resolutions)  # type: ignore
-                res = [board.resolutions[0], board.resolutions[0],
-                       board.resolutions[1], board.resolutions[1]]
-                board.position_limits = tuple(float(v) for v in
-                                              qp.ticks_to_rad(list(limits), res))
+                board.codec = codec
+                board.position_limits = codec.position_limits(limits)
                 return params
             self._failed(board)
             raise DeviceTimeoutError(f'board {device_id} sent no parameter list')
@@ -829,7 +823,6 @@ class QbmoveBus:
         refs = commands.tolist() if isinstance(commands, np.ndarray) else commands
         if len(refs) != n or any(len(row) != 2 for row in refs):
             raise ValueError(f'commands must have shape ({n}, 2), got {np.shape(commands)}')
-        low, high = self.config.motor_limits
         encode = qp.encode_set_inputs_ack if self.config.use_ack else qp.encode_set_inputs
         rows = []
         # Scalar codec calls: for a few boards they are several times cheaper than numpy's
@@ -840,26 +833,18 @@ class QbmoveBus:
             if not (board.verified and math.isfinite(motor1) and math.isfinite(motor2)):
                 rows.append(b'')
                 continue
-            res = board.resolutions
-            rows.append(encode(self.device_ids[k],
-                               qp.rad_to_ticks(min(max(motor1, low), high), res[0]),
-                               qp.rad_to_ticks(min(max(motor2, low), high), res[1])))
+            ticks1, ticks2, _ = board.codec.reference_ticks(motor1, motor2)
+            rows.append(encode(self.device_ids[k], ticks1, ticks2))
         return rows
 
     def _result(self, t0: float, pos_ticks: list[tuple[int, int, int] | None],
                 cur_ma: list[tuple[int, int] | None], port_open: bool) -> CycleResult:
-        to_rad, to_amp = qp.ticks_to_rad, qp.ma_to_amp
         positions = []
         currents = []
         for device_id, ticks, milliamps in zip(self.device_ids, pos_ticks, cur_ma):
-            if ticks is None:
-                positions.append(_NAN3)
-            else:
-                r1, r2, r3 = self.boards[device_id].resolutions
-                positions.append((to_rad(ticks[0], r1), to_rad(ticks[1], r2),
-                                  to_rad(ticks[2], r3)))
-            currents.append(_NAN2 if milliamps is None
-                            else (to_amp(milliamps[0]), to_amp(milliamps[1])))
+            codec = self.boards[device_id].codec
+            positions.append(_NAN3 if ticks is None else codec.positions(ticks))
+            currents.append(_NAN2 if milliamps is None else codec.currents(milliamps))
         ok = np.fromiter((ticks is not None for ticks in pos_ticks), dtype=bool,
                          count=len(pos_ticks))
         recovered = tuple(sorted(set(self._recovered)))
@@ -877,348 +862,3 @@ class QbmoveBus:
         """Return a snapshot of every board's counters, by ID."""
         with self.lock:
             return {i: b.counters.as_dict() for i, b in self.boards.items()}
-
-
-class MotorFailure(NamedTuple):
-    """Why a board did not reach the requested motor state."""
-
-    text: str
-    #: True when the board refused (encoder beyond the activation limit), False when it did
-    #: not answer or the port is gone.
-    refused: bool
-
-
-class BusWorker:
-    """
-    Runs ``QbmoveBus.cycle`` at a fixed rate in a thread; commands in, measurements out.
-
-    The loop keeps absolute deadlines (start + k periods); a cycle that ends after the next
-    deadline counts the slots it overran as missed and the schedule skips to the next free slot,
-    so a stall never produces a burst of catch-up cycles.  Motors only get references while they
-    are meant to be on; switching them on first sets the references to the measured motor
-    positions, so nothing jumps (also after a replug or a board that comes back).
-
-    Parameters
-    ----------
-    bus : QbmoveBus
-        The bus (opened or not; the cycle opens it).  Its ``config`` gives the cycle period
-        (1 / ``rate``) and ``cpu_affinity``, the CPUs the worker thread is pinned to (empty:
-        wherever the kernel puts it).
-    on_cycle : callable, optional
-        Called in the worker thread after every cycle with the ``CycleResult``.
-    on_event : callable, optional
-        Called in the worker thread with (level, text) for things worth logging
-        ('info', 'warn', 'error').
-
-    """
-
-    def __init__(self, bus: QbmoveBus,
-                 on_cycle: Callable[[CycleResult], None] | None = None,
-                 on_event: Callable[[str, str], None] | None = None) -> None:
-        self.bus = bus
-        self.config = bus.config
-        self.on_cycle = on_cycle
-        self.on_event = on_event
-        n = len(bus.device_ids)
-        self._lock = threading.Lock()
-        self._commands = np.full((n, 2), np.nan)
-        self._want_on = np.zeros(n, dtype=bool)
-        self._latest: CycleResult | None = None
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        #: Cycles run, slots missed (overrun), cycles where a board gave no positions.
-        self.cycles = 0
-        self.missed = 0
-        self.incomplete = 0
-        self._ends: collections.deque[float] = collections.deque(
-            maxlen=max(8, int(self.config.rate * 2)))
-        self.last_duration = 0.0
-        self.max_duration = 0.0
-        # Per board: answering at the last cycle, and the rate limit of its silent/answers
-        # again reports (a flapping board logged "answers again" 124 times in 13 min).
-        self._answering = [True] * n
-        self._next_report = [-math.inf] * n
-        self._unreported = [0] * n
-        # Its last silence was reported, so its return is too (reports come in pairs).
-        self._silence_reported = [True] * n
-
-    #: Shortest time between two silent/answers-again reports of one board [s].
-    REPORT_INTERVAL = 10.0
-
-    # ------------------------------------------------------------------------ control
-
-    def start(self) -> None:
-        """Start the thread (idempotent)."""
-        if self._thread is not None and self._thread.is_alive():
-            return
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name='qbmove_bus', daemon=True)
-        self._thread.start()
-
-    def stop(self, timeout: float = 2.0) -> None:
-        """Stop the thread and wait for it."""
-        self._stop.set()
-        thread, self._thread = self._thread, None
-        if thread is not None:
-            thread.join(timeout)
-
-    @property
-    def running(self) -> bool:
-        """Whether the thread runs."""
-        return self._thread is not None and self._thread.is_alive()
-
-    def set_commands(self, commands: npt.ArrayLike) -> None:
-        """Set the motor references [rad], shape (n_boards, 2); NaN leaves an entry unchanged."""
-        refs = np.asarray(commands, dtype=np.float64)
-        if refs.shape != self._commands.shape:
-            raise ValueError(f'commands must have shape {self._commands.shape}, '
-                             f'got {refs.shape}')
-        with self._lock:
-            update = np.isfinite(refs)
-            self._commands[update] = refs[update]
-
-    def commands(self) -> npt.NDArray[np.float64]:
-        """Return a copy of the current motor references [rad] (NaN: none yet)."""
-        with self._lock:
-            return self._commands.copy()
-
-    def latest(self) -> CycleResult | None:
-        """Return the most recent cycle result."""
-        with self._lock:
-            return self._latest
-
-    def motors_wanted(self) -> npt.NDArray[np.bool_]:
-        """Return which boards are meant to have their motors on."""
-        with self._lock:
-            return self._want_on.copy()
-
-    def set_motors(self, on: bool, indices: Sequence[int] | None = None
-                   ) -> dict[int, MotorFailure]:
-        """
-        Switch the motors of some or all boards on or off, verified; return failures.
-
-        Switching on holds every motor where it is: the references are set to the measured
-        positions first.  Runs in the caller's thread under the bus lock (bounded by the
-        bus's timeouts), so the cycle never interleaves stale references.
-
-        Parameters
-        ----------
-        on : bool
-            True powers the motors.
-        indices : sequence of int, optional
-            Board indices (bus order); default all.
-
-        Returns
-        -------
-        dict
-            Board index -> ``MotorFailure``, for the boards that did not reach the state.  A
-            board that did not answer stays wanted on and is powered when it answers again.
-
-        """
-        bus = self.bus
-        indices = range(len(bus.device_ids)) if indices is None else list(indices)
-        failures: dict[int, MotorFailure] = {}
-        with bus.lock:
-            with self._lock:
-                self._want_on[list(indices)] = bool(on)
-            if not bus.ensure_open():
-                text = f'port {bus.transport.port} is not available'
-                return {k: MotorFailure(text, False) for k in indices}
-            for k in indices:
-                device_id = bus.device_ids[k]
-                try:
-                    if on:
-                        refusal = self._power_on(k)
-                        if refusal:
-                            # Refused (encoder beyond the limit): not wanted on any more.
-                            failures[k] = MotorFailure(refusal, True)
-                            with self._lock:
-                                self._want_on[k] = False
-                    elif not bus.activate(device_id, False):
-                        failures[k] = MotorFailure(
-                            f'board {device_id} did not confirm deactivation', False)
-                except (DeviceTimeoutError, ProtocolError, TransportError) as error:
-                    failures[k] = MotorFailure(f'board {device_id}: {error}', False)
-        return failures
-
-    def _power_on(self, k: int) -> str | None:
-        bus = self.bus
-        device_id = bus.device_ids[k]
-        board = bus.boards[device_id]
-        if not board.verified:
-            bus.read_board_config(device_id)
-            if not board.verified:
-                return board.identity_error
-        positions = bus.get_measurements(device_id)
-        if np.any(np.abs(positions) > ACTIVATION_LIMIT):
-            # The firmware would refuse anyway (§2 notes); say why.
-            return (f'board {device_id} cannot be activated: an encoder reads beyond '
-                    f'{math.degrees(ACTIVATION_LIMIT):.1f} deg ({np.round(positions, 3)} rad);'
-                    ' check the motor positions')
-        hold = positions[:2]
-        bus.set_inputs(device_id, float(hold[0]), float(hold[1]))
-        with self._lock:
-            self._commands[k] = np.clip(hold, *bus.config.motor_limits)
-        if not bus.activate(device_id, True):
-            return (f'board {device_id} refused activation (check the motor positions: '
-                    f'the firmware refuses beyond {math.degrees(ACTIVATION_LIMIT):.1f} deg)')
-        return None
-
-    # ------------------------------------------------------------------------ the loop
-
-    def achieved_rate(self) -> float:
-        """Return the cycle rate over the last ~2 s [Hz] (0 before two cycles)."""
-        with self._lock:
-            ends = list(self._ends)
-        if len(ends) < 2 or ends[-1] <= ends[0]:
-            return 0.0
-        return (len(ends) - 1) / (ends[-1] - ends[0])
-
-    def _board_event(self, k: int, level: str, text: str) -> None:
-        # A board's return is reported when its silence was.
-        if self._silence_reported[k]:
-            self._event(level, text)
-
-    def _report_silent(self, result: CycleResult) -> None:
-        # Once when a board stops answering (the port is open: a lost port is its own report),
-        # at most once per REPORT_INTERVAL; the next report counts the silences not reported.
-        bus = self.bus
-        now = bus.clock()
-        for k, device_id in enumerate(bus.device_ids):
-            answering = bus.boards[device_id].responding
-            if not result.port_open:
-                self._silence_reported[k] = True
-            elif self._answering[k] and not answering:
-                if now < self._next_report[k]:
-                    self._unreported[k] += 1
-                    self._silence_reported[k] = False
-                else:
-                    more = (f' ({self._unreported[k]} more times since the last report)'
-                            if self._unreported[k] else '')
-                    self._event('warn', f'board {device_id} stopped answering; probing it '
-                                f'every {bus.config.reconnect_period:g} s{more}')
-                    self._unreported[k] = 0
-                    self._next_report[k] = now + self.REPORT_INTERVAL
-                    self._silence_reported[k] = True
-            self._answering[k] = answering
-
-    def _event(self, level: str, text: str) -> None:
-        if self.on_event is not None:
-            try:
-                self.on_event(level, text)
-            except Exception:  # a logging callback must never kill the loop
-                _log.exception('on_event failed')
-
-    def _run(self) -> None:
-        reduce_timer_slack()         # each cycle starts on a timed wait
-        pin_current_thread(self.config.cpu_affinity)
-        bus = self.bus
-        clock = bus.clock
-        period = self.config.period
-        next_start = clock()
-        was_open = None
-        while not self._stop.is_set():
-            now = clock()
-            if now < next_start:
-                if self._stop.wait(next_start - now):
-                    break
-            with self._lock:
-                want_on = self._want_on.copy()
-                refs = self._commands.copy()
-            refs[~want_on] = np.nan
-            try:
-                result = bus.cycle(refs if want_on.any() else None)
-                if result.port_open != was_open:
-                    if result.port_open:
-                        self._event('info', f'port {bus.transport.port} open')
-                    elif was_open is not None:
-                        self._event('warn', f'port {bus.transport.port} lost; reopening every '
-                                    f'{bus.config.reconnect_period:g} s')
-                    was_open = result.port_open
-                if result.recovered or result.port_open:
-                    self._recover(result)
-                self._report_silent(result)
-            except Exception as error:  # the loop must survive anything a board can cause
-                _log.exception('bus cycle failed')
-                self._event('error', f'bus cycle failed: {error!r}; reopening the port')
-                # Whatever it was, a fresh port is the best next step (it reopens next cycle).
-                bus.close()
-                self._stop.wait(period)
-                next_start = clock() + period
-                continue
-            end = clock()
-            with self._lock:
-                self._latest = result
-                self._ends.append(end)
-                self.cycles += 1
-                if not result.ok.all():
-                    self.incomplete += 1
-                self.last_duration = result.duration
-                self.max_duration = max(self.max_duration, result.duration)
-                # Deadline of this slot is next_start + period.
-                next_start += period
-                if end > next_start:
-                    overrun = int((end - next_start) // period) + 1
-                    self.missed += overrun
-                    next_start += overrun * period
-            if self.on_cycle is not None:
-                try:
-                    self.on_cycle(result)
-                except Exception:
-                    _log.exception('on_cycle failed')
-
-    def _recover(self, result: CycleResult) -> None:
-        # A board answers again (after an unplug, or after it went silent): if its motors are
-        # meant to be on, hold them at the measured positions and power them again.  A board
-        # that answers but could not be verified yet is retried once per reconnect period.
-        bus = self.bus
-        now = bus.clock()
-        retry = [k for k, device_id in enumerate(bus.device_ids)
-                 if k not in result.recovered and result.ok[k]
-                 and not bus.boards[device_id].verified
-                 and bus.boards[device_id].identity_error is None
-                 and now >= bus.boards[device_id].next_verify]
-        if not result.recovered and not retry:
-            return
-        wanted = self.motors_wanted()
-        with bus.lock:
-            for k in (*result.recovered, *retry):
-                self._recover_board(k, bool(wanted[k]))
-
-    def _recover_board(self, k: int, wanted: bool) -> None:
-        device_id = self.bus.device_ids[k]
-        board = self.bus.boards[device_id]
-        if not board.position_limits or not board.verified:
-            # First contact with a board that was silent at configure (its resolutions are
-            # needed before any tick is converted, §3.1), or after a reopen: whatever answers
-            # at the port path must be the board configure read before it gets references.
-            board.next_verify = self.bus.clock() + self.bus.config.reconnect_period
-            try:
-                self.bus.read_board_config(device_id)
-            except (DeviceTimeoutError, ProtocolError, TransportError) as error:
-                self._event('warn', f'board {device_id} answers but its configuration could '
-                            f'not be read ({error}); retrying every '
-                            f'{self.bus.config.reconnect_period:g} s, no motor references '
-                            'until then')
-                return
-            if board.identity_error is not None:
-                self._event('error', board.identity_error)
-                return
-        if board.watchdog is not None:
-            # A board silent at configure never got it; a power-cycled one lost it.
-            try:
-                self.bus.set_watchdog(device_id)
-            except TransportError as error:
-                self._event('warn', f'board {device_id}: watchdog not set: {error}')
-        if not wanted:
-            self._board_event(k, 'info', f'board {device_id} answers again')
-            return
-        try:
-            failure = self._power_on(k)
-        except (DeviceTimeoutError, ProtocolError, TransportError) as error:
-            failure = str(error)
-        if failure:
-            self._board_event(k, 'warn', f'board {device_id} answers again but: {failure}')
-        else:
-            self._board_event(k, 'info', f'board {device_id} answers again; motors '
-                              're-activated at the measured positions')
