@@ -271,7 +271,9 @@ def test_reset_forgets_samples(ros_context, ros_executor):
         assert [m for m in harness.estimates if stamp_of(m) > reset_at] == []
         # Old stamps are accepted again after a reset (a replayed run starts over).
         harness.publish_synthetic(30, seed=3, start=last - 0.5)
-        assert wait_for(lambda: any(m.n_samples == 30 for m in harness.estimates))
+        # Stamped after the reset: the first run's estimates passed through 30 samples too.
+        assert wait_for(lambda: any(m.n_samples == 30 and stamp_of(m) > reset_at
+                                    for m in harness.estimates))
     # Every estimate since the reset has at least min_samples (20), all of them new ones.
     since = [m.n_samples for m in harness.estimates if stamp_of(m) > reset_at]
     assert since and all(20 <= n <= 30 for n in since), since

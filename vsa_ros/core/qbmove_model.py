@@ -54,6 +54,9 @@ DEFAULT_K = 0.0223
 #: default and the driver's default clamp).  2.876 rad is 14999 wire ticks at res = 1, one
 #: inside the firmware's own 15000 (2.87621 rad).
 MOTOR_LIMIT = 2.876
+#: Encoder magnitude beyond which the firmware refuses activation: 26000 internal ticks of 65536
+#: per turn, about 142.8 deg (qbmove-protocol.md §2 notes, §7 "Ranges", §8.9) [rad].
+ACTIVATION_LIMIT = 26000 * 2.0 * math.pi / 65536
 #: Default calibrated max_stiffness, 3000 wire ticks at res = 1 (qbmove-protocol.md §3.4) [rad].
 FIRMWARE_MAX_PRESET = 3000 * math.pi / 16384
 #: Default preset limit of the model: reaches 13 N*m/rad with the nominal springs [rad].

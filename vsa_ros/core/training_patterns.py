@@ -34,6 +34,7 @@ import numpy as np
 import numpy.typing as npt
 
 from vsa_ros.core.joint_learner import GateConfig, QuasiStaticGate
+from vsa_ros.core.qbmove_model import ACTIVATION_LIMIT
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -42,8 +43,6 @@ IntArray = npt.NDArray[np.int64]
 PATTERN1_DIFFERENCES_DEG = (0.0, 20.0, 40.0, 60.0, 70.0)
 #: Triangle-wave cycles of the difference in patterns 2, 3, 4, 5.
 PATTERN_CYCLES = {2: 1, 3: 2, 4: 3, 5: 4}
-#: Encoder count beyond which activation is refused, 26000 internal ticks (§2) [rad].
-ACTIVATION_LIMIT = 26000 * 2.0 * math.pi / 65536
 PATTERN_NUMBERS = (1, 2, 3, 4, 5)
 
 

@@ -20,6 +20,7 @@ from typing import Callable, NamedTuple, Sequence
 import numpy as np
 import numpy.typing as npt
 
+from vsa_ros.core.qbmove_model import ACTIVATION_LIMIT
 from vsa_ros.core.qbmove_protocol import DeviceTimeoutError, ProtocolError
 from vsa_ros.io.qbmove_bus import CycleResult, QbmoveBus, TransportError
 from vsa_ros.io.thread_timing import pin_current_thread, reduce_timer_slack
@@ -27,10 +28,6 @@ from vsa_ros.io.thread_timing import pin_current_thread, reduce_timer_slack
 __all__ = ['ACTIVATION_LIMIT', 'BusWorker', 'MotorFailure']
 
 _log = logging.getLogger(__name__)
-
-#: Encoder magnitude beyond which the firmware refuses activation: 26000 internal ticks of 65536
-#: per turn, about 142.8 deg (qbmove-protocol.md §2 notes, §8.9).
-ACTIVATION_LIMIT = 26000.0 / 65536.0 * 2.0 * math.pi
 
 
 class MotorFailure(NamedTuple):

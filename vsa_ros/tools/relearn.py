@@ -51,7 +51,7 @@ from vsa_ros.core.joint_learner import (
     GateConfig, JointLearner, load_observer_state, ObservedJoint, save_joint)
 from vsa_ros.core.joint_naming import boards_in, find_board
 from vsa_ros.core.lwpr import LWPR
-from vsa_ros.core.qbmove_model import QbmoveModel, SpringParameters
+from vsa_ros.core.qbmove_model import DEFAULT_A, DEFAULT_K, QbmoveModel, SpringParameters
 from vsa_ros.core.stiffness_observer import StiffnessObserver, StiffnessObserverConfig
 from vsa_ros.core.timebase import RelativeTime, stamp_nanoseconds
 from vsa_ros.io.bags import bag_topics, BagError, deserialize, make_typestore, read_bag
@@ -430,8 +430,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--max-motor-speed', type=float, default=0.05, help='[rad/s]')
     parser.add_argument('--min-duration', type=float, default=0.1, help='[s]')
     parser.add_argument('--velocity-window', type=float, default=0.1, help='[s]')
-    parser.add_argument('--prior-k', type=float, default=0.0223, help='[N*m]')
-    parser.add_argument('--prior-a', type=float, default=6.8465, help='[1/rad]')
+    parser.add_argument('--prior-k', type=float, default=DEFAULT_K, help='[N*m]')
+    parser.add_argument('--prior-a', type=float, default=DEFAULT_A, help='[1/rad]')
     parser.add_argument('--max-preset', type=float, default=0.65, help='[rad]')
     parser.add_argument('-q', '--quiet', action='store_true', help='no progress bars')
     return parser
