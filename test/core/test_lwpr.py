@@ -659,8 +659,11 @@ def test_update_and_predict_wait_for_the_models_lock_and_refuse_a_replaced_state
         thread.join(0.2)
     assert all(thread.is_alive() for thread in waiters) and results == []
     assert np.array_equal(model._rf, rf) and out[0] == 7.0
+    # Nothing but the lock word changed while it was held (compared before the unlock: a
+    # waiter may take the lock the moment it is free).
+    state = slice(0, -lwpr_kernels.LOCK_SLOTS)
+    assert np.array_equal(model._meta[state], meta[state])
     lwpr_kernels.unlock(model._meta)
-    assert np.array_equal(model._meta, meta)
     for thread in waiters:
         thread.join(10.0)
     assert len(results) == 2 and model.n_data == 201
