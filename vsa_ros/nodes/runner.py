@@ -63,6 +63,24 @@ def sigint_ends_spin_only() -> Iterator[None]:
         signal.signal(signal.SIGINT, previous)
 
 
+@contextlib.contextmanager
+def shutdown_is_quiet() -> Iterator[None]:
+    """
+    Within: an exception raised because SIGINT shut rclpy down ends the block quietly.
+
+    That is KeyboardInterrupt, ExternalShutdownException, or any error while ``rclpy.ok()`` is
+    false (a call racing with the shutdown fails on the invalid context); anything else
+    propagates. For command-line tools under `sigint_ends_spin_only`.
+    """
+    try:
+        yield
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception:  # noqa: B902 - what rclpy raises once SIGINT shut its context down
+        if rclpy.ok():
+            raise
+
+
 def spin_node(make_node: Callable[[], Node], args: list[str] | None = None, *,
               on_start: Callable[[Node], None] | None = None) -> None:
     """

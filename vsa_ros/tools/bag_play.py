@@ -33,12 +33,11 @@ from typing import Any, Callable, Sequence
 
 from builtin_interfaces.msg import Time
 import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from vsa_ros.io.bags import bag_offered_qos, bag_topics, BagError, read_bag, replay_qos
-from vsa_ros.nodes.runner import sigint_ends_spin_only
+from vsa_ros.nodes.runner import shutdown_is_quiet, sigint_ends_spin_only
 from vsa_ros.tools.bag_record import message_class, qos_profile
 
 
@@ -222,23 +221,19 @@ def _play(args: argparse.Namespace, ros_args: list[Any]) -> int:
     node = None
     status = 0
     try:
-        node = rclpy.create_node('vsa_bag_play')
-        player = BagPlayer(node, args.bag, rate=args.rate, topics=args.topics,
-                           start_offset=args.start_offset, loop=args.loop,
-                           clock_rate=args.clock)
-        end_of_delay = time.monotonic() + args.delay
-        while rclpy.ok() and time.monotonic() < end_of_delay:   # a SIGINT ends the delay too
-            time.sleep(min(0.05, max(0.0, end_of_delay - time.monotonic())))
-        count = player.play()
-        print(f'vsa_bag_play: published {count} messages from {args.bag}')
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        with shutdown_is_quiet():   # a publish racing with the shutdown is the shutdown
+            node = rclpy.create_node('vsa_bag_play')
+            player = BagPlayer(node, args.bag, rate=args.rate, topics=args.topics,
+                               start_offset=args.start_offset, loop=args.loop,
+                               clock_rate=args.clock)
+            end_of_delay = time.monotonic() + args.delay
+            while rclpy.ok() and time.monotonic() < end_of_delay:   # SIGINT ends the delay
+                time.sleep(min(0.05, max(0.0, end_of_delay - time.monotonic())))
+            count = player.play()
+            print(f'vsa_bag_play: published {count} messages from {args.bag}')
     except BagError as error:
         print(f'vsa_bag_play: {error}', file=sys.stderr)
         status = 1
-    except Exception:  # noqa: B902 - a publish racing with the shutdown is the shutdown
-        if rclpy.ok():
-            raise
     finally:
         if node is not None:
             node.destroy_node()

@@ -22,7 +22,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from vsa_interfaces.srv import ShapeStiffness
 
-from vsa_ros.nodes.runner import sigint_ends_spin_only
+from vsa_ros.nodes.runner import shutdown_is_quiet, sigint_ends_spin_only
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -94,13 +94,9 @@ def main(argv: list[str] | None = None) -> int:
         rclpy.init()
         node = None
         try:
-            node = Node('vsa_shape')
-            return _call(node, args)
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-        except Exception:  # noqa: B902 - what rclpy raises once SIGINT shut its context down
-            if rclpy.ok():
-                raise
+            with shutdown_is_quiet():
+                node = Node('vsa_shape')
+                return _call(node, args)
         finally:
             if node is not None:
                 node.destroy_node()
